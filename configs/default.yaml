@@ -1,0 +1,95 @@
+# omni-hil default configuration: the paper's law (Eq. 19-22) with the paper's printed
+# gains, on the emulated PHANToM Omni at 100 Hz.
+#
+# Why torque_unit_nm is 0.05 and not 1: the paper does not state the unit behind its
+# gains. Read as N·m, the velocity feedback (K + I) >= 1 N·m·s/rad against joint inertias
+# near 1e-3 kg·m² at dt = 10 ms is far past the discrete-time stability bound
+# (gain·dt/M ≈ 11 against 2): it saturates or diverges (configs/paper.yaml shows it).
+# Scaling the law's output by 1/20 keeps every printed gain and puts the loop inside
+# the bound. See README "The paper's gains".
+#
+# Units are in every key's name; omni_hil/config.py documents each field.
+
+loop:
+  rate_hz: 100.0
+
+device:
+  counts_per_rev: 15000                 # public raw driver: ≈ 4.19e-4 rad per count
+  torque_limit_nm: [0.200, 0.350, 0.200]  # OpenHaptics joint-torque example clamp
+  # Paper frame (θ2 from horizontal, θ3 absolute from the downward vertical). Assumed:
+  # they contain θ(0) and the whole Eq. 42 trajectory, and stay near the HD ranges.
+  joint_min_rad: [-0.98, -0.60, -1.00]
+  joint_max_rad: [0.98, 1.75, 1.30]
+
+kinematics:
+  l1_m: 0.133
+  l2_m: 0.133
+  ly_m: 0.023
+  lz_m: 0.168
+  max_condition_number: 30.0            # Frobenius; 2.5-4.5 along the paper's trajectory
+
+estimator:
+  cutoff_hz: 10.0
+
+reference:                              # paper Eq. 42
+  x_amplitude_m: 0.05
+  x_rate_per_s: 0.05
+  circle_center_yz_m: [-0.05, -0.05]
+  circle_radius_m: 0.02
+  circle_rate_rad_s: 0.05
+  blend_s: 4.0
+
+controller:
+  law: robust_adaptive
+  robust_adaptive:                      # gains as printed in the paper, Sec. 6
+    alpha_per_s: [40.0, 30.0, 20.0]
+    beta: [0.1, 0.1, 0.1]
+    gamma_per_s: [0.1, 0.1, 0.1]
+    k: [0.12, 0.03, 0.02]
+    adaptation_gain: [2.0, 2.0]
+    torque_unit_nm: 0.05
+    phi_hat0_m: [0.120, 0.145]          # not given in the paper: about 10 % off the true 0.133
+    phi_min_m: [0.100, 0.100]
+    phi_max_m: [0.160, 0.160]
+  pd_gravity:
+    kp_n_per_m: [100.0, 100.0, 100.0]
+    kd_n_s_per_m: [3.0, 3.0, 3.0]
+    gravity_nm: [0.0814, 0.0486]        # g (m2 lc2 + m3 l1), g m3 lc3 of the nominal model
+
+safety:
+  torque_limit_nm: [0.200, 0.350, 0.200]
+
+emulator:
+  initial_q_rad: [0.0, -0.26, -0.5]     # paper, Sec. 6
+  physics_dt_s: 0.001
+  plant:                                # shared/omni-model.md: plausible, not identified
+    l1_m: 0.133
+    l2_m: 0.133
+    m2_kg: 0.035
+    lc2_m: 0.066
+    i2p_kgm2: 4.0e-5
+    i2t_kgm2: 4.0e-5
+    i2l_kgm2: 3.0e-6
+    m3_kg: 0.045
+    lc3_m: 0.110
+    i3p_kgm2: 6.0e-5
+    i3t_kgm2: 6.0e-5
+    i3l_kgm2: 5.0e-6
+    i1_kgm2: 2.0e-4
+    rotor_inertia_kgm2: [1.0e-4, 1.0e-4, 1.0e-4]
+    gravity_mps2: 9.81
+  friction:
+    viscous_nm_s_per_rad: [5.0e-4, 5.0e-4, 5.0e-4]
+    coulomb_nm: [0.01, 0.01, 0.01]
+    tanh_velocity_rad_s: 0.01
+  hard_stop:
+    stiffness_nm_per_rad: 50.0
+    damping_nm_s_per_rad: 0.2
+  noise:
+    encoder_sigma_counts: 0.0
+    seed: 1
+  mismatch:
+    payload_kg: 0.0
+
+sim:
+  error_window_s: 20.0

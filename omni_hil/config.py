@@ -1,0 +1,314 @@
+"""The one configuration tree of omni-hil: schema, loading, overrides, error reporting.
+
+Every number that describes the device, the model or the controller lives here as a
+field with its unit in the name and in the description, validated by pydantic. The
+tree is frozen and rejects unknown keys. It has no numeric defaults: the values are in
+the YAML files under ``configs/``, so a reader sees every number in one place.
+
+Load it once (``load_config``) and pass it down; nothing else reads files or globals.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+Pos = Annotated[float, Field(gt=0.0)]
+NonNeg = Annotated[float, Field(ge=0.0)]
+Vec3 = tuple[float, float, float]
+PosVec3 = tuple[Pos, Pos, Pos]
+NonNegVec3 = tuple[NonNeg, NonNeg, NonNeg]
+PosVec2 = tuple[Pos, Pos]
+
+
+class _Cfg(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------- device
+class DeviceConfig(_Cfg):
+    """Facts of the device that both the controller and the emulator rely on."""
+
+    counts_per_rev: Annotated[int, Field(gt=0, description="encoder counts per joint revolution [counts/rev]")]
+    torque_limit_nm: PosVec3 = Field(description="device-side torque clamp per joint, as OpenHaptics clamps [N·m]")
+    joint_min_rad: Vec3 = Field(description="lower joint limit (hard stop) in the paper's frame [rad]")
+    joint_max_rad: Vec3 = Field(description="upper joint limit (hard stop) in the paper's frame [rad]")
+
+    @model_validator(mode="after")
+    def _limits_ordered(self) -> "DeviceConfig":
+        for i, (lo, hi) in enumerate(zip(self.joint_min_rad, self.joint_max_rad)):
+            if not lo < hi:
+                raise ValueError(f"joint {i + 1}: joint_min_rad ({lo}) must be below joint_max_rad ({hi})")
+        return self
+
+
+# ----------------------------------------------------------------------- controller
+class LoopConfig(_Cfg):
+    rate_hz: Annotated[float, Field(gt=0.0, le=10_000.0, description="control rate, one step per device sample [Hz]")]
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.rate_hz)
+
+
+class KinematicsConfig(_Cfg):
+    """The controller's kinematic model, paper Eq. 40. The offsets are known; l1, l2 are the
+    nominal lengths used for x = f(θ). The adaptive law estimates them for Ĵ."""
+
+    l1_m: Pos = Field(description="upper-arm length used in forward kinematics [m]")
+    l2_m: Pos = Field(description="forearm length used in forward kinematics [m]")
+    ly_m: float = Field(description="operational-space offset along y [m]")
+    lz_m: float = Field(description="operational-space offset along z [m]")
+    max_condition_number: Annotated[float, Field(gt=1.0, description=(
+        "singularity guard: fault when the Frobenius-norm condition number ‖Ĵ‖_F‖Ĵ⁻¹‖_F exceeds this [1]"))]
+
+
+class VelocityEstimatorConfig(_Cfg):
+    """θ̇ from encoder positions: backward difference, then a first-order low-pass."""
+
+    cutoff_hz: Pos = Field(description="cutoff of the first-order low-pass on the differenced velocity [Hz]")
+
+
+class ReferenceConfig(_Cfg):
+    """The paper's desired trajectory, Eq. 42, and the blend from the start pose into it.
+
+    x_d = [a (1 − e^(−k t)), c_y + ρ cos ωt, c_z + ρ sin ωt]."""
+
+    x_amplitude_m: float = Field(description="a, final value of x_d along x [m]")
+    x_rate_per_s: Pos = Field(description="k, rate of the exponential along x [1/s]")
+    circle_center_yz_m: tuple[float, float] = Field(description="(c_y, c_z), centre of the y-z circle [m]")
+    circle_radius_m: NonNeg = Field(description="ρ, radius of the y-z circle [m]")
+    circle_rate_rad_s: float = Field(description="ω, angular rate on the circle [rad/s]")
+    blend_s: NonNeg = Field(description="duration of the smooth blend from the pose at start into x_d [s]")
+
+
+class RobustAdaptiveConfig(_Cfg):
+    """Paper Eq. 9 and 19-22. Gains are diagonals. The law's output is multiplied by
+    torque_unit_nm to give N·m: the paper does not state the unit behind its gains."""
+
+    alpha_per_s: PosVec3 = Field(description="α, operational-space error gain (diagonal) [1/s]")
+    beta: PosVec3 = Field(description="β, gain on ∫Sgn(r) (diagonal) [law torque unit / s]")
+    gamma_per_s: PosVec3 = Field(description="γ, gain on ∫r (diagonal) [1/s]")
+    k: PosVec3 = Field(description="K, feedback gain (diagonal); the law applies K + I [law torque unit · s/rad]")
+    adaptation_gain: PosVec2 = Field(description="Γ_j, adaptation gain (diagonal) [1/s per m² of error·velocity]")
+    torque_unit_nm: Pos = Field(description="N·m represented by one unit of the law's output [N·m/unit]")
+    phi_hat0_m: PosVec2 = Field(description="φ̂_j(0), initial estimates of (l1, l2) [m]")
+    phi_min_m: PosVec2 = Field(description="lower projection bounds of φ̂_j [m]")
+    phi_max_m: PosVec2 = Field(description="upper projection bounds of φ̂_j [m]")
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "RobustAdaptiveConfig":
+        for i in range(2):
+            lo, hi, v0 = self.phi_min_m[i], self.phi_max_m[i], self.phi_hat0_m[i]
+            if not lo < hi:
+                raise ValueError(f"phi_min_m[{i}] ({lo}) must be below phi_max_m[{i}] ({hi})")
+            if not lo <= v0 <= hi:
+                raise ValueError(f"phi_hat0_m[{i}] ({v0}) must lie within [{lo}, {hi}]")
+        return self
+
+
+class PdGravityConfig(_Cfg):
+    """Classical baseline: τ = Jᵀ(Kp e + Kd (ẋ_d − J θ̇)) + Ĝ(θ), with a nominal gravity model
+    Ĝ = [0, g2 cos θ2, g3 sin θ3]."""
+
+    kp_n_per_m: NonNegVec3 = Field(description="operational-space stiffness (diagonal) [N/m]")
+    kd_n_s_per_m: NonNegVec3 = Field(description="operational-space damping (diagonal) [N·s/m]")
+    gravity_nm: tuple[float, float] = Field(description="nominal gravity coefficients (g2, g3) [N·m]")
+
+
+class ControllerConfig(_Cfg):
+    law: Literal["robust_adaptive", "pd_gravity"] = Field(description="which control law runs")
+    robust_adaptive: RobustAdaptiveConfig
+    pd_gravity: PdGravityConfig
+
+
+class SafetyConfig(_Cfg):
+    """Applied last, in omni_hil.safety, before any torque leaves."""
+
+    torque_limit_nm: PosVec3 = Field(description="per-joint saturation of the commanded torque [N·m]")
+
+
+# ------------------------------------------------------------------------- emulator
+class PlantConfig(_Cfg):
+    """Rigid-body parameters of the emulated arm (shared/omni-model.md). Plausible
+    assumptions, not identified values."""
+
+    l1_m: Pos = Field(description="true upper-arm length [m]")
+    l2_m: Pos = Field(description="true forearm length [m]")
+    m2_kg: Pos = Field(description="upper-arm mass [kg]")
+    lc2_m: NonNeg = Field(description="upper-arm centre of mass along link 2 [m]")
+    i2p_kgm2: NonNeg = Field(description="upper-arm inertia about the pitch axis [kg·m²]")
+    i2t_kgm2: NonNeg = Field(description="upper-arm inertia, in-plane transverse [kg·m²]")
+    i2l_kgm2: NonNeg = Field(description="upper-arm inertia along the link [kg·m²]")
+    m3_kg: Pos = Field(description="forearm mass, gimbal and stylus lumped [kg]")
+    lc3_m: NonNeg = Field(description="forearm centre of mass along link 3 [m]")
+    i3p_kgm2: NonNeg = Field(description="forearm inertia about the pitch axis [kg·m²]")
+    i3t_kgm2: NonNeg = Field(description="forearm inertia, in-plane transverse [kg·m²]")
+    i3l_kgm2: NonNeg = Field(description="forearm inertia along the link [kg·m²]")
+    i1_kgm2: NonNeg = Field(description="turret inertia about the vertical axis [kg·m²]")
+    rotor_inertia_kgm2: NonNegVec3 = Field(description="reflected rotor inertia per joint [kg·m²]")
+    gravity_mps2: NonNeg = Field(description="gravitational acceleration, along −y [m/s²]")
+
+
+class FrictionConfig(_Cfg):
+    viscous_nm_s_per_rad: NonNegVec3 = Field(description="viscous friction b per joint [N·m·s/rad]")
+    coulomb_nm: NonNegVec3 = Field(description="Coulomb friction f_c per joint [N·m]")
+    tanh_velocity_rad_s: Pos = Field(description="v_s in f_c tanh(θ̇/v_s) [rad/s]")
+
+
+class HardStopConfig(_Cfg):
+    stiffness_nm_per_rad: NonNeg = Field(description="spring of the joint-limit stops [N·m/rad]")
+    damping_nm_s_per_rad: NonNeg = Field(description="damper of the joint-limit stops, active while penetrating [N·m·s/rad]")
+
+
+class NoiseConfig(_Cfg):
+    encoder_sigma_counts: NonNeg = Field(description="std. dev. of Gaussian noise added before quantisation [counts]")
+    seed: Annotated[int, Field(ge=0, description="seed of the emulator's noise generator")]
+
+
+class MismatchConfig(_Cfg):
+    """What the controller does not know: a point mass at the stylus tip."""
+
+    payload_kg: NonNeg = Field(description="point mass at the forearm tip (distance l2 from the elbow) [kg]")
+
+
+class EmulatorConfig(_Cfg):
+    initial_q_rad: Vec3 = Field(description="joint angles at start, at rest [rad]")
+    physics_dt_s: Pos = Field(description="RK4 step of the physics; must divide the control period [s]")
+    plant: PlantConfig
+    friction: FrictionConfig
+    hard_stop: HardStopConfig
+    noise: NoiseConfig
+    mismatch: MismatchConfig
+
+
+# ---------------------------------------------------------------------- sim / root
+class SimConfig(_Cfg):
+    error_window_s: Pos = Field(description="the summary's error metrics cover the last this many seconds [s]")
+
+
+class OmniConfig(_Cfg):
+    """The root of the tree: one file configures controller, device facts and emulator."""
+
+    loop: LoopConfig
+    device: DeviceConfig
+    kinematics: KinematicsConfig
+    estimator: VelocityEstimatorConfig
+    reference: ReferenceConfig
+    controller: ControllerConfig
+    safety: SafetyConfig
+    emulator: EmulatorConfig
+    sim: SimConfig
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "OmniConfig":
+        period_s = 1.0 / self.loop.rate_hz
+        ratio = period_s / self.emulator.physics_dt_s
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(
+                f"emulator.physics_dt_s ({self.emulator.physics_dt_s}) must divide the control period ({period_s} s)")
+        if self.estimator.cutoff_hz >= self.loop.rate_hz / 2:
+            raise ValueError(
+                f"estimator.cutoff_hz ({self.estimator.cutoff_hz}) must be below the Nyquist rate ({self.loop.rate_hz / 2} Hz)")
+        for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, self.emulator.initial_q_rad):
+            if not lo <= q <= hi:
+                raise ValueError(f"emulator.initial_q_rad {self.emulator.initial_q_rad} lies outside the joint limits")
+        return self
+
+    @property
+    def physics_substeps(self) -> int:
+        return round(1.0 / (self.loop.rate_hz * self.emulator.physics_dt_s))
+
+
+# --------------------------------------------------------------------------- loading
+class ConfigError(Exception):
+    """A config that cannot be used. str() is one line: where, which field, why."""
+
+
+def format_validation_error(err: ValidationError) -> str:
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "<root>"
+        msg = e["msg"].removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}")
+    return "; ".join(parts)
+
+
+def default_config_dir() -> Path:
+    """configs/ of the source tree, else the copy installed under <prefix>/share/omni-hil."""
+    here = Path(__file__).resolve().parent.parent / "configs"
+    if (here / "default.yaml").is_file():
+        return here
+    return Path(sys.prefix) / "share" / "omni-hil" / "configs"
+
+
+def default_config_path() -> Path:
+    return default_config_dir() / "default.yaml"
+
+
+def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = data
+    for k in keys[:-1]:
+        if not isinstance(node.get(k), dict):
+            raise ConfigError(f"override {dotted}: {k} is not a section")
+        node = node[k]
+    node[keys[-1]] = value
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """['a.b=1', 'c=[1,2]'] -> {'a.b': 1, 'c': [1, 2]}; values are parsed as YAML."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"override {item!r}: expected KEY=VALUE, e.g. loop.rate_hz=1000")
+        try:
+            out[key.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"override {item!r}: value is not valid YAML ({exc.__class__.__name__})") from None
+    return out
+
+
+def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source: str = "<dict>") -> OmniConfig:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of sections")
+    import copy
+
+    data = copy.deepcopy(data)
+    for dotted, value in (overrides or {}).items():
+        _set_path(data, dotted, value)
+    try:
+        return OmniConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(f"{source}: {format_validation_error(err)}") from None
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> OmniConfig:
+    """Read and validate a YAML config; None means configs/default.yaml. Raises ConfigError."""
+    p = Path(path) if path is not None else default_config_path()
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: not valid YAML{where}") from None
+    return config_from_dict(data, overrides, source=str(p))
+
+
+def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:
+    """A validated copy of cfg with dotted-path overrides applied."""
+    return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>")
+
+
+def is_finite_vec(v: tuple[float, ...]) -> bool:
+    return all(math.isfinite(x) for x in v)

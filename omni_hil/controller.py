@@ -1,0 +1,123 @@
+"""Control laws, as pure functions over explicit immutable state.
+
+- ``robust_adaptive``: the paper's law (Eq. 9, 19-22), in discrete time at the loop rate.
+- ``pd_gravity``: a classical baseline, operational-space PD with gravity compensation
+  from a nominal model.
+
+Each law has ``init(...) -> state`` and ``step(...) -> (state, LawOutput)``. No IO, no
+clock, no globals: the same inputs give bit-identical outputs, which replay relies on.
+Saturation and fault handling are not here: they live in omni_hil.safety.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from . import kinematics as kin
+from .config import KinematicsConfig, PdGravityConfig, RobustAdaptiveConfig
+
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+class LawOutput(NamedTuple):
+    torque_nm: Vec3          # before saturation
+    r: Vec3                  # the auxiliary error of Eq. 9 (zero for the baseline) [rad/s]
+    condition: float         # Frobenius condition number of the Jacobian the law inverted
+    fault: str | None        # a reason when the law cannot produce a safe torque
+
+
+# ------------------------------------------------------------------ robust adaptive
+class RobustAdaptiveState(NamedTuple):
+    started: bool
+    r0: Vec3                 # r(0), so that τ(0) = 0
+    int_r: Vec3              # ∫r dt, up to the previous cycle [rad]
+    int_sgn_r: Vec3          # ∫Sgn(r) dt, up to the previous cycle [s]
+    phi_hat_m: Vec2          # φ̂_j = estimates of (l1, l2) [m]
+
+
+def robust_adaptive_init(cfg: RobustAdaptiveConfig) -> RobustAdaptiveState:
+    return RobustAdaptiveState(False, ZERO3, ZERO3, ZERO3, cfg.phi_hat0_m)
+
+
+def _sgn(v: float) -> float:
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+
+
+def _proj(mu: float, phi: float, lo: float, hi: float) -> float:
+    """Eq. 22: the update is stopped only when it would push φ̂ out across a bound."""
+    if (phi <= lo and mu < 0.0) or (phi >= hi and mu > 0.0):
+        return 0.0
+    return mu
+
+
+def robust_adaptive_step(
+    cfg: RobustAdaptiveConfig,
+    kcfg: KinematicsConfig,
+    state: RobustAdaptiveState,
+    q: Vec3,
+    qd: Vec3,
+    e: Vec3,
+    xd_ref: Vec3,
+    dt_s: float,
+) -> tuple[RobustAdaptiveState, LawOutput]:
+    """One cycle. τ_k uses the integrals up to cycle k−1 (left rectangle), so τ_0 = 0
+    exactly; φ̂ is advanced by forward Euler and clipped to its bounds (discrete Eq. 22)."""
+    phi = state.phi_hat_m
+    j_hat = kin.jacobian(q, phi[0], phi[1])
+    j_inv, _det = kin.inverse(j_hat)
+    cond = kin.condition_frobenius(j_hat, j_inv)
+    if not (cond <= kcfg.max_condition_number):  # also catches inf and NaN
+        return state, LawOutput(ZERO3, ZERO3, cond, "singular_jacobian")
+
+    al = cfg.alpha_per_s
+    v = (xd_ref[0] + al[0] * e[0], xd_ref[1] + al[1] * e[1], xd_ref[2] + al[2] * e[2])
+    w = kin.mat_vec(j_inv, v)
+    r = (w[0] - qd[0], w[1] - qd[1], w[2] - qd[2])
+
+    r0 = state.r0 if state.started else r
+    ir, isg = state.int_r, state.int_sgn_r
+    k, g, b, unit = cfg.k, cfg.gamma_per_s, cfg.beta, cfg.torque_unit_nm
+    tau = tuple(
+        unit * ((k[i] + 1.0) * (r[i] - r0[i] + g[i] * ir[i]) + b[i] * isg[i]) for i in range(3)
+    )
+
+    # Adaptation, Eq. 20-21: dφ̂/dt = proj{Γ W_jᵀ e}.
+    wj = kin.regressor(q, qd)
+    gam, lo, hi = cfg.adaptation_gain, cfg.phi_min_m, cfg.phi_max_m
+    new_phi = []
+    for i in range(2):
+        mu = gam[i] * (wj[0][i] * e[0] + wj[1][i] * e[1] + wj[2][i] * e[2])
+        p = phi[i] + dt_s * _proj(mu, phi[i], lo[i], hi[i])
+        new_phi.append(min(max(p, lo[i]), hi[i]))
+
+    new_state = RobustAdaptiveState(
+        True,
+        r0,
+        (ir[0] + r[0] * dt_s, ir[1] + r[1] * dt_s, ir[2] + r[2] * dt_s),
+        (isg[0] + _sgn(r[0]) * dt_s, isg[1] + _sgn(r[1]) * dt_s, isg[2] + _sgn(r[2]) * dt_s),
+        (new_phi[0], new_phi[1]),
+    )
+    return new_state, LawOutput(tau, r, cond, None)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------- PD + gravity
+def pd_gravity_step(
+    cfg: PdGravityConfig,
+    kcfg: KinematicsConfig,
+    q: Vec3,
+    qd: Vec3,
+    e: Vec3,
+    xd_ref: Vec3,
+) -> LawOutput:
+    """τ = Jᵀ(Kp e + Kd (ẋ_ref − J θ̇)) + Ĝ(θ). J uses the nominal lengths; no inverse."""
+    j = kin.jacobian(q, kcfg.l1_m, kcfg.l2_m)
+    xdot = kin.mat_vec(j, qd)
+    kp, kd = cfg.kp_n_per_m, cfg.kd_n_s_per_m
+    f = tuple(kp[i] * e[i] + kd[i] * (xd_ref[i] - xdot[i]) for i in range(3))
+    t = kin.mat_t_vec(j, f)  # type: ignore[arg-type]
+    g2, g3 = cfg.gravity_nm
+    tau = (t[0], t[1] + g2 * math.cos(q[1]), t[2] + g3 * math.sin(q[2]))
+    return LawOutput(tau, ZERO3, math.nan, None)

@@ -1,0 +1,115 @@
+"""One control cycle, the code shared by ``omni-hil sim``, the daemon and replay.
+
+``ControlStep.step(state, sample) -> (state, torque_nm, diagnostics)``: a device sample in
+(encoder counts and the device's timestamp), a torque out. The order is fixed:
+counts → θ, θ̇ estimate → reference → x, e → control law → safety (last). Time comes from
+the sample, never from a clock, so a lock-step run and a replay are bit-exact.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from . import controller as law
+from . import estimator, kinematics, reference, safety
+from .config import OmniConfig
+
+Vec3 = tuple[float, float, float]
+
+
+class Sample(NamedTuple):
+    """What the device reports each cycle."""
+
+    seq: int
+    t_ns: int                          # device timestamp [ns]
+    counts: tuple[int, int, int]       # encoder counts, joints 1-3, paper frame
+
+
+class CycleState(NamedTuple):
+    cycle: int                         # index of the last cycle run
+    t0_ns: int                         # device time of the first cycle
+    t_prev_ns: int
+    x_start_m: Vec3                    # pose at the first cycle, where the blend starts
+    est: estimator.EstimatorState
+    law: law.RobustAdaptiveState | None
+    safety: safety.SafetyState
+
+
+class Diagnostics(NamedTuple):
+    cycle: int
+    t_s: float
+    dt_s: float
+    q_rad: Vec3
+    qd_rad_s: Vec3
+    x_m: Vec3
+    x_ref_m: Vec3
+    xd_ref_m_s: Vec3
+    e_m: Vec3
+    r: Vec3
+    torque_raw_nm: Vec3
+    torque_nm: Vec3
+    phi_hat_m: tuple[float, float]
+    saturated: bool
+    condition: float
+    fault: str | None                  # the latched fault, if any
+    new_fault: str | None              # set on the cycle it latched
+
+
+class ControlStep:
+    """Binds a config; holds no state of its own."""
+
+    def __init__(self, cfg: OmniConfig):
+        self.cfg = cfg
+        self.rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
+        self.period_s = 1.0 / cfg.loop.rate_hz
+        k = cfg.kinematics
+        self._fk_args = (k.l1_m, k.l2_m, k.ly_m, k.lz_m)
+
+    def q_from_counts(self, counts: tuple[int, int, int]) -> Vec3:
+        s = self.rad_per_count
+        return (counts[0] * s, counts[1] * s, counts[2] * s)
+
+    def step(self, state: CycleState | None, sample: Sample) -> tuple[CycleState, Vec3, Diagnostics]:
+        cfg = self.cfg
+        q = self.q_from_counts(sample.counts)
+        x = kinematics.forward(q, *self._fk_args)
+        upstream_fault: str | None = None
+
+        if state is None:
+            cycle, dt = 0, self.period_s
+            est = estimator.initial(q)
+            law_state = law.robust_adaptive_init(cfg.controller.robust_adaptive)
+            state = CycleState(0, sample.t_ns, sample.t_ns, x, est, law_state, safety.SafetyState())
+        else:
+            cycle = state.cycle + 1
+            dt = (sample.t_ns - state.t_prev_ns) * 1e-9
+            if dt > 0.0:
+                est = estimator.update(state.est, q, dt, cfg.estimator.cutoff_hz)
+            else:
+                est, dt = state.est, self.period_s
+                upstream_fault = "non_monotonic_device_time"
+        qd = est.qd_rad_s
+
+        t_s = (sample.t_ns - state.t0_ns) * 1e-9
+        x_ref, xd_ref = reference.reference(cfg.reference, t_s, state.x_start_m)
+        e = (x_ref[0] - x[0], x_ref[1] - x[1], x_ref[2] - x[2])
+
+        law_state = state.law
+        if cfg.controller.law == "robust_adaptive":
+            new_law_state, out = law.robust_adaptive_step(
+                cfg.controller.robust_adaptive, cfg.kinematics, law_state, q, qd, e, xd_ref, dt)
+        else:
+            new_law_state, out = law_state, law.pd_gravity_step(
+                cfg.controller.pd_gravity, cfg.kinematics, q, qd, e, xd_ref)
+        upstream_fault = upstream_fault or out.fault
+
+        new_safety, cmd = safety.apply(cfg.safety, state.safety, cycle, out.torque_nm, upstream_fault)
+        if new_safety.fault is not None:
+            new_law_state = law_state  # a faulted controller stops integrating
+
+        new_state = CycleState(cycle, state.t0_ns, sample.t_ns, state.x_start_m, est, new_law_state, new_safety)
+        phi = new_law_state.phi_hat_m if new_law_state is not None else (math.nan, math.nan)
+        diag = Diagnostics(cycle, t_s, dt, q, qd, x, x_ref, xd_ref, e, out.r, out.torque_nm, cmd.torque_nm,
+                           phi, cmd.saturated, out.condition, new_safety.fault, cmd.new_fault)
+        return new_state, cmd.torque_nm, diag
