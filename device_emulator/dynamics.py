@@ -10,7 +10,7 @@ instead of a general solve. Pure Python floats: at this size that is faster than
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 from omni_hil.config import EmulatorConfig, FrictionConfig, HardStopConfig, MismatchConfig, PlantConfig
 
@@ -123,33 +123,55 @@ def stop_torque(f: Forces, i: int, q: float, v: float) -> float:
     return 0.0
 
 
-def acceleration(b: Body, f: Forces, q: Vec3, qd: Vec3, tau: Vec3) -> Vec3:
-    """θ̈ from the full model, including friction and hard stops."""
-    q1, q2, q3 = q
-    d1, d2, d3 = qd
-    s2, c2 = math.sin(q2), math.cos(q2)
-    s3, c3 = math.sin(q3), math.cos(q3)
-    s23, c23 = math.sin(q2 - q3), math.cos(q2 - q3)
-    reach3 = b.l1 * c2 + b.lc3 * s3
-    m3l1lc3 = b.m3 * b.l1 * b.lc3
-    m11 = (b.i1 + b.jr[0] + (b.m2 * b.lc2 * b.lc2 + b.i2t) * c2 * c2 + b.i2l * s2 * s2
-           + b.m3 * reach3 * reach3 + b.i3t * s3 * s3 + b.i3l * c3 * c3)
-    m22 = b.m2 * b.lc2 * b.lc2 + b.i2p + b.m3 * b.l1 * b.l1 + b.jr[1]
-    m33 = b.m3 * b.lc3 * b.lc3 + b.i3p + b.jr[2]
-    m23 = -m3l1lc3 * s23
-    a2 = -(b.m2 * b.lc2 * b.lc2 + b.i2t - b.i2l) * 2.0 * s2 * c2 - 2.0 * b.m3 * b.l1 * s2 * reach3
-    a3 = 2.0 * b.m3 * b.lc3 * c3 * reach3 + (b.i3t - b.i3l) * 2.0 * s3 * c3
-    k = m3l1lc3 * c23
-    gm = b.g
-    visc, coul, ivs = f.visc, f.coul, f.inv_vs
-    rhs1 = (tau[0] - (a2 * d2 + a3 * d3) * d1
-            - visc[0] * d1 - coul[0] * math.tanh(d1 * ivs) + stop_torque(f, 0, q1, d1))
-    rhs2 = (tau[1] - (-0.5 * a2 * d1 * d1 + k * d3 * d3) - gm * (b.m2 * b.lc2 + b.m3 * b.l1) * c2
-            - visc[1] * d2 - coul[1] * math.tanh(d2 * ivs) + stop_torque(f, 1, q2, d2))
-    rhs3 = (tau[2] - (-0.5 * a3 * d1 * d1 - k * d2 * d2) - gm * b.m3 * b.lc3 * s3
-            - visc[2] * d3 - coul[2] * math.tanh(d3 * ivs) + stop_torque(f, 2, q3, d3))
-    det = m22 * m33 - m23 * m23
-    return (rhs1 / m11, (m33 * rhs2 - m23 * rhs3) / det, (m22 * rhs3 - m23 * rhs2) / det)
+def make_acceleration(b: Body, f: Forces) -> Callable[[Vec3, Vec3, Vec3], Vec3]:
+    """θ̈(θ, θ̇, τ) from the full model, including friction and hard stops.
+
+    The integrator's hot path: every parameter product is folded into a constant here,
+    once, and the returned closure reads them as locals. tests/device_emulator checks it
+    against mass_matrix, coriolis_matrix and gravity above."""
+    sin, cos, tanh = math.sin, math.cos, math.tanh
+    l1, lc3, m3 = b.l1, b.lc3, b.m3
+    m11_const = b.i1 + b.jr[0]
+    m11_c2c2 = b.m2 * b.lc2 * b.lc2 + b.i2t
+    i2l, i3t, i3l = b.i2l, b.i3t, b.i3l
+    m22 = b.m2 * b.lc2 * b.lc2 + b.i2p + m3 * l1 * l1 + b.jr[1]
+    m33 = m3 * lc3 * lc3 + b.i3p + b.jr[2]
+    kk = m3 * l1 * lc3
+    a2_sc = -2.0 * (b.m2 * b.lc2 * b.lc2 + b.i2t - b.i2l)   # × s2 c2
+    a2_r = -2.0 * m3 * l1                                    # × s2 reach3
+    a3_r = 2.0 * m3 * lc3                                    # × c3 reach3
+    a3_sc = 2.0 * (b.i3t - b.i3l)                            # × s3 c3
+    g2 = b.g * (b.m2 * b.lc2 + m3 * l1)
+    g3 = b.g * m3 * lc3
+    (b1, b2, b3), (f1, f2, f3), ivs = f.visc, f.coul, f.inv_vs
+    (lo1, lo2, lo3), (hi1, hi2, hi3) = f.q_min, f.q_max
+
+    def acceleration(q: Vec3, qd: Vec3, tau: Vec3) -> Vec3:
+        q1, q2, q3 = q
+        d1, d2, d3 = qd
+        s2, c2 = sin(q2), cos(q2)
+        s3, c3 = sin(q3), cos(q3)
+        s23, c23 = sin(q2 - q3), cos(q2 - q3)
+        reach3 = l1 * c2 + lc3 * s3
+        m11 = (m11_const + m11_c2c2 * c2 * c2 + i2l * s2 * s2
+               + m3 * reach3 * reach3 + i3t * s3 * s3 + i3l * c3 * c3)
+        m23 = -kk * s23
+        a2 = a2_sc * s2 * c2 + a2_r * s2 * reach3
+        a3 = a3_r * c3 * reach3 + a3_sc * s3 * c3
+        k = kk * c23
+        rhs1 = tau[0] - (a2 * d2 + a3 * d3) * d1 - b1 * d1 - f1 * tanh(d1 * ivs)
+        rhs2 = tau[1] + 0.5 * a2 * d1 * d1 - k * d3 * d3 - g2 * c2 - b2 * d2 - f2 * tanh(d2 * ivs)
+        rhs3 = tau[2] + 0.5 * a3 * d1 * d1 + k * d2 * d2 - g3 * s3 - b3 * d3 - f3 * tanh(d3 * ivs)
+        if not (lo1 <= q1 <= hi1):
+            rhs1 += stop_torque(f, 0, q1, d1)
+        if not (lo2 <= q2 <= hi2):
+            rhs2 += stop_torque(f, 1, q2, d2)
+        if not (lo3 <= q3 <= hi3):
+            rhs3 += stop_torque(f, 2, q3, d3)
+        det = m22 * m33 - m23 * m23
+        return (rhs1 / m11, (m33 * rhs2 - m23 * rhs3) / det, (m22 * rhs3 - m23 * rhs2) / det)
+
+    return acceleration
 
 
 def from_config(cfg: EmulatorConfig, q_min: Vec3, q_max: Vec3) -> tuple[Body, Forces]:

@@ -22,6 +22,7 @@ class Plant:
     def __init__(self, cfg: OmniConfig):
         emu, dev = cfg.emulator, cfg.device
         self.body, self.forces = dynamics.from_config(emu, dev.joint_min_rad, dev.joint_max_rad)
+        self._acc = dynamics.make_acceleration(self.body, self.forces)
         self.clamp_nm = dev.torque_limit_nm
         self.counts_per_rad = dev.counts_per_rev / (2.0 * math.pi)
         self.h_s = emu.physics_dt_s
@@ -44,20 +45,20 @@ class Plant:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n physics steps with the held torque (classical RK4)."""
-        acc, b, f, tau, h = dynamics.acceleration, self.body, self.forces, self.tau_nm, self.h_s
+        acc, tau, h = self._acc, self.tau_nm, self.h_s
         q, v = self.q, self.qd
         h2, h6 = 0.5 * h, h / 6.0
         for _ in range(n_steps):
-            a1 = acc(b, f, q, v, tau)
+            a1 = acc(q, v, tau)
             q2 = (q[0] + h2 * v[0], q[1] + h2 * v[1], q[2] + h2 * v[2])
             v2 = (v[0] + h2 * a1[0], v[1] + h2 * a1[1], v[2] + h2 * a1[2])
-            a2 = acc(b, f, q2, v2, tau)
+            a2 = acc(q2, v2, tau)
             q3 = (q[0] + h2 * v2[0], q[1] + h2 * v2[1], q[2] + h2 * v2[2])
             v3 = (v[0] + h2 * a2[0], v[1] + h2 * a2[1], v[2] + h2 * a2[2])
-            a3 = acc(b, f, q3, v3, tau)
+            a3 = acc(q3, v3, tau)
             q4 = (q[0] + h * v3[0], q[1] + h * v3[1], q[2] + h * v3[2])
             v4 = (v[0] + h * a3[0], v[1] + h * a3[1], v[2] + h * a3[2])
-            a4 = acc(b, f, q4, v4, tau)
+            a4 = acc(q4, v4, tau)
             q = (q[0] + h6 * (v[0] + 2.0 * (v2[0] + v3[0]) + v4[0]),
                  q[1] + h6 * (v[1] + 2.0 * (v2[1] + v3[1]) + v4[1]),
                  q[2] + h6 * (v[2] + 2.0 * (v2[2] + v3[2]) + v4[2]))

@@ -10,7 +10,7 @@ Load it once (``load_config``) and pass it down; nothing else reads files or glo
 
 from __future__ import annotations
 
-import math
+import copy
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -278,8 +278,6 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
 def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source: str = "<dict>") -> OmniConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of sections")
-    import copy
-
     data = copy.deepcopy(data)
     for dotted, value in (overrides or {}).items():
         _set_path(data, dotted, value)
@@ -289,9 +287,18 @@ def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source:
         raise ConfigError(f"{source}: {format_validation_error(err)}") from None
 
 
-def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> OmniConfig:
-    """Read and validate a YAML config; None means configs/default.yaml. Raises ConfigError."""
-    p = Path(path) if path is not None else default_config_path()
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_yaml(p: Path, chain: tuple[Path, ...] = ()) -> Any:
+    """Parse a YAML file; a top-level ``extends: FILE`` (relative to it) is loaded first and
+    this file's keys are merged over it, so a preset states only what it changes."""
+    if p.resolve() in chain:
+        raise ConfigError(f"{p}: 'extends' loops back to itself")
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
@@ -302,13 +309,24 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}: not valid YAML{where}") from None
-    return config_from_dict(data, overrides, source=str(p))
+    if isinstance(data, dict) and "extends" in data:
+        data = dict(data)
+        parent = data.pop("extends")
+        if not isinstance(parent, str):
+            raise ConfigError(f"{p}: extends: expected a file name")
+        base = _read_yaml(p.parent / parent, chain + (p.resolve(),))
+        if not isinstance(base, dict):
+            raise ConfigError(f"{p.parent / parent}: the top level must be a mapping of sections")
+        data = _merge(base, data)
+    return data
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> OmniConfig:
+    """Read and validate a YAML config; None means configs/default.yaml. Raises ConfigError."""
+    p = Path(path) if path is not None else default_config_path()
+    return config_from_dict(_read_yaml(p), overrides, source=str(p))
 
 
 def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:
     """A validated copy of cfg with dotted-path overrides applied."""
     return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>")
-
-
-def is_finite_vec(v: tuple[float, ...]) -> bool:
-    return all(math.isfinite(x) for x in v)
