@@ -1,0 +1,120 @@
+import math
+
+import pytest
+
+from omni_hil.config import ConfigError, load_config, parse_overrides, with_overrides
+from tests.conftest import CONFIGS, run_cli
+
+
+def write(tmp_path, text, name="c.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_default_and_presets_load(cfg):
+    assert cfg.loop.rate_hz == 100.0
+    assert cfg.loop.period_ns == 10_000_000
+    assert cfg.physics_substeps == 10
+    for name in ("paper.yaml", "baseline_pd.yaml"):
+        load_config(CONFIGS / name)
+
+
+def test_config_is_frozen(cfg):
+    with pytest.raises(Exception):
+        cfg.loop.rate_hz = 1000.0  # type: ignore[misc]
+
+
+def test_paper_preset_has_the_printed_gains_exactly():
+    p = load_config(CONFIGS / "paper.yaml")
+    ra = p.controller.robust_adaptive
+    assert p.controller.law == "robust_adaptive"
+    assert ra.alpha_per_s == (40.0, 30.0, 20.0)
+    assert ra.beta == (0.1, 0.1, 0.1) and ra.gamma_per_s == (0.1, 0.1, 0.1)
+    assert ra.k == (0.12, 0.03, 0.02)
+    assert ra.adaptation_gain == (2.0, 2.0)
+    assert ra.torque_unit_nm == 1.0
+    assert p.loop.rate_hz == 100.0
+    assert p.emulator.initial_q_rad == (0.0, -0.26, -0.5)
+
+
+def test_default_keeps_the_printed_gains_and_only_rescales_the_output():
+    d = load_config(CONFIGS / "default.yaml").controller.robust_adaptive
+    p = load_config(CONFIGS / "paper.yaml").controller.robust_adaptive
+    assert d.model_copy(update={"torque_unit_nm": 1.0}) == p
+    assert d.torque_unit_nm < 1.0
+
+
+@pytest.mark.parametrize("dotted, value, path", [
+    ("controller.robust_adaptive.alpha_per_s", [40, -1, 20], "controller.robust_adaptive.alpha_per_s.1"),
+    ("loop.rate_hz", 0, "loop.rate_hz"),
+    ("device.counts_per_rev", 1.5, "device.counts_per_rev"),
+    ("controller.law", "magic", "controller.law"),
+    ("emulator.plant.m2_kg", float("nan"), "emulator.plant.m2_kg"),
+    ("safety.torque_limit_nm", [0.2, 0.3], "safety.torque_limit_nm"),
+])
+def test_bad_field_names_its_path(cfg, dotted, value, path):
+    with pytest.raises(ConfigError) as ei:
+        with_overrides(cfg, {dotted: value})
+    msg = str(ei.value)
+    assert path in msg and "\n" not in msg
+
+
+def test_unknown_key_is_rejected(cfg):
+    with pytest.raises(ConfigError, match=r"controller\.robust_adaptive\.gain_typo: Extra inputs"):
+        with_overrides(cfg, {"controller.robust_adaptive.gain_typo": 1})
+
+
+def test_cross_field_checks(cfg):
+    with pytest.raises(ConfigError, match="phi_hat0_m"):
+        with_overrides(cfg, {"controller.robust_adaptive.phi_hat0_m": [0.2, 0.13]})
+    with pytest.raises(ConfigError, match="physics_dt_s"):
+        with_overrides(cfg, {"emulator.physics_dt_s": 0.003})
+    with pytest.raises(ConfigError, match="Nyquist"):
+        with_overrides(cfg, {"estimator.cutoff_hz": 60})
+    with pytest.raises(ConfigError, match="joint_min_rad"):
+        with_overrides(cfg, {"device.joint_min_rad": [1.0, -0.6, -1.0]})
+    with pytest.raises(ConfigError, match="initial_q_rad"):
+        with_overrides(cfg, {"emulator.initial_q_rad": [0.0, -1.0, -0.5]})
+
+
+def test_yaml_errors_and_extends(tmp_path):
+    with pytest.raises(ConfigError, match=r"not valid YAML at line \d"):
+        load_config(write(tmp_path, "loop:\n  rate_hz: [1,\n"))
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "missing.yaml")
+    with pytest.raises(ConfigError, match="loops back"):
+        load_config(write(tmp_path, "extends: c.yaml\n"))
+    base = write(tmp_path, (CONFIGS / "default.yaml").read_text(), "base.yaml")
+    child = write(tmp_path, f"extends: {base.name}\nloop:\n  rate_hz: 1000.0\n", "child.yaml")
+    c = load_config(child)
+    assert c.loop.rate_hz == 1000.0 and c.device.counts_per_rev == 15000
+
+
+def test_overrides_parse_as_yaml():
+    assert parse_overrides(["loop.rate_hz=1000", "a.b=[1, 2]"]) == {"loop.rate_hz": 1000, "a.b": [1, 2]}
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        parse_overrides(["loop.rate_hz"])
+
+
+def test_cli_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path):
+    bad = write(tmp_path, f"extends: {CONFIGS / 'default.yaml'}\nloop:\n  rate_hz: -5\n")
+    out = tmp_path / "out"
+    res = run_cli("omni_hil.cli", "sim", "--config", str(bad), "--duration", "1", "--out", str(out))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "loop.rate_hz" in lines[0] and "greater than 0" in lines[0]
+    assert not out.exists()
+
+
+def test_cli_bad_usage_is_clear(tmp_path):
+    res = run_cli("omni_hil.cli", "sim", "--duration", "-3")
+    assert res.returncode == 2 and "positive number of seconds" in res.stderr
+    res = run_cli("omni_hil.cli", "sim", "--set", "nokey")
+    assert res.returncode == 2 and "KEY=VALUE" in res.stderr
+
+
+def test_check_config_prints_resolved_tree():
+    res = run_cli("omni_hil.cli", "check-config", "--set", "loop.rate_hz=250")
+    assert res.returncode == 0 and "rate_hz: 250.0" in res.stdout
+    assert not math.isnan(float(res.stdout.split("rate_hz:")[1].split()[0]))

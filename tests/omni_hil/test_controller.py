@@ -1,0 +1,83 @@
+import struct
+
+import pytest
+
+from omni_hil import controller as law
+from omni_hil import sim
+from omni_hil.step import ControlStep, Sample
+
+
+def test_torque_is_zero_at_the_first_cycle_from_any_pose(cfg_with):
+    """Even with no blend, i.e. a large error at the first cycle (the paper's start)."""
+    step = ControlStep(cfg_with(reference__blend_s=0.0))
+    for counts in ((0, -620, -1194), (300, 1000, 200), (-1000, 2000, 2500)):
+        _, tau, d = step.step(None, Sample(0, 123_000, counts))
+        assert tau == (0.0, 0.0, 0.0)
+        assert max(abs(v) for v in d.e_m) > 0.02 and max(abs(v) for v in d.r) > 0.1
+
+
+def test_discrete_law_as_written(cfg):
+    """τ_k = unit·[(K+I)(r_k − r_0 + γ Σ_{i<k} r_i dt) + β Σ_{i<k} Sgn(r_i) dt]."""
+    ra = cfg.controller.robust_adaptive
+    q, qd, dt = (0.1, 0.4, 0.05), (0.01, -0.02, 0.03), 0.01
+    s = law.robust_adaptive_init(ra)
+    s1, o1 = law.robust_adaptive_step(ra, cfg.kinematics, s, q, qd, (1e-3, -2e-3, 5e-4), (0, 0, 0), dt)
+    s2, o2 = law.robust_adaptive_step(ra, cfg.kinematics, s1, q, qd, (2e-3, 1e-3, -1e-3), (1e-3, 0, 0), dt)
+    assert o1.torque_nm == (0.0, 0.0, 0.0)
+    for i in range(3):
+        sgn = (o1.r[i] > 0) - (o1.r[i] < 0)
+        expect = ra.torque_unit_nm * ((ra.k[i] + 1) * (o2.r[i] - o1.r[i] + ra.gamma_per_s[i] * o1.r[i] * dt)
+                                      + ra.beta[i] * sgn * dt)
+        assert o2.torque_nm[i] == pytest.approx(expect, rel=1e-12)
+    assert s2.r0 == o1.r
+
+
+def test_projection_rule_eq22():
+    assert law._proj(1.0, 0.15, 0.1, 0.2) == 1.0
+    assert law._proj(-1.0, 0.1, 0.1, 0.2) == 0.0
+    assert law._proj(1.0, 0.1, 0.1, 0.2) == 1.0
+    assert law._proj(1.0, 0.2, 0.1, 0.2) == 0.0
+    assert law._proj(-1.0, 0.2, 0.1, 0.2) == -1.0
+
+
+def test_estimates_stay_within_bounds_under_a_persistent_push(cfg):
+    ra = cfg.controller.robust_adaptive.model_copy(update={"adaptation_gain": (500.0, 500.0)})
+    s = law.robust_adaptive_init(ra)
+    hit_upper = hit_lower = False
+    for k in range(3000):
+        sign = 1.0 if k < 1500 else -1.0
+        s, _ = law.robust_adaptive_step(ra, cfg.kinematics, s, (0.1, 0.4, 0.05), (0.0, sign, sign),
+                                        (0.0, 0.01, 0.0), (0.0, 0.0, 0.0), 0.01)
+        for i in range(2):
+            assert ra.phi_min_m[i] <= s.phi_hat_m[i] <= ra.phi_max_m[i]
+        hit_upper |= s.phi_hat_m[0] == ra.phi_max_m[0]
+        hit_lower |= s.phi_hat_m[0] == ra.phi_min_m[0]
+    assert hit_upper and hit_lower  # the push really reached both bounds
+
+
+def test_pd_gravity_holds_the_nominal_gravity_at_rest(cfg):
+    pd = cfg.controller.pd_gravity
+    out = law.pd_gravity_step(pd, cfg.kinematics, (0.0, -0.26, -0.5), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    assert out.torque_nm == pytest.approx((0.0, 0.0814 * 0.96639, -0.0486 * 0.47943), rel=1e-4)
+
+
+@pytest.mark.parametrize("law_name", ["robust_adaptive", "pd_gravity"])
+def test_same_inputs_give_bit_identical_outputs(cfg_with, law_name):
+    c = cfg_with(controller__law=law_name, emulator__noise__encoder_sigma_counts=0.7)
+    runs = []
+    for _ in range(2):
+        out = []
+        sim.run(c, 5.0, on_cycle=lambda s, d: out.append(struct.pack("<3d", *d.torque_nm)))
+        runs.append(b"".join(out))
+    assert runs[0] == runs[1] and len(runs[0]) == 500 * 24
+
+
+def test_replaying_recorded_samples_reproduces_every_torque(cfg):
+    """The control step depends only on the samples: feed the sim's samples to a fresh
+    ControlStep and every torque comes out bit-identical. This is what replay builds on."""
+    samples, torques = [], []
+    sim.run(cfg, 10.0, on_cycle=lambda s, d: (samples.append(s), torques.append(d.torque_nm)))
+    step, state = ControlStep(cfg), None
+    for s, t in zip(samples, torques):
+        state, tau, _ = step.step(state, s)
+        assert tau == t
