@@ -58,8 +58,38 @@ controller:
 
 safety:
   torque_limit_nm: [0.200, 0.350, 0.200]
+  slew_limit_nm_per_s: [5.0, 5.0, 5.0]  # 50 mN·m per 10 ms cycle
+  max_joint_velocity_rad_s: 8.0
+  workspace_min_m: [-0.25, -0.25, -0.30]
+  workspace_max_m: [0.25, 0.20, 0.20]
+  anti_windup: true
+
+transport:
+  key_prefix: omni
+  device_id: omni0
+  mode: peer
+  multicast_scouting: false
+  reconnect_initial_s: 0.1
+  reconnect_max_s: 1.0
+  daemon:                               # the controller connects to the device side,
+    connect: ["tcp/127.0.0.1:7447"]
+    listen: ["tcp/127.0.0.1:7448"]      # and listens for omni-hil ctl
+  emulator:                             # ... to the device side, which listens
+    connect: []
+    listen: ["tcp/127.0.0.1:7447"]
+
+daemon:
+  stale_after_periods: 1.5
+  reply_deadline_periods: 0.5
+  max_consecutive_misses: 3
+  status_rate_hz: 10.0
+  ctl_timeout_s: 2.0
 
 emulator:
+  mode: realtime
+  watchdog_periods: 3.0
+  spin_s: 0.0002
+  lockstep_resend_s: 0.05
   initial_q_rad: [0.0, -0.26, -0.5]     # paper, Sec. 6
   physics_dt_s: 0.001
   plant:                                # shared/omni-model.md: plausible, not identified

@@ -1,22 +1,26 @@
 """The ``omni-emulator`` command. ``main(argv) -> exit code``; 2 for bad usage or config.
 
-``omni-emulator model`` prints the emulated arm's model at a pose, so a user can check a
-plant config (masses, inertias, gravity) against what they expect before running it."""
+  omni-emulator [--config FILE] [--mode realtime|lockstep] [--duration S] [--trace FILE]
+      run the emulated device on Zenoh until SIGTERM/SIGINT (or for S seconds of device time)
+  omni-emulator --print-model [--q Q1 Q2 Q3]
+      print the emulated arm's model at a pose (FK, M, G): a check of a plant config
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from pathlib import Path
 
-from omni_hil.config import ConfigError, load_config, parse_overrides
+from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
 from omni_hil.kinematics import forward
 
 from . import dynamics
 
 
-def _model(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config, parse_overrides(args.overrides))
-    q = tuple(args.q) if args.q else cfg.emulator.initial_q_rad
+def print_model(cfg: OmniConfig, q: tuple[float, float, float] | None) -> int:
+    q = q or cfg.emulator.initial_q_rad
     b = dynamics.body(cfg.emulator.plant, cfg.emulator.mismatch)
     p = cfg.emulator.plant
     m = dynamics.mass_matrix(b, q)
@@ -31,19 +35,43 @@ def _model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="omni-emulator", description="emulated PHANToM Omni")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    p = sub.add_parser("model", help="print the emulated arm's model (FK, M, G) at a pose")
-    p.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
-    p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
-    p.add_argument("--q", type=float, nargs=3, metavar=("Q1", "Q2", "Q3"), help="pose [rad] (default: initial_q_rad)")
+    parser = argparse.ArgumentParser(prog="omni-emulator", description="the emulated PHANToM Omni, on Zenoh")
+    parser.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
+    parser.add_argument("--mode", choices=["realtime", "lockstep"], help="override emulator.mode")
+    parser.add_argument("--duration", type=_seconds, metavar="S", help="stop after S seconds of device time")
+    parser.add_argument("--trace", metavar="FILE", type=Path,
+                        help="write every applied command (seq and torques as hex floats) to FILE")
+    parser.add_argument("--print-model", action="store_true", help="print the model at a pose and exit")
+    parser.add_argument("--q", type=float, nargs=3, metavar=("Q1", "Q2", "Q3"), help="pose for --print-model [rad]")
     args = parser.parse_args(argv)
     try:
-        return _model(args)
+        cfg = load_config(args.config, parse_overrides(args.overrides))
     except ConfigError as exc:
-        print(f"omni-emulator {args.command}: config error: {exc}", file=sys.stderr)
+        print(f"omni-emulator: config error: {exc}", file=sys.stderr)
         return 2
+    if args.print_model:
+        return print_model(cfg, tuple(args.q) if args.q else None)
+    from omni_hil.transport import TransportError
+
+    from . import server
+
+    try:
+        return server.run(cfg, args.mode, args.duration, args.trace)
+    except TransportError as exc:
+        print(f"omni-emulator: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -47,6 +47,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated seconds (default 130, the paper's run)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/sim-<time>)")
 
+    p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
+    _add_config_args(p)
+    p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
+    p.add_argument("--duration", type=_positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
+
+    p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset")
+    p.add_argument("request", choices=["status", "enable", "disable", "reset"])
+    _add_config_args(p)
+    p.add_argument("--timeout", type=_positive_seconds, metavar="S", help="wait at most S seconds for the answer")
+
+    p = sub.add_parser("demo", help="emulator and daemon as two real processes on loopback, in real time")
+    _add_config_args(p)
+    p.add_argument("--duration", type=_positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
+    p.add_argument("--rate", type=_positive_seconds, metavar="HZ", help="loop rate (default: loop.rate_hz)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: out/demo-<time>)")
+
     p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
     _add_config_args(p)
     return parser
@@ -83,7 +99,64 @@ def cmd_check_config(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"sim": cmd_sim, "check-config": cmd_check_config}
+def cmd_run(args: argparse.Namespace) -> int:
+    from .daemon import Daemon
+    from .transport import TransportError
+
+    cfg = _load(args)
+    try:
+        return Daemon(cfg, Path(args.out) if args.out else None).run(args.duration)
+    except TransportError as exc:
+        print(f"omni-hil run: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+
+
+def cmd_ctl(args: argparse.Namespace) -> int:
+    from . import ctl
+
+    cfg = _load(args)
+    try:
+        reply = ctl.request(cfg, args.request, args.timeout)
+    except ctl.NoDaemon as exc:
+        print(f"omni-hil ctl: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    print(json.dumps(reply, indent=2, sort_keys=True))
+    return EXIT_OK if reply.get("ok") else EXIT_FAIL
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from . import demo
+    from .summary import format_table
+
+    overrides = parse_overrides(args.overrides)
+    if args.rate is not None:
+        overrides["loop.rate_hz"] = args.rate
+    cfg = load_config(args.config, overrides)
+    out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("demo-%Y%m%d-%H%M%S")
+    try:
+        s = demo.run(cfg, args.duration, out)
+    except RuntimeError as exc:
+        print(f"omni-hil demo: {exc} (logs in {out})", file=sys.stderr)
+        return EXIT_FAIL
+    print(f"omni-hil demo: emulator and daemon over Zenoh, {s['duration_s']:g} s running")
+    print(format_table(s))
+    print(format_timing(s))
+    print(f"wrote {out / 'summary.json'}")
+    return EXIT_OK
+
+
+def format_timing(s: dict) -> str:
+    def pct(d: dict) -> str:
+        if d.get("p50") is None:
+            return "—"
+        return f"p50 {d['p50']:.0f}  p99 {d['p99']:.0f}  max {d['max']:.0f} µs"
+
+    rows = [("deadline misses", str(s["deadline_misses"])), ("sequence gaps", str(s["seq_gaps"])),
+            ("reply latency", pct(s["latency_us"])), ("compute", pct(s["compute_us"]))]
+    return "\n".join(f"  {k:<24}  {v}" for k, v in rows)
+
+
+COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "check-config": cmd_check_config}
 
 
 def main(argv: list[str] | None = None) -> int:

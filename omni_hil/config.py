@@ -131,6 +131,50 @@ class SafetyConfig(_Cfg):
     """Applied last, in omni_hil.safety, before any torque leaves."""
 
     torque_limit_nm: PosVec3 = Field(description="per-joint saturation of the commanded torque [N·m]")
+    slew_limit_nm_per_s: PosVec3 = Field(description="per-joint limit on the rate of change of the command [N·m/s]")
+    max_joint_velocity_rad_s: Pos = Field(description="trip: fault when any estimated |θ̇| exceeds this [rad/s]")
+    workspace_min_m: Vec3 = Field(description="trip: fault when the tip leaves this box, lower corner [m]")
+    workspace_max_m: Vec3 = Field(description="trip: fault when the tip leaves this box, upper corner [m]")
+    anti_windup: bool = Field(description=(
+        "freeze a joint's integrals while its command is limited and the integrand pushes further into the limit"))
+
+    @model_validator(mode="after")
+    def _box(self) -> "SafetyConfig":
+        if not all(lo < hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
+            raise ValueError("workspace_min_m must be below workspace_max_m on every axis")
+        return self
+
+
+# ------------------------------------------------------------------------ transport
+class EndpointsConfig(_Cfg):
+    connect: list[str] = Field(description="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")
+    listen: list[str] = Field(description="Zenoh endpoints to listen on")
+
+
+class TransportConfig(_Cfg):
+    """Zenoh session and key expressions. Keys are <key_prefix>/<device_id>/<name>."""
+
+    key_prefix: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$",
+                                     description="first chunk(s) of every key expression")]
+    device_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,16}$",
+                                    description="device id: one key chunk, at most 16 ASCII characters (it is on the wire)")]
+    mode: Literal["peer", "client"] = Field(description="Zenoh mode: peer, or client through a router")
+    multicast_scouting: bool = Field(description="Zenoh multicast scouting (off on a lab network you do not own)")
+    reconnect_initial_s: Pos = Field(description="first retry period of a lost connect endpoint [s]")
+    reconnect_max_s: Pos = Field(description="longest retry period of a lost connect endpoint [s]")
+    daemon: EndpointsConfig
+    emulator: EndpointsConfig
+
+
+class DaemonConfig(_Cfg):
+    """Deadline monitoring and miss policy of omni-hil run."""
+
+    stale_after_periods: Annotated[float, Field(gt=1.0, description="FAULT when RUNNING and no sample came for this many periods [1]")]
+    reply_deadline_periods: Annotated[float, Field(gt=0.0, le=1.0, description=(
+        "a cycle misses its deadline when the torque reaches the device (or leaves the daemon) later than this many periods after the state [1]"))]
+    max_consecutive_misses: Annotated[int, Field(ge=1, description="this many missed deadlines in a row mean FAULT")]
+    status_rate_hz: Annotated[float, Field(gt=0.0, le=10.0, description="rate of the status publication [Hz]")]
+    ctl_timeout_s: Pos = Field(description="how long omni-hil ctl waits for the daemon's answer [s]")
 
 
 # ------------------------------------------------------------------------- emulator
@@ -178,6 +222,11 @@ class MismatchConfig(_Cfg):
 
 
 class EmulatorConfig(_Cfg):
+    mode: Literal["realtime", "lockstep"] = Field(description=(
+        "realtime: publish at the device rate on a monotonic clock; lockstep: advance a period only once its torque came"))
+    watchdog_periods: Annotated[float, Field(gt=0.0, description="zero torque when no fresh command came for this many periods [1]")]
+    spin_s: NonNeg = Field(description="realtime pacing: sleep until this long before a deadline, then spin [s]")
+    lockstep_resend_s: Pos = Field(description="lockstep: resend the last state after this long without an answer [s]")
     initial_q_rad: Vec3 = Field(description="joint angles at start, at rest [rad]")
     physics_dt_s: Pos = Field(description="RK4 step of the physics; must divide the control period [s]")
     plant: PlantConfig
@@ -202,6 +251,8 @@ class OmniConfig(_Cfg):
     reference: ReferenceConfig
     controller: ControllerConfig
     safety: SafetyConfig
+    transport: TransportConfig
+    daemon: DaemonConfig
     emulator: EmulatorConfig
     sim: SimConfig
 

@@ -103,6 +103,23 @@ def robust_adaptive_step(
     return new_state, LawOutput(tau, r, cond, None)  # type: ignore[arg-type]
 
 
+def freeze_integrals(old: RobustAdaptiveState, new: RobustAdaptiveState, r: Vec3, torque_raw_nm: Vec3,
+                     torque_cmd_nm: Vec3, limited: tuple[bool, bool, bool]) -> RobustAdaptiveState:
+    """Anti-windup by conditional integration: on a joint whose command was limited
+    (slew or saturation), keep ∫r and ∫Sgn(r) where they were if this cycle's increment
+    would push the law's torque further past the limit. The increment of the integral
+    part, u[(K+I)γ r + β Sgn(r)] dt, has the sign of r; the excess, τ_raw − τ_cmd, says
+    which way the limit lies. φ̂ is not touched: it adapts kinematics, not effort."""
+    if not (limited[0] or limited[1] or limited[2]):
+        return new
+    ir, isg = list(new.int_r), list(new.int_sgn_r)
+    for i in range(3):
+        excess = torque_raw_nm[i] - torque_cmd_nm[i]
+        if limited[i] and r[i] * excess > 0.0:
+            ir[i], isg[i] = old.int_r[i], old.int_sgn_r[i]
+    return new._replace(int_r=(ir[0], ir[1], ir[2]), int_sgn_r=(isg[0], isg[1], isg[2]))
+
+
 # ---------------------------------------------------------------------- PD + gravity
 def pd_gravity_step(
     cfg: PdGravityConfig,

@@ -24,8 +24,8 @@ def run(cfg: OmniConfig, duration_s: float,
     state = None
     for seq in range(round(duration_s * cfg.loop.rate_hz)):
         sample = Sample(seq, plant.t_ns, plant.read_counts())
-        state, torque_nm, diag = step.step(state, sample)
-        plant.apply_torque(torque_nm)
+        state, command, diag = step.step(state, sample)
+        plant.apply_torque(command.torque_nm)
         plant.advance(substeps)
         acc.add(diag)
         if on_cycle is not None:

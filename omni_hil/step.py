@@ -1,7 +1,7 @@
 """One control cycle, the code shared by ``omni-hil sim``, the daemon and replay.
 
-``ControlStep.step(state, sample) -> (state, torque_nm, diagnostics)``: a device sample in
-(encoder counts and the device's timestamp), a torque out. The order is fixed:
+``ControlStep.step(state, sample) -> (state, command, diagnostics)``: a device sample in
+(encoder counts and the device's timestamp), a safe command out. The order is fixed:
 counts → θ, θ̇ estimate → reference → x, e → control law → safety (last). Time comes from
 the sample, never from a clock, so a lock-step run and a replay are bit-exact.
 """
@@ -70,7 +70,7 @@ class ControlStep:
         s = self.rad_per_count
         return (counts[0] * s, counts[1] * s, counts[2] * s)
 
-    def step(self, state: CycleState | None, sample: Sample) -> tuple[CycleState, Vec3, Diagnostics]:
+    def step(self, state: CycleState | None, sample: Sample) -> tuple[CycleState, safety.Command, Diagnostics]:
         cfg = self.cfg
         q = self.q_from_counts(sample.counts)
         x = kinematics.forward(q, *self._fk_args)
@@ -104,12 +104,16 @@ class ControlStep:
                 cfg.controller.pd_gravity, cfg.kinematics, q, qd, e, xd_ref)
         upstream_fault = upstream_fault or out.fault
 
-        new_safety, cmd = safety.apply(cfg.safety, state.safety, cycle, out.torque_nm, upstream_fault)
+        new_safety, safe = safety.apply(cfg.safety, state.safety, cycle, dt, out.torque_nm, qd, x, upstream_fault)
+        command = safe.command
         if new_safety.fault is not None:
             new_law_state = law_state  # a faulted controller stops integrating
+        elif cfg.safety.anti_windup and new_law_state is not None and out.fault is None:
+            new_law_state = law.freeze_integrals(law_state, new_law_state, out.r, out.torque_nm,
+                                                 command.torque_nm, safe.limited)
 
         new_state = CycleState(cycle, state.t0_ns, sample.t_ns, state.x_start_m, est, new_law_state, new_safety)
         phi = new_law_state.phi_hat_m if new_law_state is not None else (math.nan, math.nan)
-        diag = Diagnostics(cycle, t_s, dt, q, qd, x, x_ref, xd_ref, e, out.r, out.torque_nm, cmd.torque_nm,
-                           phi, cmd.saturated, out.condition, new_safety.fault, cmd.new_fault)
-        return new_state, cmd.torque_nm, diag
+        diag = Diagnostics(cycle, t_s, dt, q, qd, x, x_ref, xd_ref, e, out.r, out.torque_nm, command.torque_nm,
+                           phi, safe.saturated, out.condition, new_safety.fault, safe.new_fault)
+        return new_state, command, diag

@@ -75,8 +75,8 @@ def test_unpowered_arm_falls_onto_its_hard_stops(cfg):
 
 
 def test_model_command_prints_the_model():
-    res = run_cli("device_emulator.cli", "model", "--q", "0", "-0.26", "-0.5")
+    res = run_cli("device_emulator.cli", "--print-model", "--q", "0", "-0.26", "-0.5")
     assert res.returncode == 0, res.stderr
     assert "78.6" in res.stdout and "-23.2" in res.stdout
-    res = run_cli("device_emulator.cli", "model", "--set", "emulator.plant.m2_kg=-1")
+    res = run_cli("device_emulator.cli", "--print-model", "--set", "emulator.plant.m2_kg=-1")
     assert res.returncode == 2 and "emulator.plant.m2_kg" in res.stderr

@@ -11,8 +11,8 @@ def test_torque_is_zero_at_the_first_cycle_from_any_pose(cfg_with):
     """Even with no blend, i.e. a large error at the first cycle (the paper's start)."""
     step = ControlStep(cfg_with(reference__blend_s=0.0))
     for counts in ((0, -620, -1194), (300, 1000, 200), (-1000, 2000, 2500)):
-        _, tau, d = step.step(None, Sample(0, 123_000, counts))
-        assert tau == (0.0, 0.0, 0.0)
+        _, cmd, d = step.step(None, Sample(0, 123_000, counts))
+        assert cmd.torque_nm == (0.0, 0.0, 0.0)
         assert max(abs(v) for v in d.e_m) > 0.02 and max(abs(v) for v in d.r) > 0.1
 
 
@@ -55,6 +55,20 @@ def test_estimates_stay_within_bounds_under_a_persistent_push(cfg):
     assert hit_upper and hit_lower  # the push really reached both bounds
 
 
+def test_anti_windup_freezes_only_what_pushes_into_the_limit(cfg):
+    ra = cfg.controller.robust_adaptive
+    old = law.robust_adaptive_init(ra)._replace(int_r=(1.0, 1.0, 1.0), int_sgn_r=(2.0, 2.0, 2.0))
+    new = old._replace(int_r=(1.1, 0.9, 1.1), int_sgn_r=(2.1, 1.9, 2.1))
+    r = (0.5, -0.5, 0.5)
+    raw, cmd = (0.5, -0.5, 0.1), (0.2, -0.35, 0.1)
+    out = law.freeze_integrals(old, new, r, raw, cmd, (True, True, False))
+    assert out.int_r == (1.0, 1.0, 1.1) and out.int_sgn_r == (2.0, 2.0, 2.1)
+    # r pulling back out of the limit: the integral may unwind
+    out = law.freeze_integrals(old, new, (-0.5, 0.5, 0.5), raw, cmd, (True, True, False))
+    assert out.int_r == new.int_r
+    assert law.freeze_integrals(old, new, r, raw, cmd, (False, False, False)) is new
+
+
 def test_pd_gravity_holds_the_nominal_gravity_at_rest(cfg):
     pd = cfg.controller.pd_gravity
     out = law.pd_gravity_step(pd, cfg.kinematics, (0.0, -0.26, -0.5), (0, 0, 0), (0, 0, 0), (0, 0, 0))
@@ -79,5 +93,5 @@ def test_replaying_recorded_samples_reproduces_every_torque(cfg):
     sim.run(cfg, 10.0, on_cycle=lambda s, d: (samples.append(s), torques.append(d.torque_nm)))
     step, state = ControlStep(cfg), None
     for s, t in zip(samples, torques):
-        state, tau, _ = step.step(state, s)
-        assert tau == t
+        state, cmd, _ = step.step(state, s)
+        assert cmd.torque_nm == t

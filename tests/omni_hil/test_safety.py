@@ -1,33 +1,78 @@
 import math
 
-from omni_hil import safety
+import pytest
+
+from omni_hil import safety, sim
 from omni_hil.step import ControlStep, Sample
+
+OK_QD = (0.0, 0.0, 0.0)
+OK_X = (0.0, -0.1, -0.1)
+
+
+def apply(cfg, state, torque, qd=OK_QD, x=OK_X, upstream=None, dt=1.0, cycle=0):
+    return safety.apply(cfg.safety, state, cycle, dt, torque, qd, x, upstream)
 
 
 def test_saturation_per_joint(cfg):
-    s = safety.SafetyState()
-    s2, out = safety.apply(cfg.safety, s, 0, (1.0, -1.0, 0.01), None)
-    assert out.torque_nm == (0.2, -0.35, 0.01) and out.saturated and s2.fault is None
-    _, out = safety.apply(cfg.safety, s, 0, (0.1, 0.1, 0.1), None)
-    assert not out.saturated and out.torque_nm == (0.1, 0.1, 0.1)
+    s, out = apply(cfg, safety.SafetyState(), (1.0, -1.0, 0.01))
+    assert out.command.torque_nm == (0.2, -0.35, 0.01) and out.saturated and s.fault is None
+    assert out.limited == (True, True, False) and out.command.enable
+    _, out = apply(cfg, safety.SafetyState(), (0.1, 0.1, 0.1))
+    assert not out.saturated and out.command.torque_nm == (0.1, 0.1, 0.1)
 
 
-def test_non_finite_torque_latches_a_fault_with_zero_torque(cfg):
+def test_slew_limit(cfg):
+    step = cfg.safety.slew_limit_nm_per_s[0] * 0.01
     s = safety.SafetyState()
-    s, out = safety.apply(cfg.safety, s, 7, (math.nan, 0.1, 0.1), None)
-    assert out.torque_nm == (0.0, 0.0, 0.0) and out.new_fault == "non_finite_torque" and s.fault_cycle == 7
-    s, out = safety.apply(cfg.safety, s, 8, (0.1, 0.1, 0.1), None)
-    assert out.torque_nm == (0.0, 0.0, 0.0) and out.new_fault is None and s.fault == "non_finite_torque"
-    s = safety.reset(s)
-    _, out = safety.apply(cfg.safety, s, 9, (0.1, 0.1, 0.1), None)
-    assert out.torque_nm == (0.1, 0.1, 0.1)
+    s, out = apply(cfg, s, (0.2, 0.0, 0.0), dt=0.01)
+    assert out.command.torque_nm[0] == pytest.approx(step) and out.limited[0]
+    s, out = apply(cfg, s, (0.2, 0.0, 0.0), dt=0.01)
+    assert out.command.torque_nm[0] == pytest.approx(2 * step)
+    s, out = apply(cfg, s, (-0.2, 0.0, 0.0), dt=0.01)
+    assert out.command.torque_nm[0] == pytest.approx(step)
+
+
+@pytest.mark.parametrize("kwargs, reason", [
+    ({"torque": (math.nan, 0.1, 0.1)}, "non_finite_torque"),
+    ({"torque": (0.1, math.inf, 0.1)}, "non_finite_torque"),
+    ({"qd": (0.0, 9.0, 0.0)}, "joint_velocity"),
+    ({"qd": (math.nan, 0.0, 0.0)}, "joint_velocity"),
+    ({"x": (0.0, -0.1, 0.5)}, "workspace"),
+    ({"upstream": "singular_jacobian"}, "singular_jacobian"),
+])
+def test_trips_latch_a_fault_with_zero_torque(cfg, kwargs, reason):
+    torque = kwargs.pop("torque", (0.1, 0.1, 0.1))
+    s, out = apply(cfg, safety.SafetyState(last_nm=(0.1, 0.1, 0.1)), torque, cycle=7, **kwargs)
+    assert out.command == safety.ZERO and out.new_fault == reason and s.fault_cycle == 7
+    s, out = apply(cfg, s, (0.1, 0.1, 0.1), cycle=8)
+    assert out.command == safety.ZERO and out.new_fault is None and s.fault == reason
+    s = safety.reset()
+    _, out = apply(cfg, s, (0.1, 0.1, 0.1), cycle=9)
+    assert out.command.torque_nm == (0.1, 0.1, 0.1)
 
 
 def test_backwards_device_time_faults_the_step(cfg):
     step = ControlStep(cfg)
     st, _, _ = step.step(None, Sample(0, 1_000_000_000, (0, -620, -1194)))
     st, _, _ = step.step(st, Sample(1, 1_010_000_000, (0, -621, -1194)))
-    st, tau, d = step.step(st, Sample(2, 1_005_000_000, (0, -622, -1194)))
-    assert d.new_fault == "non_monotonic_device_time" and tau == (0.0, 0.0, 0.0)
-    st, tau, d = step.step(st, Sample(3, 1_030_000_000, (0, -622, -1194)))
-    assert d.fault == "non_monotonic_device_time" and tau == (0.0, 0.0, 0.0)
+    st, cmd, d = step.step(st, Sample(2, 1_005_000_000, (0, -622, -1194)))
+    assert d.new_fault == "non_monotonic_device_time" and cmd == safety.ZERO
+    st, cmd, d = step.step(st, Sample(3, 1_030_000_000, (0, -622, -1194)))
+    assert d.fault == "non_monotonic_device_time" and cmd == safety.ZERO
+
+
+def test_no_command_in_a_run_exceeds_limits_or_slew(cfg_with):
+    c = cfg_with(reference__blend_s=0.5, safety__slew_limit_nm_per_s=[0.5, 0.5, 0.5])  # limits active
+    cmds = []
+    sim.run(c, 5.0, on_cycle=lambda s, d: cmds.append(d))
+    lim, slew = c.safety.torque_limit_nm, c.safety.slew_limit_nm_per_s
+    prev = (0.0, 0.0, 0.0)
+    limited = False
+    for d in cmds:
+        for i in range(3):
+            assert abs(d.torque_nm[i]) <= lim[i]
+            if d.fault is None:  # a fault cuts to zero at once: that is not slew-limited
+                assert abs(d.torque_nm[i] - prev[i]) <= slew[i] * d.dt_s + 1e-12
+            limited |= d.torque_nm[i] != d.torque_raw_nm[i]
+        prev = d.torque_nm
+    assert limited

@@ -1,0 +1,201 @@
+"""The emulator process: the plant behind the same Zenoh protocol as a real bridge.
+
+- realtime: publishes the state at the device rate on a monotonic clock (absolute
+  deadlines, sleep then spin). Each tick integrates the period just ended with the latest
+  command, as a device applies its newest torque, then publishes the new state.
+- lockstep: advances one period only once the command answering the last state has
+  arrived, so a run over Zenoh is deterministic. While the commands say "disabled" the
+  plant is paused and the state is resent every ``lockstep_resend_s``.
+
+Either way: the command is clamped to the device limits; a command older than the last
+state counts as late; with no fresh command for ``watchdog_periods`` the torque is zero
+and the state says so (FLAG_WATCHDOG).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import NamedTuple, TextIO
+
+from omni_hil import realtime, wire
+from omni_hil.config import OmniConfig
+from omni_hil.transport import Link
+
+from .pacing import Pacer
+from .plant import Plant
+
+ZERO = (0.0, 0.0, 0.0)
+
+
+class Received(NamedTuple):
+    msg: wire.CommandMsg
+    rx_ns: int
+    latency_ns: int   # state sent → this command received; -1 if its state is unknown
+
+
+class Emulator:
+    def __init__(self, cfg: OmniConfig, mode: str | None = None, trace: TextIO | None = None):
+        self.cfg = cfg
+        self.mode = mode or cfg.emulator.mode
+        self.plant = Plant(cfg)
+        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+        self.period_ns = cfg.loop.period_ns
+        self.substeps = cfg.physics_substeps
+        self.watchdog_ns = round(cfg.emulator.watchdog_periods * self.period_ns)
+        self.trace = trace
+        self._latest: Received | None = None
+        self._arrived = threading.Condition()
+        self._tx_ns: dict[int, int] = {}
+        self._controller_alive = False
+        self._stop = threading.Event()
+        self.seq = 0
+        self.late_commands = 0
+        self.rejected_commands = 0
+        self.watchdog_ticks = 0
+        self.flags = 0
+        self.pacer: Pacer | None = None
+
+    # ---------------------------------------------------------------- callbacks
+    def _on_command(self, payload: bytes) -> None:  # Zenoh thread
+        now = time.monotonic_ns()
+        try:
+            msg = self.codec.decode_command(payload)
+        except wire.WireError:
+            self.rejected_commands += 1
+            return
+        tx = self._tx_ns.get(msg.answers_seq)
+        if tx is None:          # answers no state of ours (an old run, a forgery): not applied
+            self.rejected_commands += 1
+            return
+        with self._arrived:
+            self._latest = Received(msg, now, now - tx)
+            self._arrived.notify()
+
+    def _on_controller(self, alive: bool) -> None:
+        self._controller_alive = alive
+
+    def request_stop(self, *_: object) -> None:
+        self._stop.set()
+        with self._arrived:
+            self._arrived.notify()
+
+    # ---------------------------------------------------------------- state out
+    def _state_bytes(self, counts: tuple[int, int, int]) -> bytes:
+        last = self._latest
+        return self.codec.encode_state(wire.StateMsg(
+            self.seq, self.plant.t_ns, counts, 0, self.flags, 0,
+            last.msg.answers_seq if last else wire.NO_SEQ, last.latency_ns if last else -1,
+            self.late_commands, self.rejected_commands))
+
+    def _publish(self, put, data: bytes) -> None:
+        self._tx_ns[self.seq] = time.monotonic_ns()
+        if len(self._tx_ns) > 64:
+            for k in sorted(self._tx_ns)[:-32]:
+                del self._tx_ns[k]
+        put(data)
+
+    def _choose_torque(self, now_ns: int) -> tuple[float, float, float]:
+        """The torque for the period that just ended: the latest fresh, enabled command."""
+        last = self._latest
+        flags = self.flags & wire.FLAG_LOCKSTEP
+        if last is None or now_ns - last.rx_ns > self.watchdog_ns:
+            self.flags = flags | wire.FLAG_WATCHDOG
+            self.watchdog_ticks += 1
+            return ZERO
+        if last.msg.answers_seq < self.seq:
+            self.late_commands += 1
+        if not last.msg.enable:
+            self.flags = flags
+            return ZERO
+        self.flags = flags | wire.FLAG_TORQUE_ON
+        return last.msg.torque_nm
+
+    def _apply_and_advance(self, torque: tuple[float, float, float], periods: int) -> None:
+        applied = self.plant.apply_torque(torque)
+        if applied != tuple(torque):
+            self.flags |= wire.FLAG_CLAMPED
+        if self.trace is not None:
+            self.trace.write(f"{self.seq} {' '.join(float(t).hex() for t in torque)}\n")
+        self.plant.advance(self.substeps * periods)
+        self.seq += periods
+
+    # ---------------------------------------------------------------- loops
+    def run(self, duration_s: float | None = None) -> int:
+        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        link = Link(self.cfg.transport, "emulator").open()
+        try:
+            put = link.publisher(self.keys.state)
+            link.subscribe(self.keys.command, self._on_command)
+            link.watch_liveliness(self.keys.alive_controller, self._on_controller)
+            link.token(self.keys.alive_bridge)
+            realtime.prepare_loop()
+            if self.mode == "lockstep":
+                self._run_lockstep(put, duration_s)
+            else:
+                self._run_realtime(put, duration_s)
+        finally:
+            link.close()
+            for s, h in old.items():
+                signal.signal(s, h)
+            if self.trace is not None:
+                self.trace.flush()
+            print(json.dumps(self.report()), flush=True)
+        return 0
+
+    def report(self) -> dict:
+        """What the device side saw, printed as one JSON line at exit."""
+        return {
+            "mode": self.mode, "ticks": self.seq, "late_commands": self.late_commands,
+            "rejected_commands": self.rejected_commands, "watchdog_ticks": self.watchdog_ticks,
+            "skipped_ticks": self.pacer.skipped if self.pacer else 0,
+            "max_tick_lateness_us": round(self.pacer.late_max_ns / 1000) if self.pacer else 0,
+        }
+
+    def _run_realtime(self, put, duration_s: float | None) -> None:
+        end_seq = None if duration_s is None else round(duration_s * self.cfg.loop.rate_hz)
+        pacer = self.pacer = Pacer(self.period_ns, round(self.cfg.emulator.spin_s * 1e9))
+        self._publish(put, self._state_bytes(self.plant.read_counts()))
+        while not self._stop.is_set() and (end_seq is None or self.seq < end_seq):
+            periods = pacer.wait_next()
+            self._apply_and_advance(self._choose_torque(time.monotonic_ns()), periods)
+            self._publish(put, self._state_bytes(self.plant.read_counts()))
+
+    def _run_lockstep(self, put, duration_s: float | None) -> None:
+        self.flags = wire.FLAG_LOCKSTEP
+        end_seq = None if duration_s is None else round(duration_s * self.cfg.loop.rate_hz)
+        resend_s = self.cfg.emulator.lockstep_resend_s
+        while not self._controller_alive and not self._stop.is_set():
+            self._stop.wait(0.01)       # a state sent before anyone listens is lost
+        data = self._state_bytes(self.plant.read_counts())
+        self._publish(put, data)
+        while not self._stop.is_set() and (end_seq is None or self.seq < end_seq):
+            with self._arrived:
+                answered = self._arrived.wait_for(
+                    lambda: self._stop.is_set() or (self._latest is not None and self._latest.msg.answers_seq == self.seq),
+                    timeout=resend_s)
+            if self._stop.is_set():
+                break
+            last = self._latest
+            if not answered or last is None or not last.msg.enable:
+                # no answer yet, or "disabled": the plant holds and the same state is resent
+                if answered:
+                    self._stop.wait(resend_s)
+                self._publish(put, data)
+                continue
+            self._apply_and_advance(last.msg.torque_nm, 1)
+            data = self._state_bytes(self.plant.read_counts())
+            self._publish(put, data)
+
+
+def run(cfg: OmniConfig, mode: str | None, duration_s: float | None, trace_path: Path | None) -> int:
+    trace = open(trace_path, "w", encoding="ascii") if trace_path else None
+    try:
+        return Emulator(cfg, mode, trace).run(duration_s)
+    finally:
+        if trace is not None:
+            trace.close()

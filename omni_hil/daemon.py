@@ -1,0 +1,305 @@
+"""The controller daemon, ``omni-hil run``: device-clocked, one torque reply per state.
+
+The loop blocks on the device (no clock of its own fights the device's): each valid state
+sample runs one control step and sends one command. Between samples it serves operator
+requests (``ctl``), publishes status at a low rate and pings systemd.
+
+Deadline monitoring on every cycle:
+- compute time: state received → command sent, on the daemon's clock;
+- reply latency: state sent → command received, reported back by the device;
+- sequence gaps: samples that never arrived (or were superseded before they were read);
+- stale input: no sample for ``daemon.stale_after_periods`` periods.
+A cycle whose reply is late by either measure, or that follows a gap, is a missed
+deadline; ``daemon.max_consecutive_misses`` in a row, any stale input while running, a
+device fault bit, or the device's watchdog zeroing our torque, mean FAULT.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from . import __version__, realtime, safety, wire
+from .config import OmniConfig
+from .sdnotify import SdNotify
+from .stats import LatencyStats
+from .step import ControlStep, CycleState, Sample
+from .summary import SummaryAccumulator
+from .supervisor import Mode, Supervisor
+from .transport import Link
+
+
+class Daemon:
+    def __init__(self, cfg: OmniConfig, out_dir: Path | None = None, notify: SdNotify | None = None):
+        self.cfg = cfg
+        self.out_dir = out_dir
+        self.notify = notify or SdNotify()
+        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+        self.step = ControlStep(cfg)
+        self.sup = Supervisor()
+        self.period_ns = cfg.loop.period_ns
+        self.stale_ns = round(cfg.daemon.stale_after_periods * self.period_ns)
+        self.deadline_ns = round(cfg.daemon.reply_deadline_periods * self.period_ns)
+        self._inbox: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+        self._stop = False
+        self._bridge_alive = False
+        self._t_start_ns = time.monotonic_ns()
+        # per-run state
+        self._ctrl: CycleState | None = None
+        self._last_seq: int | None = None
+        self._last_rx_ns = 0
+        self._last_reply_seq: int | None = None
+        self._running_cycles = 0
+        self._consecutive_misses = 0
+        # counters
+        self.acc = SummaryAccumulator(cfg)
+        self.latency = LatencyStats()
+        self.compute = LatencyStats()
+        self.cycles_total = 0
+        self.deadline_misses = 0
+        self.seq_gaps = 0
+        self.superseded = 0
+        self.rejected: dict[str, int] = {}
+        self.faults: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_state(self, payload: bytes) -> None:  # Zenoh thread: hand off and return
+        self._inbox.put((time.monotonic_ns(), payload))
+
+    def _on_bridge(self, alive: bool) -> None:
+        self._bridge_alive = alive
+
+    def request_stop(self, *_: object) -> None:
+        self._stop = True
+
+    # ------------------------------------------------------------------ helpers
+    def _now_s(self, t_ns: int) -> float:
+        return (t_ns - self._t_start_ns) * 1e-9
+
+    def link_up(self, now_ns: int) -> bool:
+        return self._last_seq is not None and now_ns - self._last_rx_ns <= self.stale_ns
+
+    def _fault(self, t_ns: int, reason: str) -> None:
+        if self.sup.fault(t_ns, reason):
+            self._ctrl = None
+            self.faults.append({"t_s": round(self._now_s(t_ns), 6), "reason": reason})
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def _miss(self, t_ns: int) -> None:
+        self.deadline_misses += 1
+        self._consecutive_misses += 1
+        if self._consecutive_misses >= self.cfg.daemon.max_consecutive_misses:
+            self._fault(t_ns, "deadline_misses")
+
+    def status(self, now_ns: int | None = None) -> dict[str, Any]:
+        now_ns = time.monotonic_ns() if now_ns is None else now_ns
+        return {
+            "version": 1,
+            "software": __version__,
+            "device_id": self.cfg.transport.device_id,
+            "mode": self.sup.mode.value,
+            "fault": self.sup.fault_reason,
+            "link_up": self.link_up(now_ns),
+            "bridge_alive": self._bridge_alive,
+            "rate_hz": self.cfg.loop.rate_hz,
+            "cycles": self.cycles_total,
+            "running_cycles": self._running_cycles,
+            "deadline_misses": self.deadline_misses,
+            "seq_gaps": self.seq_gaps,
+            "rejected": dict(self.rejected),
+            "latency_us": self.latency.summary(),
+            "compute_us": self.compute.summary(),
+            "uptime_s": round(self._now_s(now_ns), 3),
+        }
+
+    def _ctl(self, payload: bytes, now_ns: int) -> dict[str, Any]:
+        try:
+            req = json.loads(payload.decode("utf-8") or "{}")
+            cmd = req.get("cmd", "status") if isinstance(req, dict) else None
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            cmd = None
+        if cmd == "enable":
+            ok, msg = self.sup.enable(now_ns, self.link_up(now_ns))
+        elif cmd == "disable":
+            ok, msg = self.sup.disable(now_ns)
+            self._ctrl = None
+        elif cmd == "reset":
+            ok, msg = self.sup.reset(now_ns)
+            self._ctrl = None
+        elif cmd == "status":
+            ok, msg = True, self.sup.mode.value
+        else:
+            return {"ok": False, "message": "unknown request: expected {\"cmd\": status|enable|disable|reset}"}
+        return {"ok": ok, "message": msg, "status": self.status(now_ns)}
+
+    # ------------------------------------------------------------------ one sample
+    def _handle_sample(self, rx_ns: int, payload: bytes, send) -> None:
+        try:
+            m = self.codec.decode_state(payload)
+        except wire.WireError as exc:
+            self._reject(str(exc))
+            return
+        mode = self.sup.mode
+        if self._last_seq is not None and m.seq <= self._last_seq:
+            if mode is Mode.RUNNING:
+                self._reject("old_seq")   # duplicated or reordered: never answered twice
+                return
+            # outside RUNNING a repeated or restarted sequence is just the device talking
+        elif self._last_seq is not None and m.seq > self._last_seq + 1 and mode is Mode.RUNNING:
+            self.seq_gaps += m.seq - self._last_seq - 1
+            self._miss(rx_ns)
+        gap_ns = rx_ns - self._last_rx_ns
+        first_sample_of_link = self._last_seq is None
+        self._last_seq, self._last_rx_ns = m.seq, rx_ns
+        self.cycles_total += 1
+        if not first_sample_of_link and self.sup.mode is Mode.RUNNING and gap_ns > self.stale_ns:
+            self._fault(rx_ns, "stale_input")
+        self.notify.ready(status="link up, IDLE")
+
+        if self.sup.mode is Mode.RUNNING and self._running_cycles > 0:
+            # how the previous reply fared, as the device saw it
+            if m.applied_cmd_seq != self._last_reply_seq:
+                self._miss(rx_ns)
+            elif m.applied_cmd_latency_ns > self.deadline_ns:
+                self._miss(rx_ns)
+            else:
+                self._consecutive_misses = 0
+            if m.applied_cmd_latency_ns >= 0:
+                self.latency.add_ns(m.applied_cmd_latency_ns)
+            if m.flags & wire.FLAG_WATCHDOG:
+                self._fault(rx_ns, "device_watchdog")
+        if m.faults and self.sup.mode in (Mode.ARMED, Mode.RUNNING):
+            self._fault(rx_ns, f"device_fault_0x{m.faults:x}")
+
+        if self.sup.mode is Mode.ARMED:
+            self.sup.start(rx_ns)
+            self._ctrl = None
+            self._running_cycles = 0
+            self._consecutive_misses = 0
+
+        command = safety.ZERO
+        if self.sup.mode is Mode.RUNNING:
+            self._ctrl, command, diag = self.step.step(self._ctrl, Sample(m.seq, m.device_time_ns, m.counts))
+            self._running_cycles += 1
+            self.acc.add(diag)
+            if diag.new_fault is not None:
+                self._fault(rx_ns, diag.new_fault)
+                command = safety.ZERO
+        send(self.codec.encode_command(m.seq, time.monotonic_ns(), command))
+        self._last_reply_seq = m.seq
+        done_ns = time.monotonic_ns()
+        self.compute.add_ns(done_ns - rx_ns)
+        if self.sup.mode is Mode.RUNNING and done_ns - rx_ns > self.deadline_ns:
+            self._miss(done_ns)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, duration_s: float | None = None) -> int:
+        cfg = self.cfg
+        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        link = Link(cfg.transport, "daemon").open()
+        send = None
+        try:
+            send = link.publisher(self.keys.command)
+            publish_status = link.publisher(self.keys.status, realtime=False)
+            poll_ctl = link.queryable(self.keys.ctl)
+            link.subscribe(self.keys.state, self._on_state)
+            link.watch_liveliness(self.keys.alive_bridge, self._on_bridge)
+            link.token(self.keys.alive_controller)
+            realtime.prepare_loop()
+            self.notify.status("waiting for the device")
+            status_period_ns = round(1e9 / cfg.daemon.status_rate_hz)
+            next_status_ns = time.monotonic_ns()
+            idle_wait_s = min(self.stale_ns * 1e-9, 0.05)
+            end_ns = None if duration_s is None else time.monotonic_ns() + round(duration_s * 1e9)
+            while not self._stop:
+                now_ns = time.monotonic_ns()
+                while (req := poll_ctl()) is not None:
+                    payload, reply = req
+                    reply(json.dumps(self._ctl(payload, now_ns)).encode())
+                if self.sup.mode in (Mode.ARMED, Mode.RUNNING) and self._last_seq is not None:
+                    timeout_s = max(0.0, (self._last_rx_ns + self.stale_ns - now_ns) * 1e-9)
+                else:
+                    timeout_s = idle_wait_s
+                try:
+                    rx_ns, payload = self._inbox.get(timeout=timeout_s)
+                except queue.Empty:
+                    now_ns = time.monotonic_ns()
+                    if self.sup.mode is Mode.RUNNING or (self.sup.mode is Mode.ARMED and not self.link_up(now_ns)):
+                        if now_ns - self._last_rx_ns > self.stale_ns:
+                            self._fault(now_ns, "stale_input")
+                else:
+                    # latest value wins: samples that queued up behind are superseded, not answered late
+                    while True:
+                        try:
+                            rx_ns, payload = self._inbox.get_nowait()
+                            self.superseded += 1
+                        except queue.Empty:
+                            break
+                    self._handle_sample(rx_ns, payload, send)
+                now_ns = time.monotonic_ns()
+                if now_ns >= next_status_ns:
+                    next_status_ns = now_ns + status_period_ns
+                    st = self.status(now_ns)
+                    publish_status(json.dumps(st).encode())
+                    self.notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
+                                       + (f" fault={st['fault']}" if st["fault"] else ""))
+                if self._consecutive_misses < cfg.daemon.max_consecutive_misses:
+                    self.notify.watchdog()
+                if end_ns is not None and now_ns >= end_ns:
+                    break
+        finally:
+            self.notify.stopping()
+            if send is not None and self._last_seq is not None:
+                try:  # leave the device with zero torque, whatever state we were in
+                    send(self.codec.encode_command(self._last_seq, time.monotonic_ns(), safety.ZERO))
+                except Exception:
+                    pass
+            link.close()
+            for s, h in old.items():
+                signal.signal(s, h)
+            self.write_summary()
+        return 0
+
+    # ------------------------------------------------------------------ results
+    def summary(self) -> dict[str, Any]:
+        s = self.acc.result()
+        s["faults"] = list(self.faults)  # every latched fault, the control step's included (t_s: daemon uptime)
+        s.update({
+            "deadline_misses": self.deadline_misses,
+            "seq_gaps": self.seq_gaps,
+            "superseded": self.superseded,
+            "rejected": dict(self.rejected),
+            "latency_us": self.latency.summary(),
+            "compute_us": self.compute.summary(),
+            "mode_at_stop": self.sup.mode.value,
+            "transitions": [{"t_s": round(self._now_s(e.t_ns), 6), "from": e.old.value, "to": e.new.value,
+                             "reason": e.reason} for e in self.sup.events],
+        })
+        return s
+
+    def write_summary(self) -> Path | None:
+        if self.out_dir is None:
+            return None
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / "summary.json"
+        path.write_text(json.dumps(_finite(self.summary()), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        return path
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN: percentiles of empty series become null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj

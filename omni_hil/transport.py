@@ -1,0 +1,138 @@
+"""Zenoh transport: the only module that imports zenoh.
+
+A ``Link`` is one Zenoh session with what a side needs: publishers that never block
+(congestion control DROP, express), subscribers whose callbacks hand raw bytes to the
+caller (they must be quick: they run on Zenoh's threads), a queryable polled by the
+caller's own loop, liveliness tokens and a liveliness watch. ``query`` is a one-shot
+request for the command line.
+
+Sessions are opened with multicast scouting as configured (off by default) and the
+endpoints of the side that opens them; ``close`` undeclares everything.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Callable
+
+import zenoh
+
+from .config import EndpointsConfig, TransportConfig
+
+Side = str  # "daemon" | "emulator"
+
+
+def session_config(tcfg: TransportConfig, endpoints: EndpointsConfig) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(tcfg.mode))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(tcfg.multicast_scouting))
+    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
+    conf.insert_json5("connect/retry", json.dumps({
+        "period_init_ms": round(tcfg.reconnect_initial_s * 1000),
+        "period_max_ms": round(tcfg.reconnect_max_s * 1000),
+        "period_increase_factor": 2,
+    }))
+    return conf
+
+
+class TransportError(RuntimeError):
+    """The session could not be opened (bad endpoint, port in use, ...)."""
+
+
+class Link:
+    def __init__(self, tcfg: TransportConfig, side: Side):
+        self._tcfg = tcfg
+        self._endpoints = tcfg.daemon if side == "daemon" else tcfg.emulator
+        self._session: zenoh.Session | None = None
+        self._entities: list[Any] = []
+
+    def open(self) -> "Link":
+        zenoh.init_log_from_env_or("error")
+        try:
+            self._session = zenoh.open(session_config(self._tcfg, self._endpoints))
+        except zenoh.ZError as exc:
+            raise TransportError(f"cannot open the Zenoh session ({self._endpoints}): {exc}") from None
+        return self
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise TransportError("link is not open")
+        return self._session
+
+    def publisher(self, key: str, realtime: bool = True) -> Callable[[bytes], None]:
+        pub = self.session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME if realtime else zenoh.Priority.DATA,
+            express=realtime,
+        )
+        self._entities.append(pub)
+        return pub.put
+
+    def subscribe(self, key: str, on_bytes: Callable[[bytes], None]) -> None:
+        """on_bytes(payload) runs on a Zenoh thread: hand the bytes off and return."""
+        sub = self.session.declare_subscriber(key, lambda sample: on_bytes(sample.payload.to_bytes()))
+        self._entities.append(sub)
+
+    def queryable(self, key: str) -> Callable[[], tuple[bytes, Callable[[bytes], None]] | None]:
+        """Returns poll(): the next pending query as (payload, reply), or None. The caller's
+        loop polls it, so a request is handled between cycles, never inside one."""
+        q = self.session.declare_queryable(key)
+        self._entities.append(q)
+
+        def poll() -> tuple[bytes, Callable[[bytes], None]] | None:
+            query = q.try_recv()
+            if query is None:
+                return None
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+
+            def reply(data: bytes, _query=query) -> None:
+                _query.reply(key, data)
+                _query.drop()
+
+            return payload, reply
+
+        return poll
+
+    def token(self, key: str) -> None:
+        self._entities.append(self.session.liveliness().declare_token(key))
+
+    def watch_liveliness(self, key: str, on_change: Callable[[bool], None]) -> None:
+        """on_change(True) when a token on key appears (including one already there), False when it goes."""
+        def cb(sample: zenoh.Sample) -> None:
+            on_change(sample.kind == zenoh.SampleKind.PUT)
+
+        self._entities.append(self.session.liveliness().declare_subscriber(key, cb, history=True))
+
+    def close(self) -> None:
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:  # already gone with a closed session: nothing to undo
+                pass
+        self._entities.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    def __enter__(self) -> "Link":
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def query(tcfg: TransportConfig, key: str, payload: bytes, timeout_s: float) -> bytes | None:
+    """One request to the daemon's queryable from a short-lived session that connects where
+    the daemon listens (or, without a listener, where it connects: a router in client
+    mode). None when nobody answered in time."""
+    endpoints = EndpointsConfig(connect=list(tcfg.daemon.listen or tcfg.daemon.connect), listen=[])
+    conf = session_config(tcfg, endpoints)
+    zenoh.init_log_from_env_or("error")
+    with zenoh.open(conf) as session:
+        for reply in session.get(key, payload=payload, timeout=timeout_s):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+    return None
