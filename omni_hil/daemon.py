@@ -88,7 +88,7 @@ class Daemon:
     def _fault(self, t_ns: int, reason: str) -> None:
         if self.sup.fault(t_ns, reason):
             self._ctrl = None
-            self.faults.append({"t_s": round(self._now_s(t_ns), 6), "reason": reason})
+            self.faults.append({"t_s": round(self._now_s(t_ns), 6), "t_mono_s": t_ns * 1e-9, "reason": reason})
 
     def _reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -118,6 +118,8 @@ class Daemon:
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),
             "uptime_s": round(self._now_s(now_ns), 3),
+            "last_sample_mono_s": self._last_rx_ns * 1e-9 if self._last_seq is not None else None,
+            "faults": self.faults[-10:],
         }
 
     def _ctl(self, payload: bytes, now_ns: int) -> dict[str, Any]:

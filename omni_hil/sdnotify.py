@@ -31,18 +31,19 @@ class SdNotify:
     def enabled(self) -> bool:
         return self._sock is not None
 
-    def _send(self, text: str) -> None:
+    def _send(self, text: str) -> bool:
         if self._sock is None:
-            return
+            return False
         try:
             self._sock.sendto(text.encode("utf-8"), self._addr)
-        except OSError:
-            pass
+            return True
+        except OSError:  # full socket queue or no listener: never block the loop
+            return False
 
     def ready(self, status: str = "") -> None:
-        if not self._ready:
-            self._ready = True
-            self._send("READY=1" + (f"\nSTATUS={status}" if status else ""))
+        """Say READY once; a send that failed (full queue) is tried again on the next call."""
+        if not self._ready and self._sock is not None:
+            self._ready = self._send("READY=1" + (f"\nSTATUS={status}" if status else ""))
 
     def status(self, text: str) -> None:
         self._send(f"STATUS={text}")

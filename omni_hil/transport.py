@@ -41,9 +41,9 @@ class TransportError(RuntimeError):
 
 
 class Link:
-    def __init__(self, tcfg: TransportConfig, side: Side):
+    def __init__(self, tcfg: TransportConfig, side: Side, endpoints: EndpointsConfig | None = None):
         self._tcfg = tcfg
-        self._endpoints = tcfg.daemon if side == "daemon" else tcfg.emulator
+        self._endpoints = endpoints or (tcfg.daemon if side == "daemon" else tcfg.emulator)
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
 

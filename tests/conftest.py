@@ -32,3 +32,125 @@ def run_cli(module: str, *args: str, cwd: Path | None = None, timeout: float = 1
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd or REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
+
+
+# ------------------------------------------------------------- real-process harness
+import signal as _signal
+import threading as _threading
+import time as _time
+
+
+class LoopHarness:
+    """Real emulator and daemon processes on free loopback ports, multicast off, and a
+    ctl client and state watcher in the test process. Everything is killed and every
+    session closed at teardown."""
+
+    def __init__(self, tmp_path: Path, overrides: dict | None = None):
+        from omni_hil.demo import loopback_config, write_config
+
+        self.tmp = tmp_path
+        base = load_config(CONFIGS / "default.yaml")
+        self.cfg = loopback_config(with_overrides(base, overrides or {}))
+        self.cfg_path = write_config(self.cfg, tmp_path / "config.yaml")
+        self.procs: list[subprocess.Popen] = []
+        self.links: list = []
+        self.period_s = 1.0 / self.cfg.loop.rate_hz
+
+    def _env(self, extra: dict | None = None) -> dict:
+        env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        env.update(extra or {})
+        return env
+
+    def start_emulator(self, *args: str, name: str = "emulator") -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "a")
+        p = subprocess.Popen([sys.executable, "-m", "device_emulator.cli", "--config", str(self.cfg_path), *args],
+                             env=self._env(), stdout=log, stderr=subprocess.STDOUT)
+        self.procs.append(p)
+        return p
+
+    def start_daemon(self, *args: str, env: dict | None = None) -> subprocess.Popen:
+        log = open(self.tmp / "daemon.log", "a")
+        p = subprocess.Popen([sys.executable, "-m", "omni_hil.cli", "run", "--config", str(self.cfg_path),
+                              "--out", str(self.tmp / "out"), *args],
+                             env=self._env(env), stdout=log, stderr=subprocess.STDOUT)
+        self.procs.append(p)
+        return p
+
+    def ctl(self, cmd: str) -> dict:
+        from omni_hil import ctl
+
+        return ctl.request(self.cfg, cmd, timeout_s=2.0)
+
+    def status(self) -> dict:
+        return self.ctl("status")["status"]
+
+    def wait_status(self, pred, timeout_s: float = 20.0, what: str = "") -> dict:
+        from omni_hil import ctl
+
+        end = _time.monotonic() + timeout_s
+        last = None
+        while _time.monotonic() < end:
+            try:
+                last = self.status()
+                if pred(last):
+                    return last
+            except ctl.NoDaemon:
+                pass
+            _time.sleep(0.05)
+        raise AssertionError(f"timed out waiting for {what or pred}: last status {last}")
+
+    def watch_states(self) -> "StateWatcher":
+        w = StateWatcher(self.cfg)
+        self.links.append(w)
+        return w
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)
+        for link in self.links:
+            link.close()
+
+
+class StateWatcher:
+    """Subscribes to the device's state key and keeps (rx monotonic time, StateMsg)."""
+
+    def __init__(self, cfg):
+        from omni_hil import wire
+        from omni_hil.config import EndpointsConfig
+        from omni_hil.transport import Link
+
+        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.samples: list = []
+        self._lock = _threading.Lock()
+        self.link = Link(cfg.transport, "daemon",
+                         EndpointsConfig(connect=list(cfg.transport.emulator.listen), listen=[])).open()
+        keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+        self.link.subscribe(keys.state, self._on)
+
+    def _on(self, payload: bytes) -> None:
+        m = self.codec.decode_state(payload)
+        with self._lock:
+            self.samples.append((_time.monotonic(), m))
+
+    def since(self, t: float) -> list:
+        with self._lock:
+            return [(ts, m) for ts, m in self.samples if ts >= t]
+
+    def close(self) -> None:
+        self.link.close()
+
+
+@pytest.fixture
+def loop(tmp_path):
+    harnesses: list[LoopHarness] = []
+
+    def make(**dotted) -> LoopHarness:
+        h = LoopHarness(tmp_path, {k.replace("__", "."): v for k, v in dotted.items()})
+        harnesses.append(h)
+        return h
+
+    yield make
+    for h in harnesses:
+        h.close()

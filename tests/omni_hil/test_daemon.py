@@ -1,0 +1,216 @@
+"""The controller daemon and the emulator as real processes over real Zenoh sessions on
+loopback (multicast off, free ports): startup, lock-step equality with sim, kill -9 of
+either side, restart, SIGTERM, sd_notify, bad config."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import threading
+import time
+
+import pytest
+
+from omni_hil import sim, wire
+from tests.conftest import CONFIGS, run_cli
+
+
+def test_lockstep_over_zenoh_gives_the_sims_torques_bit_for_bit(loop, tmp_path):
+    # Lock-step has no real-time deadline: a stall of the shared test machine must not fault it.
+    h = loop(daemon__stale_after_periods=1000.0)
+    trace = tmp_path / "trace.txt"
+    h.start_daemon()
+    emu = h.start_emulator("--mode", "lockstep", "--duration", "10", "--trace", str(trace))
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    assert h.ctl("enable")["ok"]
+    assert emu.wait(timeout=120) == 0
+    got = [line.split() for line in trace.read_text().splitlines()]
+    expected = []
+    sim.run(h.cfg, 10.0, on_cycle=lambda s, d: expected.append([str(s.seq)] + [t.hex() for t in d.torque_nm]))
+    assert len(got) == 1000
+    assert got == expected
+
+
+def test_daemon_started_first_waits_idle_not_ready_and_arms_only_on_enable(loop, tmp_path):
+    h = loop()
+    notify = NotifyListener(str(tmp_path / "notify.sock"))
+    sock_path = notify.path
+    try:
+        h.start_daemon(env={"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "400000"})
+        st = h.wait_status(lambda s: True, what="daemon answers")
+        time.sleep(1.0)
+        st = h.status()
+        assert st["mode"] == "IDLE" and not st["link_up"]
+        refused = h.ctl("enable")
+        assert not refused["ok"] and "link is down" in refused["message"]
+        msgs = notify.text()
+        assert "READY=1" not in msgs and "WATCHDOG=1" in msgs
+
+        h.start_emulator()
+        h.wait_status(lambda s: s["link_up"], what="link up")
+        time.sleep(0.5)
+        assert h.status()["mode"] == "IDLE"           # the link alone arms nothing
+        assert "READY=1" in notify.text()
+        assert h.ctl("enable")["ok"]
+        st = h.wait_status(lambda s: s["mode"] == "RUNNING", what="RUNNING")
+        assert st["fault"] is None
+    finally:
+        notify.close()
+
+
+class NotifyListener:
+    """A stand-in for systemd's notify socket: reads every datagram as systemd does."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(path)
+        self.sock.settimeout(0.1)
+        self.messages: list[str] = []
+        self._run = True
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        while self._run:
+            try:
+                self.messages.append(self.sock.recv(4096).decode())
+            except socket.timeout:
+                pass
+
+    def text(self) -> str:
+        return "\n".join(self.messages)
+
+    def close(self) -> None:
+        self._run = False
+        self._thread.join()
+        self.sock.close()
+
+
+def _running(h, watcher=None):
+    h.start_daemon()
+    emu = h.start_emulator()
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    assert h.ctl("enable")["ok"]
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 50, what="running")
+    return emu
+
+
+def test_kill_9_of_the_emulator_faults_the_daemon_stale_within_three_periods(loop):
+    h = loop()
+    emu = _running(h)
+    t_kill = time.monotonic()
+    emu.send_signal(signal.SIGKILL)
+    emu.wait()
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
+    fault = st["faults"][-1]
+    assert fault["reason"] == "stale_input"
+    # The daemon's own record: it faulted 1.5 periods after the last sample, to within
+    # scheduling jitter; and within three periods of the kill, with a margin for this shared machine.
+    assert fault["t_mono_s"] - st["last_sample_mono_s"] <= h.cfg.daemon.stale_after_periods * h.period_s + 0.01
+    assert fault["t_mono_s"] - t_kill <= 3 * h.period_s + 0.05
+    assert h.ctl("enable")["ok"] is False  # latched
+
+
+def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(loop):
+    h = loop()
+    watcher = h.watch_states()
+    _running(h)
+    daemon = h.procs[0]
+    time.sleep(0.3)
+    before = watcher.since(time.monotonic() - 0.2)
+    assert before and all(m.flags & wire.FLAG_TORQUE_ON for _, m in before)
+    t_kill = time.monotonic()
+    daemon.send_signal(signal.SIGKILL)
+    daemon.wait()
+    time.sleep(0.5)
+    after = watcher.since(t_kill)
+    zeroed = [ts for ts, m in after if m.flags & wire.FLAG_WATCHDOG and not m.flags & wire.FLAG_TORQUE_ON]
+    assert zeroed, "the emulator never reported zero torque"
+    watchdog_s = h.cfg.emulator.watchdog_periods * h.period_s
+    assert zeroed[0] - t_kill <= watchdog_s + 2 * h.period_s + 0.05
+    assert all(m.flags & wire.FLAG_WATCHDOG for ts, m in after if ts >= zeroed[0])
+
+
+def test_restarted_emulator_gets_no_torque_until_reset_and_enable(loop):
+    h = loop()
+    watcher = h.watch_states()
+    emu = _running(h)
+    emu.send_signal(signal.SIGKILL)
+    emu.wait()
+    h.wait_status(lambda s: s["mode"] == "FAULT", what="FAULT")
+    t_restart = time.monotonic()
+    h.start_emulator(name="emulator2")
+    h.wait_status(lambda s: s["link_up"], what="link up again")
+    time.sleep(1.0)
+    assert h.status()["mode"] == "FAULT"
+    fresh = watcher.since(t_restart)
+    assert len(fresh) > 20
+    assert not any(m.flags & wire.FLAG_TORQUE_ON for _, m in fresh), "a torque reached the restarted device"
+    assert h.ctl("reset")["ok"] and h.status()["mode"] == "IDLE"
+    time.sleep(0.3)
+    assert not any(m.flags & wire.FLAG_TORQUE_ON for _, m in watcher.since(t_restart))
+    assert h.ctl("enable")["ok"]
+    h.wait_status(lambda s: s["mode"] == "RUNNING", what="re-armed")
+    time.sleep(0.3)
+    assert any(m.flags & wire.FLAG_TORQUE_ON for _, m in watcher.since(t_restart))
+
+
+def test_sigterm_leaves_zero_torque_writes_the_summary_and_exits_0(loop, tmp_path):
+    h = loop()
+    watcher = h.watch_states()
+    _running(h)
+    daemon = h.procs[0]
+    t_term = time.monotonic()
+    daemon.send_signal(signal.SIGTERM)
+    assert daemon.wait(timeout=10) == 0
+    time.sleep(0.5)
+    after = [m for ts, m in watcher.since(t_term)]
+    off = [m for m in after if not m.flags & wire.FLAG_TORQUE_ON]
+    assert off, "the device kept applying torque"
+    # the first state without torque: the daemon's last command said "disabled", so the
+    # device stopped pushing on that command, before its watchdog had to
+    assert not off[0].flags & wire.FLAG_WATCHDOG
+    assert not any(m.flags & wire.FLAG_TORQUE_ON for m in after[after.index(off[0]):])
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for key in ("deadline_misses", "seq_gaps", "latency_us", "compute_us", "rms_error_m", "cycles"):
+        assert key in s
+    assert s["cycles"] > 50 and s["mode_at_stop"] == "RUNNING"
+
+
+def test_run_with_an_invalid_config_exits_2_and_opens_nothing(tmp_path):
+    port = _free_port()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"extends: {CONFIGS / 'default.yaml'}\n"
+                   f"transport:\n  daemon:\n    listen: ['tcp/127.0.0.1:{port}']\n"
+                   "safety:\n  torque_limit_nm: [0.2, -0.35, 0.2]\n")
+    res = run_cli("omni_hil.cli", "run", "--config", str(bad), "--out", str(tmp_path / "out"))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "safety.torque_limit_nm.1" in lines[0]
+    assert not (tmp_path / "out").exists()
+    with socket.socket() as s:  # the listen port was never taken
+        s.bind(("127.0.0.1", port))
+
+
+def test_ctl_without_a_daemon_says_so(tmp_path):
+    res = run_cli("omni_hil.cli", "ctl", "status", "--timeout", "0.5",
+                  "--set", f"transport.daemon.listen=['tcp/127.0.0.1:{_free_port()}']")
+    assert res.returncode == 1 and "no daemon answered" in res.stderr
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.skipif(os.environ.get("OMNI_HIL_SKIP_DEMO") == "1", reason="demo disabled")
+def test_demo_command_runs_both_processes_and_reports_timing(tmp_path):
+    res = run_cli("omni_hil.cli", "demo", "--duration", "4", "--out", str(tmp_path / "d"), timeout=120)
+    assert res.returncode == 0, res.stderr + res.stdout
+    s = json.loads((tmp_path / "d" / "summary.json").read_text())
+    assert s["latency_us"]["count"] > 100 and s["compute_us"]["p50"] is not None
+    assert "reply latency" in res.stdout and "deadline misses" in res.stdout
