@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/omni-hil sim --duration 100 --out out/demo
+	$(BIN)/omni-hil demo --duration 30 --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
