@@ -85,6 +85,17 @@ daemon:
   status_rate_hz: 10.0
   ctl_timeout_s: 2.0
 
+recording:
+  enabled: true
+  compression: zstd
+  chunk_interval_s: 0.5                 # after kill -9 the log is readable up to ≤ 0.5 s before
+  queue_records: 20000
+  rotate_max_bytes: 1000000000
+  rotate_max_s: 3600.0
+  viz_rate_hz: 50.0
+  on_write_error: continue
+  foxglove_port: 8765
+
 emulator:
   mode: realtime
   watchdog_periods: 3.0

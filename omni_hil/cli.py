@@ -79,8 +79,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"omni-hil sim: cannot create output directory {out}: {exc.strerror}", file=sys.stderr)
         return EXIT_USAGE
+    recorder = None
+    if cfg.recording.enabled:
+        from .recorder import Recorder
+
+        recorder = Recorder(cfg, out, "sim", "sim")
     t0 = time.perf_counter()
-    summary = sim.run(cfg, args.duration)
+    try:
+        summary = sim.run(cfg, args.duration, recorder=recorder)
+    finally:
+        rec = recorder.close() if recorder is not None else None
     wall = time.perf_counter() - t0
     path = out / "summary.json"
     path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
@@ -88,6 +96,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(format_table(summary))
     print(f"  {'speed':<24}  {summary['duration_s'] / wall:.1f}x real time ({wall:.2f} s wall)")
     print(f"wrote {path}")
+    if rec is not None:
+        if rec["error"]:
+            print(f"omni-hil sim: recording failed: {rec['error']}", file=sys.stderr)
+        for f in rec["files"]:
+            print(f"wrote {f} ({rec['messages_written']} messages, {rec['records_dropped']} records dropped)")
     return EXIT_OK
 
 

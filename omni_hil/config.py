@@ -236,6 +236,22 @@ class EmulatorConfig(_Cfg):
     mismatch: MismatchConfig
 
 
+# ------------------------------------------------------------------------ recording
+class RecordingConfig(_Cfg):
+    """The MCAP flight recorder (omni_hil.recorder)."""
+
+    enabled: bool = Field(description="record every cycle to MCAP")
+    compression: Literal["zstd", "lz4", "none"] = Field(description="chunk compression")
+    chunk_interval_s: Pos = Field(description="a chunk is closed at least this often: the most a kill -9 can lose [s]")
+    queue_records: Annotated[int, Field(ge=16, description="bounded queue between the loop and the writer thread; overflow is dropped and counted [records]")]
+    rotate_max_bytes: Annotated[int, Field(ge=1_000_000, description="start a new file past this size [bytes]")]
+    rotate_max_s: Pos = Field(description="start a new file past this age [s]")
+    viz_rate_hz: Pos = Field(description="rate of the Foxglove channels (joint states, transforms) [Hz]")
+    on_write_error: Literal["continue", "stop"] = Field(description=(
+        "a failing write (disk full, I/O error): continue the loop unrecorded and mark it, or stop the controller safely"))
+    foxglove_port: Annotated[int, Field(ge=0, le=65535, description="port of the live Foxglove WebSocket server on 127.0.0.1 (0: any free port)")]
+
+
 # ---------------------------------------------------------------------- sim / root
 class SimConfig(_Cfg):
     error_window_s: Pos = Field(description="the summary's error metrics cover the last this many seconds [s]")
@@ -253,6 +269,7 @@ class OmniConfig(_Cfg):
     safety: SafetyConfig
     transport: TransportConfig
     daemon: DaemonConfig
+    recording: RecordingConfig
     emulator: EmulatorConfig
     sim: SimConfig
 

@@ -80,27 +80,28 @@ def robust_adaptive_step(
     r0 = state.r0 if state.started else r
     ir, isg = state.int_r, state.int_sgn_r
     k, g, b, unit = cfg.k, cfg.gamma_per_s, cfg.beta, cfg.torque_unit_nm
-    tau = tuple(
-        unit * ((k[i] + 1.0) * (r[i] - r0[i] + g[i] * ir[i]) + b[i] * isg[i]) for i in range(3)
+    tau = (
+        unit * ((k[0] + 1.0) * (r[0] - r0[0] + g[0] * ir[0]) + b[0] * isg[0]),
+        unit * ((k[1] + 1.0) * (r[1] - r0[1] + g[1] * ir[1]) + b[1] * isg[1]),
+        unit * ((k[2] + 1.0) * (r[2] - r0[2] + g[2] * ir[2]) + b[2] * isg[2]),
     )
 
-    # Adaptation, Eq. 20-21: dφ̂/dt = proj{Γ W_jᵀ e}.
-    wj = kin.regressor(q, qd)
+    # Adaptation, Eq. 20-21: dφ̂/dt = proj{Γ W_jᵀ e}, forward Euler, clipped to the bounds.
+    (w00, w01), (w10, w11), (w20, w21) = kin.regressor(q, qd)
     gam, lo, hi = cfg.adaptation_gain, cfg.phi_min_m, cfg.phi_max_m
-    new_phi = []
-    for i in range(2):
-        mu = gam[i] * (wj[0][i] * e[0] + wj[1][i] * e[1] + wj[2][i] * e[2])
-        p = phi[i] + dt_s * _proj(mu, phi[i], lo[i], hi[i])
-        new_phi.append(min(max(p, lo[i]), hi[i]))
+    mu0 = gam[0] * (w00 * e[0] + w10 * e[1] + w20 * e[2])
+    mu1 = gam[1] * (w01 * e[0] + w11 * e[1] + w21 * e[2])
+    p0 = min(max(phi[0] + dt_s * _proj(mu0, phi[0], lo[0], hi[0]), lo[0]), hi[0])
+    p1 = min(max(phi[1] + dt_s * _proj(mu1, phi[1], lo[1], hi[1]), lo[1]), hi[1])
 
     new_state = RobustAdaptiveState(
         True,
         r0,
         (ir[0] + r[0] * dt_s, ir[1] + r[1] * dt_s, ir[2] + r[2] * dt_s),
         (isg[0] + _sgn(r[0]) * dt_s, isg[1] + _sgn(r[1]) * dt_s, isg[2] + _sgn(r[2]) * dt_s),
-        (new_phi[0], new_phi[1]),
+        (p0, p1),
     )
-    return new_state, LawOutput(tau, r, cond, None)  # type: ignore[arg-type]
+    return new_state, LawOutput(tau, r, cond, None)
 
 
 def freeze_integrals(old: RobustAdaptiveState, new: RobustAdaptiveState, r: Vec3, torque_raw_nm: Vec3,

@@ -34,6 +34,11 @@ from .supervisor import Mode, Supervisor
 from .transport import Link
 
 
+# On stop, the daemon answers states with zero torque for this many periods before it
+# closes its session: a message put just before close may never leave.
+STOP_DRAIN_PERIODS = 3
+
+
 class Daemon:
     def __init__(self, cfg: OmniConfig, out_dir: Path | None = None, notify: SdNotify | None = None):
         self.cfg = cfg
@@ -57,6 +62,7 @@ class Daemon:
         self._last_reply_seq: int | None = None
         self._running_cycles = 0
         self._consecutive_misses = 0
+        self._mode_at_stop: Mode | None = None
         # counters
         self.acc = SummaryAccumulator(cfg)
         self.latency = LatencyStats()
@@ -221,7 +227,18 @@ class Daemon:
             next_status_ns = time.monotonic_ns()
             idle_wait_s = min(self.stale_ns * 1e-9, 0.05)
             end_ns = None if duration_s is None else time.monotonic_ns() + round(duration_s * 1e9)
-            while not self._stop:
+            drain_until_ns: int | None = None
+            while True:
+                if (self._stop or (end_ns is not None and time.monotonic_ns() >= end_ns)) and drain_until_ns is None:
+                    # Stop: disable now, and keep answering every state with zero torque for a few
+                    # periods, so the device has our "disabled" before the session goes away.
+                    now_ns = time.monotonic_ns()
+                    self._mode_at_stop = self.sup.mode
+                    self.sup.disable(now_ns, reason="stop")
+                    self._ctrl = None
+                    drain_until_ns = now_ns + STOP_DRAIN_PERIODS * self.period_ns
+                if drain_until_ns is not None and time.monotonic_ns() >= drain_until_ns:
+                    break
                 now_ns = time.monotonic_ns()
                 while (req := poll_ctl()) is not None:
                     payload, reply = req
@@ -255,8 +272,6 @@ class Daemon:
                                        + (f" fault={st['fault']}" if st["fault"] else ""))
                 if self._consecutive_misses < cfg.daemon.max_consecutive_misses:
                     self.notify.watchdog()
-                if end_ns is not None and now_ns >= end_ns:
-                    break
         finally:
             self.notify.stopping()
             if send is not None and self._last_seq is not None:
@@ -281,7 +296,7 @@ class Daemon:
             "rejected": dict(self.rejected),
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),
-            "mode_at_stop": self.sup.mode.value,
+            "mode_at_stop": (self._mode_at_stop or self.sup.mode).value,
             "transitions": [{"t_s": round(self._now_s(e.t_ns), 6), "from": e.old.value, "to": e.new.value,
                              "reason": e.reason} for e in self.sup.events],
         })

@@ -84,7 +84,9 @@ def inverse(a: Mat3) -> tuple[Mat3, float]:
 
 
 def frobenius(a: Mat3) -> float:
-    return math.sqrt(sum(x * x for row in a for x in row))
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    return math.sqrt(a00 * a00 + a01 * a01 + a02 * a02 + a10 * a10 + a11 * a11 + a12 * a12
+                     + a20 * a20 + a21 * a21 + a22 * a22)
 
 
 def condition_frobenius(a: Mat3, a_inv: Mat3) -> float:

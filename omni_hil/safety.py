@@ -69,20 +69,16 @@ def apply(cfg: SafetyConfig, state: SafetyState, cycle: int, dt_s: float, torque
     fault = upstream_fault or _trip(cfg, torque_nm, qd, x)
     if fault is not None:
         return SafetyState(fault, cycle, ZERO3), SafetyOutput(ZERO, _NOT_LIMITED, False, fault)
-    lim, slew, last = cfg.torque_limit_nm, cfg.slew_limit_nm_per_s, state.last_nm
-    out = []
-    limited = []
-    saturated = False
-    for i in range(3):
-        step = slew[i] * dt_s
-        t = min(max(torque_nm[i], last[i] - step), last[i] + step)
-        t = min(max(t, -lim[i]), lim[i])
-        saturated = saturated or abs(t) >= lim[i]
-        limited.append(t != torque_nm[i])
-        out.append(t)
-    cmd = Command((out[0], out[1], out[2]), True)
+    (l0, l1, l2), (s0, s1, s2), (p0, p1, p2) = cfg.torque_limit_nm, cfg.slew_limit_nm_per_s, state.last_nm
+    r0, r1, r2 = torque_nm
+    # slew limit around the previous command, then saturation
+    t0 = min(max(min(max(r0, p0 - s0 * dt_s), p0 + s0 * dt_s), -l0), l0)
+    t1 = min(max(min(max(r1, p1 - s1 * dt_s), p1 + s1 * dt_s), -l1), l1)
+    t2 = min(max(min(max(r2, p2 - s2 * dt_s), p2 + s2 * dt_s), -l2), l2)
+    cmd = Command((t0, t1, t2), True)
+    saturated = abs(t0) >= l0 or abs(t1) >= l1 or abs(t2) >= l2
     return (SafetyState(None, -1, cmd.torque_nm),
-            SafetyOutput(cmd, (limited[0], limited[1], limited[2]), saturated, None))
+            SafetyOutput(cmd, (t0 != r0, t1 != r1, t2 != r2), saturated, None))
 
 
 def reset() -> SafetyState:

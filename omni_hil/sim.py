@@ -1,7 +1,11 @@
 """Lock-step simulation in simulated time: the emulator's plant and the control step in
 one process, no network, no clock. Each cycle: the plant reports counts, the control step
-(the same code the daemon runs) answers with a torque, the plant integrates one control
-period with it held. Deterministic: the same config gives byte-identical results."""
+(the same code the daemon runs) answers with a command, the plant integrates one control
+period with it held. Deterministic: the same config gives byte-identical results.
+
+With a recorder, each cycle is logged exactly as the daemon logs it: the state and the
+command as wire bytes (so ``omni-hil replay`` treats sim and daemon logs alike), and the
+cycle's diagnostics and controller state."""
 
 from __future__ import annotations
 
@@ -9,17 +13,21 @@ from typing import Callable
 
 from device_emulator.plant import Plant
 
+from . import wire
 from .config import OmniConfig
+from .recorder import Recorder
 from .step import ControlStep, Diagnostics, Sample
 from .summary import SummaryAccumulator
 
 
 def run(cfg: OmniConfig, duration_s: float,
-        on_cycle: Callable[[Sample, Diagnostics], None] | None = None) -> dict:
+        on_cycle: Callable[[Sample, Diagnostics], None] | None = None,
+        recorder: Recorder | None = None) -> dict:
     """Run round(duration_s × rate) cycles; returns the summary dict."""
     step = ControlStep(cfg)
     plant = Plant(cfg)
     acc = SummaryAccumulator(cfg)
+    codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
     substeps = cfg.physics_substeps
     state = None
     for seq in range(round(duration_s * cfg.loop.rate_hz)):
@@ -30,4 +38,10 @@ def run(cfg: OmniConfig, duration_s: float,
         acc.add(diag)
         if on_cycle is not None:
             on_cycle(sample, diag)
+        if recorder is not None:
+            state_bytes = codec.encode_state(wire.StateMsg(
+                seq, sample.t_ns, sample.counts, 0, wire.FLAG_LOCKSTEP, 0,
+                seq - 1 if seq else wire.NO_SEQ, 0 if seq else -1, 0, 0))
+            recorder.cycle(seq, sample.t_ns, 0, state_bytes, codec.encode_command(seq, sample.t_ns, command),
+                           diag, state, None, None)
     return acc.result()

@@ -48,9 +48,9 @@ class Supervisor:
         self._go(t_ns, Mode.ARMED, "enable")
         return True, "ARMED"
 
-    def disable(self, t_ns: int) -> tuple[bool, str]:
+    def disable(self, t_ns: int, reason: str = "disable") -> tuple[bool, str]:
         if self.mode in (Mode.ARMED, Mode.RUNNING):
-            self._go(t_ns, Mode.IDLE, "disable")
+            self._go(t_ns, Mode.IDLE, reason)
         return True, self.mode.value
 
     def reset(self, t_ns: int) -> tuple[bool, str]:
