@@ -11,7 +11,8 @@ from datetime import datetime
 from pathlib import Path
 
 from . import __version__
-from .config import ConfigError, OmniConfig, load_config, parse_overrides
+from .summary import format_table
+from .config import ConfigError, OmniConfig, load_config, parse_overrides, with_overrides
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
@@ -46,11 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive_seconds, default=130.0, metavar="S",
                    help="simulated seconds (default 130, the paper's run)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/sim-<time>)")
+    p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
 
     p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
     _add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
     p.add_argument("--duration", type=_positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
+    p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
 
     p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset")
     p.add_argument("request", choices=["status", "enable", "disable", "reset"])
@@ -62,6 +65,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
     p.add_argument("--rate", type=_positive_seconds, metavar="HZ", help="loop rate (default: loop.rate_hz)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/demo-<time>)")
+    p.add_argument("--foxglove", action="store_true", help="the daemon streams its channels live to Foxglove")
+
+    p = sub.add_parser("replay", help="run a log's recorded inputs through the controller again, compare bit for bit")
+    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument("--check", action="store_true", help="only compare (the default); exit 1 on a divergence")
+    p.add_argument("--config", metavar="OTHER", help="what-if: re-run the recorded inputs with this config and write a new MCAP")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="what-if override of one field")
+    p.add_argument("--out", metavar="DIR", help="where the what-if MCAP goes (default: beside the log)")
+
+    p = sub.add_parser("analyze", help="metrics.json and the paper's figures from a log")
+    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: <log>-analysis beside the log)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
     _add_config_args(p)
@@ -70,7 +86,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from . import sim
-    from .summary import format_table
 
     cfg = _load(args)
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("sim-%Y%m%d-%H%M%S")
@@ -83,7 +98,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if cfg.recording.enabled:
         from .recorder import Recorder
 
-        recorder = Recorder(cfg, out, "sim", "sim")
+        recorder = Recorder(cfg, out, "sim", "sim", live=args.foxglove)
     t0 = time.perf_counter()
     try:
         summary = sim.run(cfg, args.duration, recorder=recorder)
@@ -118,9 +133,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     cfg = _load(args)
     try:
-        return Daemon(cfg, Path(args.out) if args.out else None).run(args.duration)
+        return Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove).run(args.duration)
     except TransportError as exc:
         print(f"omni-hil run: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    except OSError as exc:
+        print(f"omni-hil run: cannot record to {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_FAIL
 
 
@@ -139,7 +157,6 @@ def cmd_ctl(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from . import demo
-    from .summary import format_table
 
     overrides = parse_overrides(args.overrides)
     if args.rate is not None:
@@ -147,7 +164,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("demo-%Y%m%d-%H%M%S")
     try:
-        s = demo.run(cfg, args.duration, out)
+        s = demo.run(cfg, args.duration, out, foxglove=args.foxglove)
     except RuntimeError as exc:
         print(f"omni-hil demo: {exc} (logs in {out})", file=sys.stderr)
         return EXIT_FAIL
@@ -155,6 +172,64 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(format_table(s))
     print(format_timing(s))
     print(f"wrote {out / 'summary.json'}")
+    return EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .logs import LogError, read_info
+    from .replay import replay
+
+    log = Path(args.log)
+    try:
+        info = read_info(log)
+        what_if = None
+        if args.config or args.overrides:
+            base = load_config(args.config, parse_overrides(args.overrides)) if args.config else info.config
+            what_if = base if args.config else with_overrides(base, parse_overrides(args.overrides))
+    except LogError as exc:
+        print(f"omni-hil replay: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    t0 = time.perf_counter()
+    if what_if is None:
+        r = replay(log)
+        wall = time.perf_counter() - t0
+        rate = r.cycles / wall if wall > 0 else float("inf")
+        trunc = f" (truncated log: {info.end_note})" if r.info.truncated else ""
+        if r.divergence is not None:
+            print(f"omni-hil replay: {log}: {r.divergence}")
+            return EXIT_FAIL
+        print(f"omni-hil replay: {log}: identical, {r.cycles} cycles, {rate:,.0f} cycles/s{trunc}")
+        return EXIT_OK
+    from .recorder import Recorder
+
+    out = Path(args.out) if args.out else log.parent
+    rec = Recorder(what_if, out, log.stem + "-whatif", "replay")
+    try:
+        r = replay(log, config=what_if, recorder=rec)
+    finally:
+        counters = rec.close()
+    print(f"omni-hil replay: {r.cycles} cycles of {log} re-run open loop with the other config")
+    print(f"wrote {counters['files'][0]}")
+    return EXIT_OK
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from .analyze import analyze
+    from .logs import LogError
+
+    log = Path(args.log)
+    out = Path(args.out) if args.out else log.with_name(log.stem + "-analysis")
+    try:
+        m = analyze(log, out, show_progress=not args.no_progress)
+    except LogError as exc:
+        print(f"omni-hil analyze: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"omni-hil analyze: {log}" + (f" — TRUNCATED: {m['end_note']}; the log ends at "
+                                         f"{m['log_ends_at_s']:.3f} s after its first cycle" if m["truncated"] else ""))
+    print(format_table(m))
+    if m["kind"] != "sim":
+        print(format_timing(m))
+    print(f"wrote {out / 'metrics.json'} and {len(m['figures'])} figures in {out}")
     return EXIT_OK
 
 
@@ -169,7 +244,8 @@ def format_timing(s: dict) -> str:
     return "\n".join(f"  {k:<24}  {v}" for k, v in rows)
 
 
-COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "check-config": cmd_check_config}
+COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
+            "analyze": cmd_analyze, "check-config": cmd_check_config}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,6 +27,8 @@ from typing import Any
 from . import __version__, realtime, safety, wire
 from .config import OmniConfig
 from .sdnotify import SdNotify
+from .recorder import Recorder
+from .schemas import LOG_ERROR, LOG_INFO, LOG_WARNING
 from .stats import LatencyStats
 from .step import ControlStep, CycleState, Sample
 from .summary import SummaryAccumulator
@@ -40,7 +42,8 @@ STOP_DRAIN_PERIODS = 3
 
 
 class Daemon:
-    def __init__(self, cfg: OmniConfig, out_dir: Path | None = None, notify: SdNotify | None = None):
+    def __init__(self, cfg: OmniConfig, out_dir: Path | None = None, notify: SdNotify | None = None,
+                 live: bool = False):
         self.cfg = cfg
         self.out_dir = out_dir
         self.notify = notify or SdNotify()
@@ -63,6 +66,10 @@ class Daemon:
         self._running_cycles = 0
         self._consecutive_misses = 0
         self._mode_at_stop: Mode | None = None
+        self._run_index = -1                 # increments each time RUNNING starts
+        self._recording_error_seen = False
+        self.rec: Recorder | None = None
+        self.live = live
         # counters
         self.acc = SummaryAccumulator(cfg)
         self.latency = LatencyStats()
@@ -91,17 +98,31 @@ class Daemon:
     def link_up(self, now_ns: int) -> bool:
         return self._last_seq is not None and now_ns - self._last_rx_ns <= self.stale_ns
 
+    def _event(self, t_ns: int, level: int, message: str) -> None:
+        if self.rec is not None:
+            self.rec.event(t_ns, level, message)
+
+    def _transitions_logged(self, before: int) -> None:
+        for e in self.sup.events[before:]:
+            self._event(e.t_ns, LOG_ERROR if e.new is Mode.FAULT else LOG_INFO,
+                        f"{e.old.value} -> {e.new.value}: {e.reason}")
+
     def _fault(self, t_ns: int, reason: str) -> None:
+        n = len(self.sup.events)
         if self.sup.fault(t_ns, reason):
             self._ctrl = None
             self.faults.append({"t_s": round(self._now_s(t_ns), 6), "t_mono_s": t_ns * 1e-9, "reason": reason})
+            self._transitions_logged(n)
 
-    def _reject(self, reason: str) -> None:
+    def _reject(self, reason: str, rx_ns: int = 0, payload: bytes = b"") -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        if self.rec is not None and payload:
+            self.rec.rejected(rx_ns, payload, reason)
 
-    def _miss(self, t_ns: int) -> None:
+    def _miss(self, t_ns: int, what: str) -> None:
         self.deadline_misses += 1
         self._consecutive_misses += 1
+        self._event(t_ns, LOG_WARNING, f"deadline miss: {what}")
         if self._consecutive_misses >= self.cfg.daemon.max_consecutive_misses:
             self._fault(t_ns, "deadline_misses")
 
@@ -123,6 +144,8 @@ class Daemon:
             "rejected": dict(self.rejected),
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),
+            "recording": None if self.rec is None else {
+                "files": [p.name for p in self.rec.files], "dropped": self.rec.dropped, "error": self.rec.error},
             "uptime_s": round(self._now_s(now_ns), 3),
             "last_sample_mono_s": self._last_rx_ns * 1e-9 if self._last_seq is not None else None,
             "faults": self.faults[-10:],
@@ -134,6 +157,7 @@ class Daemon:
             cmd = req.get("cmd", "status") if isinstance(req, dict) else None
         except (UnicodeDecodeError, json.JSONDecodeError):
             cmd = None
+        n = len(self.sup.events)
         if cmd == "enable":
             ok, msg = self.sup.enable(now_ns, self.link_up(now_ns))
         elif cmd == "disable":
@@ -146,6 +170,7 @@ class Daemon:
             ok, msg = True, self.sup.mode.value
         else:
             return {"ok": False, "message": "unknown request: expected {\"cmd\": status|enable|disable|reset}"}
+        self._transitions_logged(n)
         return {"ok": ok, "message": msg, "status": self.status(now_ns)}
 
     # ------------------------------------------------------------------ one sample
@@ -153,17 +178,17 @@ class Daemon:
         try:
             m = self.codec.decode_state(payload)
         except wire.WireError as exc:
-            self._reject(str(exc))
+            self._reject(str(exc), rx_ns, payload)
             return
         mode = self.sup.mode
         if self._last_seq is not None and m.seq <= self._last_seq:
             if mode is Mode.RUNNING:
-                self._reject("old_seq")   # duplicated or reordered: never answered twice
+                self._reject("old_seq", rx_ns, payload)   # duplicated or reordered: never answered twice
                 return
             # outside RUNNING a repeated or restarted sequence is just the device talking
         elif self._last_seq is not None and m.seq > self._last_seq + 1 and mode is Mode.RUNNING:
             self.seq_gaps += m.seq - self._last_seq - 1
-            self._miss(rx_ns)
+            self._miss(rx_ns, f"{m.seq - self._last_seq - 1} samples missing before seq {m.seq}")
         gap_ns = rx_ns - self._last_rx_ns
         first_sample_of_link = self._last_seq is None
         self._last_seq, self._last_rx_ns = m.seq, rx_ns
@@ -175,9 +200,9 @@ class Daemon:
         if self.sup.mode is Mode.RUNNING and self._running_cycles > 0:
             # how the previous reply fared, as the device saw it
             if m.applied_cmd_seq != self._last_reply_seq:
-                self._miss(rx_ns)
+                self._miss(rx_ns, f"the device applied the command for seq {m.applied_cmd_seq}, not {self._last_reply_seq}")
             elif m.applied_cmd_latency_ns > self.deadline_ns:
-                self._miss(rx_ns)
+                self._miss(rx_ns, f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us at seq {m.seq}")
             else:
                 self._consecutive_misses = 0
             if m.applied_cmd_latency_ns >= 0:
@@ -188,12 +213,16 @@ class Daemon:
             self._fault(rx_ns, f"device_fault_0x{m.faults:x}")
 
         if self.sup.mode is Mode.ARMED:
+            n = len(self.sup.events)
             self.sup.start(rx_ns)
+            self._transitions_logged(n)
             self._ctrl = None
             self._running_cycles = 0
             self._consecutive_misses = 0
+            self._run_index += 1
 
         command = safety.ZERO
+        diag = None
         if self.sup.mode is Mode.RUNNING:
             self._ctrl, command, diag = self.step.step(self._ctrl, Sample(m.seq, m.device_time_ns, m.counts))
             self._running_cycles += 1
@@ -201,18 +230,52 @@ class Daemon:
             if diag.new_fault is not None:
                 self._fault(rx_ns, diag.new_fault)
                 command = safety.ZERO
-        send(self.codec.encode_command(m.seq, time.monotonic_ns(), command))
+        out = self.codec.encode_command(m.seq, time.monotonic_ns(), command)
+        send(out)
         self._last_reply_seq = m.seq
         done_ns = time.monotonic_ns()
         self.compute.add_ns(done_ns - rx_ns)
         if self.sup.mode is Mode.RUNNING and done_ns - rx_ns > self.deadline_ns:
-            self._miss(done_ns)
+            self._miss(done_ns, f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {m.seq}")
+        if self.rec is not None:
+            self.rec.cycle(m.seq, rx_ns, self._run_index if diag is not None else None, payload, out, diag,
+                           self._ctrl, done_ns - rx_ns,
+                           m.applied_cmd_latency_ns if m.applied_cmd_latency_ns >= 0 else None)
+            if self.rec.error is not None and not self._recording_error_seen:
+                self._recording_error_seen = True
+                self._on_recording_error(done_ns)
+
+    def _on_recording_error(self, t_ns: int) -> None:
+        """The writer failed (disk full, I/O error). Policy from recording.on_write_error."""
+        import sys
+
+        print(f"omni-hil run: recording failed: {self.rec.error}", file=sys.stderr)  # type: ignore[union-attr]
+        if self.cfg.recording.on_write_error == "stop":
+            self._fault(t_ns, "recording_failed")
+
+    def _open_recorder(self) -> None:
+        if not self.cfg.recording.enabled:
+            return
+        if self.out_dir is None:
+            import sys
+
+            print("omni-hil run: no --out directory: not recording", file=sys.stderr)
+            return
+        stem = "run-" + time.strftime("%Y%m%d-%H%M%S")
+        offset = time.time_ns() - time.monotonic_ns()   # MCAP log times are wall-clock ns
+        self.rec = Recorder(self.cfg, self.out_dir, stem, "daemon", log_time_offset_ns=offset, live=self.live)
 
     # ------------------------------------------------------------------ main loop
     def run(self, duration_s: float | None = None) -> int:
         cfg = self.cfg
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
-        link = Link(cfg.transport, "daemon").open()
+        self._open_recorder()       # before the link: an unwritable log path fails here, with nothing open
+        try:
+            link = Link(cfg.transport, "daemon").open()
+        except Exception:
+            if self.rec is not None:
+                self.rec.close()
+            raise
         send = None
         try:
             send = link.publisher(self.keys.command)
@@ -268,6 +331,8 @@ class Daemon:
                     next_status_ns = now_ns + status_period_ns
                     st = self.status(now_ns)
                     publish_status(json.dumps(st).encode())
+                    if self.rec is not None:
+                        self.rec.status(now_ns, st)
                     self.notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
                                        + (f" fault={st['fault']}" if st["fault"] else ""))
                 if self._consecutive_misses < cfg.daemon.max_consecutive_misses:
@@ -282,6 +347,8 @@ class Daemon:
             link.close()
             for s, h in old.items():
                 signal.signal(s, h)
+            if self.rec is not None:
+                self.recording = self.rec.close()
             self.write_summary()
         return 0
 
@@ -297,6 +364,7 @@ class Daemon:
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),
             "mode_at_stop": (self._mode_at_stop or self.sup.mode).value,
+            "recording": self.rec.counters() if self.rec is not None else None,
             "transitions": [{"t_s": round(self._now_s(e.t_ns), 6), "from": e.old.value, "to": e.new.value,
                              "reason": e.reason} for e in self.sup.events],
         })

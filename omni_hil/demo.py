@@ -69,7 +69,7 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float) -> di
     raise RuntimeError(f"no link between daemon and emulator within {timeout_s:g} s")
 
 
-def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print) -> dict[str, Any]:
+def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = loopback_config(cfg)
     cfg_path = write_config(cfg, out_dir / "config.yaml")
@@ -78,8 +78,8 @@ def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print) -> dict[st
     dmn_log = open(out_dir / "daemon.log", "w")
     emulator = subprocess.Popen([py, "-m", "device_emulator.cli", "--config", str(cfg_path), "--mode", "realtime"],
                                 stdout=emu_log, stderr=subprocess.STDOUT)
-    daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(cfg_path), "--out", str(out_dir)],
-                              stdout=dmn_log, stderr=subprocess.STDOUT)
+    daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(cfg_path), "--out", str(out_dir)]
+                              + (["--foxglove"] if foxglove else []), stdout=dmn_log, stderr=subprocess.STDOUT)
     try:
         wait_link(cfg, daemon, 30.0)
         reply = ctl.request(cfg, "enable")

@@ -191,6 +191,13 @@ def test_sigterm_leaves_zero_torque_writes_the_summary_and_exits_0(loop, tmp_pat
     for key in ("deadline_misses", "seq_gaps", "latency_us", "compute_us", "rms_error_m", "cycles"):
         assert key in s
     assert s["cycles"] > 50 and s["mode_at_stop"] == "RUNNING"
+    # and the log is complete: finished, with its summary and index
+    from mcap.reader import make_reader
+
+    (log,) = sorted((tmp_path / "out").glob("*.mcap"))
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 100
 
 
 def test_run_with_an_invalid_config_exits_2_and_opens_nothing(tmp_path):

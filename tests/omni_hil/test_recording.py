@@ -1,0 +1,210 @@
+"""The flight recorder, replay and analysis, on real MCAP files read back with the
+independent ``mcap`` library."""
+
+from __future__ import annotations
+
+import base64
+import json
+import signal
+import struct
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from omni_hil import schemas, sim
+from omni_hil.config import with_overrides
+from omni_hil.recorder import Recorder
+from omni_hil.replay import replay
+from tests.conftest import REPO, run_cli
+
+
+def read_all_and_validate(path: Path) -> dict[str, int]:
+    """Every message decoded and validated against the schema stored in the file."""
+    counts: dict[str, int] = {}
+    validators: dict[int, jsonschema.Draft202012Validator] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None, "file not finished"
+        for schema, channel, message in reader.iter_messages():
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            if schema.id not in validators:
+                validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+            validators[schema.id].validate(json.loads(message.data))
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        names = {m.name for m in reader.iter_metadata()}
+    assert {"omni_hil.config", "omni_hil.software", "omni_hil.run"} <= names
+    return counts
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory):
+    out = tmp_path_factory.mktemp("simlog")
+    res = run_cli("omni_hil.cli", "sim", "--duration", "60", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    return out / "sim.mcap", json.loads((out / "summary.json").read_text())
+
+
+def test_sim_log_reads_back_whole_with_an_independent_reader(sim_log):
+    path, summary = sim_log
+    counts = read_all_and_validate(path)
+    assert counts[schemas.TOPIC_IO] == counts[schemas.TOPIC_CYCLE] == summary["cycles"] == 6000
+    assert counts[schemas.TOPIC_TF] == counts[schemas.TOPIC_JOINTS] > 0
+
+
+def test_channels_and_schemas_are_documented():
+    readme = (REPO / "README.md").read_text()
+    for topic, schema in schemas.CHANNELS.items():
+        assert f"`{topic}`" in readme and f"`{schema['title']}`" in readme
+
+
+def test_replay_of_a_sim_log_is_identical(sim_log):
+    path, _ = sim_log
+    res = run_cli("omni_hil.cli", "replay", str(path), "--check")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "identical, 6000 cycles" in res.stdout
+
+
+def _alter_one_torque(src: Path, dst: Path, at_seq: int) -> float:
+    """Copy a log, changing one recorded command torque by one ulp."""
+    changed = None
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g)
+        w.start()
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, m.metadata)
+        ids: dict[int, int] = {}
+        sids: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            if schema.id not in sids:
+                sids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in ids:
+                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sids[schema.id])
+            data = message.data
+            if channel.topic == schemas.TOPIC_IO:
+                rec = json.loads(data)
+                if rec["seq"] == at_seq:
+                    cmd = bytearray(base64.b64decode(rec["command"]))
+                    (t1,) = struct.unpack_from("<d", cmd, 48)
+                    changed = t1
+                    struct.pack_into("<d", cmd, 48, float.fromhex(t1.hex()) + abs(t1) * 2.0 ** -52 + 5e-324)
+                    rec["command"] = base64.b64encode(bytes(cmd)).decode()
+                    data = json.dumps(rec).encode()
+            w.add_message(ids[channel.id], message.log_time, data, message.publish_time)
+        w.finish()
+    assert changed is not None
+    return changed
+
+
+def test_replay_catches_a_log_altered_in_one_torque(sim_log, tmp_path):
+    path, _ = sim_log
+    bad = tmp_path / "altered.mcap"
+    _alter_one_torque(path, bad, at_seq=4321)
+    res = run_cli("omni_hil.cli", "replay", str(bad), "--check")
+    assert res.returncode == 1
+    assert "first divergence at seq 4321" in res.stdout and "torque_nm[1]" in res.stdout
+
+
+def test_analyze_matches_the_run_and_draws_the_figures(sim_log, tmp_path):
+    path, summary = sim_log
+    res = run_cli("omni_hil.cli", "analyze", str(path), "--out", str(tmp_path / "a"), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert abs(m["rms_error_m"] - summary["rms_error_m"]) <= 1e-9
+    assert m["cycles"] == summary["cycles"] and m["max_abs_torque_nm"] == summary["max_abs_torque_nm"]
+    assert m["truncated"] is False
+    import matplotlib.image as mpimg
+
+    for name in ("fig3_error.png", "fig4_trajectory.png", "fig5_torque.png", "fig6_phi_hat.png", "timing.png"):
+        p = tmp_path / "a" / name
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = mpimg.imread(p)
+        assert img.shape[0] > 300 and img.shape[1] > 500 and img.std() > 0.01  # not blank
+
+
+def test_a_full_queue_drops_and_counts_never_blocks(cfg, tmp_path):
+    c = with_overrides(cfg, {"recording.queue_records": 16})
+    rec = Recorder(c, tmp_path, "q", "sim")
+    diags = []
+    sim.run(c, 1.0, on_cycle=lambda s, d: diags.append((s, d)))
+    t0 = time.perf_counter()
+    for s, d in diags * 20:
+        rec.cycle(s.seq, s.t_ns, 0, b"x" * 96, b"y" * 72, d, None, None, None)  # ctrl None: encoder must not be reached
+    enqueue_s = time.perf_counter() - t0
+    rec._stop.set()
+    rec._thread.join(timeout=5)
+    total = len(diags) * 20
+    assert rec.dropped > 0 and rec.enqueued + rec.dropped == total
+    assert enqueue_s < 1.0  # 2000 hand-overs: nothing waited for the writer
+
+
+def test_rotation_keeps_each_file_self_describing_and_replayable(cfg, tmp_path):
+    c = with_overrides(cfg, {"recording.rotate_max_bytes": 1_000_000, "recording.chunk_interval_s": 0.05})
+    rec = Recorder(c, tmp_path, "rot", "sim")
+    # paced so that the writer thread flushes (and may rotate) between records
+    sim.run(c, 60.0, recorder=rec, on_cycle=lambda s, d: time.sleep(0.0002) if s.seq % 10 == 0 else None)
+    counters = rec.close()
+    files = [Path(p) for p in counters["files"]]
+    assert len(files) >= 2 and counters["records_dropped"] == 0
+    total = 0
+    for i, p in enumerate(files):
+        counts = read_all_and_validate(p)
+        r = replay(p)
+        assert r.divergence is None, f"{p.name}: {r.divergence}"
+        assert r.seeded_runs == (0 if i == 0 else 1)
+        total += counts[schemas.TOPIC_CYCLE]
+    assert total == 6000
+
+
+def test_unwritable_log_path_fails_clearly_before_anything_opens(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    res = run_cli("omni_hil.cli", "run", "--out", str(blocker / "sub"), "--duration", "1")
+    assert res.returncode == 1 and "cannot record" in res.stderr
+
+
+def test_demo_log_replays_identical_and_reads_back(tmp_path):
+    res = run_cli("omni_hil.cli", "demo", "--duration", "5", "--out", str(tmp_path / "d"),
+                  "--set", "daemon.stale_after_periods=20", timeout=120)
+    assert res.returncode == 0, res.stderr + res.stdout
+    logs = sorted((tmp_path / "d").glob("*.mcap"))
+    assert len(logs) == 1
+    counts = read_all_and_validate(logs[0])
+    assert counts[schemas.TOPIC_CYCLE] > 400 and counts[schemas.TOPIC_STATUS] > 10
+    res = run_cli("omni_hil.cli", "replay", str(logs[0]), "--check")
+    assert res.returncode == 0 and "identical" in res.stdout, res.stdout
+    summary = json.loads((tmp_path / "d" / "summary.json").read_text())
+    assert summary["recording"]["records_dropped"] == 0
+    res = run_cli("omni_hil.cli", "analyze", str(logs[0]), "--out", str(tmp_path / "a"), "--no-progress")
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert abs(m["rms_error_m"] - summary["rms_error_m"]) <= 1e-9
+    assert m["deadline_misses"] == summary["deadline_misses"]
+
+
+def test_kill_9_of_the_daemon_leaves_a_log_analyze_reads_to_its_end(loop, tmp_path):
+    h = loop(daemon__stale_after_periods=20.0)
+    from tests.omni_hil.test_daemon import _running
+
+    _running(h)
+    time.sleep(2.0)
+    st = h.status()
+    daemon = h.procs[0]
+    t_kill = time.monotonic()
+    daemon.send_signal(signal.SIGKILL)
+    daemon.wait()
+    running_s = st["running_cycles"] / h.cfg.loop.rate_hz + (time.monotonic() - t_kill) * 0
+    logs = sorted((tmp_path / "out").glob("*.mcap"))
+    assert len(logs) == 1
+    res = run_cli("omni_hil.cli", "analyze", str(logs[0]), "--out", str(tmp_path / "a"), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert "TRUNCATED" in res.stdout and "ends at" in res.stdout
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert m["truncated"] is True
+    # readable up to at most a second before the kill: at least what had run when we asked, minus 1 s
+    assert m["cycles"] >= (running_s - 1.0) * h.cfg.loop.rate_hz
+    res = run_cli("omni_hil.cli", "replay", str(logs[0]), "--check")
+    assert res.returncode == 0 and "identical" in res.stdout and "truncated" in res.stdout
