@@ -20,6 +20,11 @@ device:
   # they contain θ(0) and the whole Eq. 42 trajectory, and stay near the HD ranges.
   joint_min_rad: [-0.98, -0.60, -1.00]
   joint_max_rad: [0.98, 1.75, 1.30]
+  # The linkage bounds the elbow θ3 − θ2 (HD: J3 − J2 ∈ [−0.81, 1.25]). Assumed here in the
+  # paper's frame: it contains θ(0) (−0.24) and the trajectory ([−0.73, −0.11]) and keeps
+  # away from θ3 − θ2 = ±π/2, where J is singular.
+  elbow_min_rad: -1.20
+  elbow_max_rad: 0.90
 
 kinematics:
   l1_m: 0.133
@@ -101,6 +106,7 @@ emulator:
   watchdog_periods: 3.0
   spin_s: 0.0002
   lockstep_resend_s: 0.05
+  docked_until_enabled: true
   initial_q_rad: [0.0, -0.26, -0.5]     # paper, Sec. 6
   physics_dt_s: 0.001
   plant:                                # shared/omni-model.md: plausible, not identified

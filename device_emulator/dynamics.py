@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Callable, NamedTuple
 
-from omni_hil.config import EmulatorConfig, FrictionConfig, HardStopConfig, MismatchConfig, PlantConfig
+from omni_hil.config import DeviceConfig, EmulatorConfig, FrictionConfig, HardStopConfig, MismatchConfig, PlantConfig
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -107,20 +107,41 @@ class Forces(NamedTuple):
     q_max: Vec3
     k_stop: float
     d_stop: float
+    elbow_min: float = -math.inf   # limits of θ3 − θ2
+    elbow_max: float = math.inf
 
 
-def forces(fr: FrictionConfig, hs: HardStopConfig, q_min: Vec3, q_max: Vec3) -> Forces:
+def forces(fr: FrictionConfig, hs: HardStopConfig, q_min: Vec3, q_max: Vec3,
+           elbow: tuple[float, float] = (-math.inf, math.inf)) -> Forces:
     return Forces(fr.viscous_nm_s_per_rad, fr.coulomb_nm, 1.0 / fr.tanh_velocity_rad_s,
-                  q_min, q_max, hs.stiffness_nm_per_rad, hs.damping_nm_s_per_rad)
+                  q_min, q_max, hs.stiffness_nm_per_rad, hs.damping_nm_s_per_rad, elbow[0], elbow[1])
+
+
+def _stop(f: Forces, lo: float, hi: float, q: float, v: float) -> float:
+    """Unilateral spring-damper beyond [lo, hi]: it pushes out, never pulls in."""
+    if q < lo:
+        return max(0.0, f.k_stop * (lo - q) - f.d_stop * v)
+    if q > hi:
+        return min(0.0, f.k_stop * (hi - q) - f.d_stop * v)
+    return 0.0
 
 
 def stop_torque(f: Forces, i: int, q: float, v: float) -> float:
-    """Unilateral spring-damper at the joint limits: it pushes out, never pulls in."""
-    if q < f.q_min[i]:
-        return max(0.0, f.k_stop * (f.q_min[i] - q) - f.d_stop * v)
-    if q > f.q_max[i]:
-        return min(0.0, f.k_stop * (f.q_max[i] - q) - f.d_stop * v)
-    return 0.0
+    """The hard stop of joint i alone."""
+    return _stop(f, f.q_min[i], f.q_max[i], q, v)
+
+
+def elbow_stop_torques(f: Forces, q: Vec3, qd: Vec3) -> Vec3:
+    """The linkage's stop on θ3 − θ2: a generalized force along ∂(θ3 − θ2)/∂θ = (0, −1, 1)."""
+    t = _stop(f, f.elbow_min, f.elbow_max, q[2] - q[1], qd[2] - qd[1])
+    return (0.0, -t, t)
+
+
+def stop_torques(f: Forces, q: Vec3, qd: Vec3) -> Vec3:
+    """All hard stops: each joint's and the linkage's."""
+    e = elbow_stop_torques(f, q, qd)
+    return (stop_torque(f, 0, q[0], qd[0]), stop_torque(f, 1, q[1], qd[1]) + e[1],
+            stop_torque(f, 2, q[2], qd[2]) + e[2])
 
 
 def make_acceleration(b: Body, f: Forces) -> Callable[[Vec3, Vec3, Vec3], Vec3]:
@@ -145,6 +166,7 @@ def make_acceleration(b: Body, f: Forces) -> Callable[[Vec3, Vec3, Vec3], Vec3]:
     g3 = b.g * m3 * lc3
     (b1, b2, b3), (f1, f2, f3), ivs = f.visc, f.coul, f.inv_vs
     (lo1, lo2, lo3), (hi1, hi2, hi3) = f.q_min, f.q_max
+    elo, ehi = f.elbow_min, f.elbow_max
 
     def acceleration(q: Vec3, qd: Vec3, tau: Vec3) -> Vec3:
         q1, q2, q3 = q
@@ -168,11 +190,16 @@ def make_acceleration(b: Body, f: Forces) -> Callable[[Vec3, Vec3, Vec3], Vec3]:
             rhs2 += stop_torque(f, 1, q2, d2)
         if not (lo3 <= q3 <= hi3):
             rhs3 += stop_torque(f, 2, q3, d3)
+        if not (elo <= q3 - q2 <= ehi):
+            te = _stop(f, elo, ehi, q3 - q2, d3 - d2)
+            rhs2 -= te
+            rhs3 += te
         det = m22 * m33 - m23 * m23
         return (rhs1 / m11, (m33 * rhs2 - m23 * rhs3) / det, (m22 * rhs3 - m23 * rhs2) / det)
 
     return acceleration
 
 
-def from_config(cfg: EmulatorConfig, q_min: Vec3, q_max: Vec3) -> tuple[Body, Forces]:
-    return body(cfg.plant, cfg.mismatch), forces(cfg.friction, cfg.hard_stop, q_min, q_max)
+def from_config(cfg: EmulatorConfig, device: DeviceConfig) -> tuple[Body, Forces]:
+    return body(cfg.plant, cfg.mismatch), forces(cfg.friction, cfg.hard_stop, device.joint_min_rad,
+                                                 device.joint_max_rad, (device.elbow_min_rad, device.elbow_max_rad))

@@ -21,7 +21,7 @@ Vec3 = tuple[float, float, float]
 class Plant:
     def __init__(self, cfg: OmniConfig):
         emu, dev = cfg.emulator, cfg.device
-        self.body, self.forces = dynamics.from_config(emu, dev.joint_min_rad, dev.joint_max_rad)
+        self.body, self.forces = dynamics.from_config(emu, dev)
         self._acc = dynamics.make_acceleration(self.body, self.forces)
         self.clamp_nm = dev.torque_limit_nm
         self.counts_per_rad = dev.counts_per_rev / (2.0 * math.pi)
@@ -66,6 +66,11 @@ class Plant:
                  v[1] + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]),
                  v[2] + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]))
         self.q, self.qd = q, v
+        self.t_ns += n_steps * self.h_ns
+
+    def hold(self, n_steps: int) -> None:
+        """Let time pass with the arm held where it is, at rest (docked in its inkwell)."""
+        self.qd = (0.0, 0.0, 0.0)
         self.t_ns += n_steps * self.h_ns
 
     def read_counts(self) -> tuple[int, int, int]:

@@ -9,7 +9,9 @@
 
 Either way: the command is clamped to the device limits; a command older than the last
 state counts as late; with no fresh command for ``watchdog_periods`` the torque is zero
-and the state says so (FLAG_WATCHDOG).
+and the state says so (FLAG_WATCHDOG). With ``docked_until_enabled`` the realtime arm
+rests at its initial pose, as a real Omni rests in its inkwell, until the first enabled
+command; from then on it is free (and falls if the torque stops).
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class Emulator:
         self.watchdog_ticks = 0
         self.flags = 0
         self.pacer: Pacer | None = None
+        self.docked = cfg.emulator.docked_until_enabled and self.mode == "realtime"
 
     # ---------------------------------------------------------------- callbacks
     def _on_command(self, payload: bytes) -> None:  # Zenoh thread
@@ -121,7 +124,12 @@ class Emulator:
             self.flags |= wire.FLAG_CLAMPED
         if self.trace is not None:
             self.trace.write(f"{self.seq} {' '.join(float(t).hex() for t in torque)}\n")
-        self.plant.advance(self.substeps * periods)
+        if self.docked and self.flags & wire.FLAG_TORQUE_ON:
+            self.docked = False     # a controller has taken the arm out of its inkwell
+        if self.docked:
+            self.plant.hold(self.substeps * periods)
+        else:
+            self.plant.advance(self.substeps * periods)
         self.seq += periods
 
     # ---------------------------------------------------------------- loops

@@ -38,12 +38,16 @@ class DeviceConfig(_Cfg):
     torque_limit_nm: PosVec3 = Field(description="device-side torque clamp per joint, as OpenHaptics clamps [N·m]")
     joint_min_rad: Vec3 = Field(description="lower joint limit (hard stop) in the paper's frame [rad]")
     joint_max_rad: Vec3 = Field(description="upper joint limit (hard stop) in the paper's frame [rad]")
+    elbow_min_rad: float = Field(description="lower limit of θ3 − θ2, set by the parallel linkage [rad]")
+    elbow_max_rad: float = Field(description="upper limit of θ3 − θ2, set by the parallel linkage [rad]")
 
     @model_validator(mode="after")
     def _limits_ordered(self) -> "DeviceConfig":
         for i, (lo, hi) in enumerate(zip(self.joint_min_rad, self.joint_max_rad)):
             if not lo < hi:
                 raise ValueError(f"joint {i + 1}: joint_min_rad ({lo}) must be below joint_max_rad ({hi})")
+        if not self.elbow_min_rad < self.elbow_max_rad:
+            raise ValueError("elbow_min_rad must be below elbow_max_rad")
         return self
 
 
@@ -227,6 +231,8 @@ class EmulatorConfig(_Cfg):
     watchdog_periods: Annotated[float, Field(gt=0.0, description="zero torque when no fresh command came for this many periods [1]")]
     spin_s: NonNeg = Field(description="realtime pacing: sleep until this long before a deadline, then spin [s]")
     lockstep_resend_s: Pos = Field(description="lockstep: resend the last state after this long without an answer [s]")
+    docked_until_enabled: bool = Field(description=(
+        "realtime: the arm rests at initial_q_rad (in its inkwell) until the first enabled command, then moves freely"))
     initial_q_rad: Vec3 = Field(description="joint angles at start, at rest [rad]")
     physics_dt_s: Pos = Field(description="RK4 step of the physics; must divide the control period [s]")
     plant: PlantConfig
@@ -283,9 +289,10 @@ class OmniConfig(_Cfg):
         if self.estimator.cutoff_hz >= self.loop.rate_hz / 2:
             raise ValueError(
                 f"estimator.cutoff_hz ({self.estimator.cutoff_hz}) must be below the Nyquist rate ({self.loop.rate_hz / 2} Hz)")
-        for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, self.emulator.initial_q_rad):
-            if not lo <= q <= hi:
-                raise ValueError(f"emulator.initial_q_rad {self.emulator.initial_q_rad} lies outside the joint limits")
+        q0 = self.emulator.initial_q_rad
+        inside = all(lo <= q <= hi for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, q0))
+        if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:
+            raise ValueError(f"emulator.initial_q_rad {q0} lies outside the joint limits")
         return self
 
     @property

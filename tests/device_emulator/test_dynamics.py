@@ -70,14 +70,14 @@ def test_gravity_is_the_gradient_of_the_potential(body):
 
 def test_hot_path_acceleration_matches_the_matrices(cfg, body):
     dev = cfg.device
-    f = dyn.forces(cfg.emulator.friction, cfg.emulator.hard_stop, dev.joint_min_rad, dev.joint_max_rad)
+    f = dyn.from_config(cfg.emulator, dev)[1]
     acc = dyn.make_acceleration(body, f)
     rng = np.random.default_rng(4)
     for q, qd in states(100, 4, vel=0.05):  # slow: friction's tanh is in its steep part
         q = tuple(np.array(q) * 1.2)         # some outside the limits: hard stops engage
         tau = tuple(rng.normal(0, 0.1, 3))
         fr = cfg.emulator.friction
-        stop = [dyn.stop_torque(f, i, q[i], qd[i]) for i in range(3)]
+        stop = dyn.stop_torques(f, q, qd)
         rhs = (np.array(tau) - np.array(dyn.coriolis_matrix(body, q, qd)) @ qd - dyn.gravity(body, q)
                - np.array(fr.viscous_nm_s_per_rad) * qd
                - np.array(fr.coulomb_nm) * np.tanh(np.array(qd) / fr.tanh_velocity_rad_s) + stop)
@@ -92,6 +92,15 @@ def test_hard_stops_push_out_and_never_pull_in(cfg):
     assert dyn.stop_torque(f, 1, lo - 0.001, 10.0) == 0.0  # leaving fast: the damper does not pull
     assert dyn.stop_torque(f, 1, lo + 0.001, -10.0) == 0.0
     assert dyn.stop_torque(f, 1, dev.joint_max_rad[1] + 0.01, 0.0) == pytest.approx(-0.5)
+
+
+def test_the_linkage_stop_bounds_the_elbow(cfg):
+    f = dyn.from_config(cfg.emulator, cfg.device)[1]
+    hi = cfg.device.elbow_max_rad
+    q = (0.0, 0.2, 0.2 + hi + 0.01)          # θ3 − θ2 one centiradian past its limit
+    t = dyn.elbow_stop_torques(f, q, (0.0, 0.0, 0.0))
+    assert t[2] == pytest.approx(-0.5) and t[1] == pytest.approx(0.5)   # closes the elbow
+    assert dyn.elbow_stop_torques(f, (0.0, 0.2, 0.3), (0.0, 0.0, 0.0)) == (0.0, -0.0, 0.0)
 
 
 def test_payload_is_merged_as_a_point_mass_at_the_tip(cfg):

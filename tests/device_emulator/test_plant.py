@@ -11,6 +11,7 @@ def frictionless(cfg):
     return with_overrides(cfg, {
         "emulator.friction.viscous_nm_s_per_rad": [0, 0, 0], "emulator.friction.coulomb_nm": [0, 0, 0],
         "device.joint_min_rad": [-9, -9, -9], "device.joint_max_rad": [9, 9, 9],
+        "device.elbow_min_rad": -20, "device.elbow_max_rad": 20,
         "emulator.initial_q_rad": [0.2, 0.3, -0.5],
     })
 
