@@ -208,3 +208,65 @@ def test_kill_9_of_the_daemon_leaves_a_log_analyze_reads_to_its_end(loop, tmp_pa
     assert m["cycles"] >= (running_s - 1.0) * h.cfg.loop.rate_hz
     res = run_cli("omni_hil.cli", "replay", str(logs[0]), "--check")
     assert res.returncode == 0 and "identical" in res.stdout and "truncated" in res.stdout
+
+
+def _ws_messages(port: int, want: int, timeout_s: float = 10.0) -> list[dict]:
+    """A minimal WebSocket client: handshake, then read text frames (JSON) until `want`."""
+    import os
+    import socket as _s
+
+    sock = _s.create_connection(("127.0.0.1", port), timeout=timeout_s)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                  f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                  "Sec-WebSocket-Protocol: foxglove.sdk.v1, foxglove.websocket.v1\r\n\r\n").encode())
+    buf = b""
+    while b"\r\n\r\n" not in buf:
+        buf += sock.recv(4096)
+    head, buf = buf.split(b"\r\n\r\n", 1)
+    assert b" 101 " in head.split(b"\r\n")[0], head
+
+    def need(n: int) -> bytes:
+        nonlocal buf
+        while len(buf) < n:
+            chunk = sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("closed")
+            buf += chunk
+        out, buf = buf[:n], buf[n:]
+        return out
+
+    msgs = []
+    try:
+        while len(msgs) < want:
+            b0, b1 = need(2)
+            n = b1 & 0x7F
+            if n == 126:
+                n = struct.unpack(">H", need(2))[0]
+            elif n == 127:
+                n = struct.unpack(">Q", need(8))[0]
+            payload = need(n)
+            if b0 & 0x0F == 1:
+                msgs.append(json.loads(payload))
+    finally:
+        sock.close()
+    return msgs
+
+
+def test_foxglove_live_view_advertises_the_recorded_channels(loop):
+    import socket as _s
+
+    with _s.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    h = loop(recording__foxglove_port=port)
+    h.start_emulator()
+    h.start_daemon("--foxglove")
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    msgs = _ws_messages(port, want=2)
+    assert msgs[0]["op"] == "serverInfo"
+    adv = [m for m in msgs if m["op"] == "advertise"]
+    topics = {c["topic"]: c for m in adv for c in m["channels"]}
+    assert set(schemas.CHANNELS) <= set(topics)
+    assert topics[schemas.TOPIC_TF]["schemaName"] == "foxglove.FrameTransforms"
+    assert topics[schemas.TOPIC_CYCLE]["encoding"] == "json"
