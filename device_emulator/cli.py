@@ -9,10 +9,10 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
+from omni_hil.cli import positive_seconds
 from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
 from omni_hil.kinematics import forward
 
@@ -35,22 +35,12 @@ def print_model(cfg: OmniConfig, q: tuple[float, float, float] | None) -> int:
     return 0
 
 
-def _seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return v
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="omni-emulator", description="the emulated PHANToM Omni, on Zenoh")
     parser.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
     parser.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
     parser.add_argument("--mode", choices=["realtime", "lockstep"], help="override emulator.mode")
-    parser.add_argument("--duration", type=_seconds, metavar="S", help="stop after S seconds of device time")
+    parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds of device time")
     parser.add_argument("--trace", metavar="FILE", type=Path,
                         help="write every applied command (seq and torques as hex floats) to FILE")
     parser.add_argument("--print-model", action="store_true", help="print the model at a pose and exit")

@@ -11,7 +11,6 @@ last complete chunk, and the metrics say where it ends.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import orjson
 from . import schemas
 from .logs import LogInfo, iter_messages, read_info
 from .stats import LatencyStats
-from .summary import SummaryAccumulator
+from .summary import SummaryAccumulator, json_safe
 
 
 class Series:
@@ -126,20 +125,11 @@ def analyze(path: Path, out_dir: Path, show_progress: bool = True) -> dict[str, 
         "latency_us": latency.summary(), "compute_us": compute.summary(),
     })
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "metrics.json").write_text(json.dumps(_finite(metrics), indent=2, sort_keys=True) + "\n")
+    (out_dir / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, sort_keys=True) + "\n")
     figures = plot_all(cfg, s.arrays(), misses, latency, out_dir, info)
     metrics["figures"] = [str(p) for p in figures]
     return metrics
 
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 # --------------------------------------------------------------------------- figures

@@ -17,7 +17,8 @@ from .config import ConfigError, OmniConfig, load_config, parse_overrides, with_
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
 
-def _positive_seconds(text: str) -> float:
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number > 0 (seconds, or a rate)."""
     try:
         v = float(text)
     except ValueError:
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim", help="lock-step simulation of the paper's experiment in simulated time")
     _add_config_args(p)
-    p.add_argument("--duration", type=_positive_seconds, default=130.0, metavar="S",
+    p.add_argument("--duration", type=positive_seconds, default=130.0, metavar="S",
                    help="simulated seconds (default 130, the paper's run)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/sim-<time>)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
@@ -52,18 +53,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
     _add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
-    p.add_argument("--duration", type=_positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
+    p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
 
     p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset")
     p.add_argument("request", choices=["status", "enable", "disable", "reset"])
     _add_config_args(p)
-    p.add_argument("--timeout", type=_positive_seconds, metavar="S", help="wait at most S seconds for the answer")
+    p.add_argument("--timeout", type=positive_seconds, metavar="S", help="wait at most S seconds for the answer")
 
     p = sub.add_parser("demo", help="emulator and daemon as two real processes on loopback, in real time")
     _add_config_args(p)
-    p.add_argument("--duration", type=_positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
-    p.add_argument("--rate", type=_positive_seconds, metavar="HZ", help="loop rate (default: loop.rate_hz)")
+    p.add_argument("--duration", type=positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
+    p.add_argument("--rate", type=positive_seconds, metavar="HZ", help="loop rate (default: loop.rate_hz)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/demo-<time>)")
     p.add_argument("--foxglove", action="store_true", help="the daemon streams its channels live to Foxglove")
 

@@ -17,7 +17,6 @@ device fault bit, or the device's watchdog zeroing our torque, mean FAULT.
 from __future__ import annotations
 
 import json
-import math
 import queue
 import signal
 import time
@@ -31,7 +30,7 @@ from .recorder import Recorder
 from .schemas import LOG_ERROR, LOG_INFO, LOG_WARNING
 from .stats import LatencyStats
 from .step import ControlStep, CycleState, Sample
-from .summary import SummaryAccumulator
+from .summary import SummaryAccumulator, json_safe
 from .supervisor import Mode, Supervisor
 from .transport import Link
 
@@ -375,16 +374,6 @@ class Daemon:
             return None
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / "summary.json"
-        path.write_text(json.dumps(_finite(self.summary()), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        path.write_text(json.dumps(json_safe(self.summary()), indent=2, sort_keys=True) + "\n", encoding="utf-8")
         return path
 
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN: percentiles of empty series become null."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    return obj

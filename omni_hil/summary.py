@@ -77,6 +77,17 @@ class SummaryAccumulator:
         }
 
 
+def json_safe(obj: Any) -> Any:
+    """JSON has no NaN or Inf: such floats (percentiles of an empty series, ...) become null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def format_table(s: dict[str, Any]) -> str:
     """A short human-readable table of a summary."""
 

@@ -35,7 +35,6 @@ def run_cli(module: str, *args: str, cwd: Path | None = None, timeout: float = 1
 
 
 # ------------------------------------------------------------- real-process harness
-import signal as _signal
 import threading as _threading
 import time as _time
 
