@@ -172,6 +172,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"omni-hil demo: emulator and daemon over Zenoh, {s['duration_s']:g} s running")
     print(format_table(s))
     print(format_timing(s))
+    if any(f["reason"] == "stale_input" for f in s["faults"]):
+        print(f"note: the largest gap between device samples was {s['max_sample_gap_ms']:.1f} ms, against a stale "
+              f"threshold of {s['stale_after_ms']:.1f} ms (daemon.stale_after_periods): see README, "
+              "\"Timing on shared machines\"")
     print(f"wrote {out / 'summary.json'}")
     return EXIT_OK
 
@@ -241,6 +245,7 @@ def format_timing(s: dict) -> str:
         return f"p50 {d['p50']:.0f}  p99 {d['p99']:.0f}  max {d['max']:.0f} µs"
 
     rows = [("deadline misses", str(s["deadline_misses"])), ("sequence gaps", str(s["seq_gaps"])),
+            ("largest sample gap", f"{s['max_sample_gap_ms']:.1f} ms" if "max_sample_gap_ms" in s else "—"),
             ("reply latency", pct(s["latency_us"])), ("compute", pct(s["compute_us"]))]
     return "\n".join(f"  {k:<24}  {v}" for k, v in rows)
 

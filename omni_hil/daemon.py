@@ -77,6 +77,7 @@ class Daemon:
         self.deadline_misses = 0
         self.seq_gaps = 0
         self.superseded = 0
+        self.max_gap_ns = 0                  # largest interval between samples while RUNNING
         self.rejected: dict[str, int] = {}
         self.faults: list[dict[str, Any]] = []
 
@@ -140,6 +141,7 @@ class Daemon:
             "running_cycles": self._running_cycles,
             "deadline_misses": self.deadline_misses,
             "seq_gaps": self.seq_gaps,
+            "max_sample_gap_ms": self.max_gap_ns / 1e6,
             "rejected": dict(self.rejected),
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),
@@ -192,8 +194,10 @@ class Daemon:
         first_sample_of_link = self._last_seq is None
         self._last_seq, self._last_rx_ns = m.seq, rx_ns
         self.cycles_total += 1
-        if not first_sample_of_link and self.sup.mode is Mode.RUNNING and gap_ns > self.stale_ns:
-            self._fault(rx_ns, "stale_input")
+        if not first_sample_of_link and self.sup.mode is Mode.RUNNING:
+            self.max_gap_ns = max(self.max_gap_ns, gap_ns)
+            if gap_ns > self.stale_ns:
+                self._fault(rx_ns, "stale_input")
         self.notify.ready(status="link up, IDLE")
 
         if self.sup.mode is Mode.RUNNING and self._running_cycles > 0:
@@ -315,6 +319,8 @@ class Daemon:
                     now_ns = time.monotonic_ns()
                     if self.sup.mode is Mode.RUNNING or (self.sup.mode is Mode.ARMED and not self.link_up(now_ns)):
                         if now_ns - self._last_rx_ns > self.stale_ns:
+                            if self.sup.mode is Mode.RUNNING:
+                                self.max_gap_ns = max(self.max_gap_ns, now_ns - self._last_rx_ns)
                             self._fault(now_ns, "stale_input")
                 else:
                     # latest value wins: samples that queued up behind are superseded, not answered late
@@ -358,6 +364,8 @@ class Daemon:
         s.update({
             "deadline_misses": self.deadline_misses,
             "seq_gaps": self.seq_gaps,
+            "max_sample_gap_ms": self.max_gap_ns / 1e6,
+            "stale_after_ms": self.stale_ns / 1e6,
             "superseded": self.superseded,
             "rejected": dict(self.rejected),
             "latency_us": self.latency.summary(),
