@@ -35,6 +35,7 @@ kinematics:
 
 estimator:
   cutoff_hz: 10.0
+  stages: 1
 
 reference:                              # paper Eq. 42
   x_amplitude_m: 0.05

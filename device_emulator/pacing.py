@@ -1,6 +1,8 @@
 """Pacing on a monotonic clock with absolute deadlines: sleep until shortly before the
 deadline, then spin. Deadlines are k·period from the start, so error never accumulates;
-a tick that is late by whole periods skips them (counted) instead of bursting."""
+a tick that is late by whole periods skips them (counted) instead of bursting. The spin
+yields the GIL on every pass (``sleep(0)``): a Zenoh callback that arrives meanwhile
+runs at once instead of waiting out the interpreter's switch interval."""
 
 from __future__ import annotations
 
@@ -24,8 +26,7 @@ class Pacer:
             rem = deadline - time.monotonic_ns()
             if rem <= 0:
                 break
-            if rem > spin:
-                time.sleep((rem - spin) * 1e-9)
+            time.sleep((rem - spin) * 1e-9 if rem > spin else 0)
         late = time.monotonic_ns() - deadline
         self.late_max_ns = max(self.late_max_ns, late)
         n = 1 + late // self.period_ns

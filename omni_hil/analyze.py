@@ -219,11 +219,10 @@ def plot_all(cfg, a: dict[str, np.ndarray], misses: list[float], latency: Latenc
         axs[0].set_xlabel("period between samples [ms]")
         axs[0].set_yscale("log")
         axs[0].legend(fontsize=8)
-        lat = latency
-        if lat.count:
-            bins = np.arange(0, min(lat.max_ns / 1000 + 2, 200_000))
-            counts = lat._bins[: len(bins)]
-            axs[1].bar(bins, counts, width=1.0, color="tab:green")
+        if latency.count:
+            edges, counts = latency.histogram()
+            keep = counts > 0
+            axs[1].bar(edges[keep], counts[keep], width=max(1.0, latency.max_ns / 1e3 / 400), color="tab:green")
             axs[1].set_yscale("log")
         deadline_us = cfg.daemon.reply_deadline_periods * period_ms * 1e3
         axs[1].axvline(deadline_us, color="r", ls=":", lw=0.8, label=f"deadline {deadline_us:.0f} µs")

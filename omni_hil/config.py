@@ -75,7 +75,8 @@ class KinematicsConfig(_Cfg):
 class VelocityEstimatorConfig(_Cfg):
     """θ̇ from encoder positions: backward difference, then a first-order low-pass."""
 
-    cutoff_hz: Pos = Field(description="cutoff of the first-order low-pass on the differenced velocity [Hz]")
+    cutoff_hz: Pos = Field(description="cutoff of each first-order low-pass stage on the differenced velocity [Hz]")
+    stages: Literal[1, 2] = Field(description="number of cascaded first-order stages (2 at high rates, against quantisation noise)")
 
 
 class ReferenceConfig(_Cfg):

@@ -1,13 +1,14 @@
 """The controller daemon, ``omni-hil run``: device-clocked, one torque reply per state.
 
-The loop blocks on the device (no clock of its own fights the device's): each valid state
-sample runs one control step and sends one command. Between samples it serves operator
-requests (``ctl``), publishes status at a low rate and pings systemd.
+Each valid state sample runs one control step and sends one command, on the Zenoh thread
+that delivered it: the device's clock drives the loop, and no clock of ours fights it.
+The main thread serves operator requests (``ctl``), detects stale input, publishes status
+at a low rate and pings systemd; a lock keeps the two apart.
 
 Deadline monitoring on every cycle:
 - compute time: state received → command sent, on the daemon's clock;
 - reply latency: state sent → command received, reported back by the device;
-- sequence gaps: samples that never arrived (or were superseded before they were read);
+- sequence gaps: samples that never arrived;
 - stale input: no sample for ``daemon.stale_after_periods`` periods.
 A cycle whose reply is late by either measure, or that follows a gap, is a missed
 deadline; ``daemon.max_consecutive_misses`` in a row, any stale input while running, a
@@ -17,8 +18,8 @@ device fault bit, or the device's watchdog zeroing our torque, mean FAULT.
 from __future__ import annotations
 
 import json
-import queue
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -53,7 +54,9 @@ class Daemon:
         self.period_ns = cfg.loop.period_ns
         self.stale_ns = round(cfg.daemon.stale_after_periods * self.period_ns)
         self.deadline_ns = round(cfg.daemon.reply_deadline_periods * self.period_ns)
-        self._inbox: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._send = None
+        self._closing = False
         self._stop = False
         self._bridge_alive = False
         self._t_start_ns = time.monotonic_ns()
@@ -67,6 +70,7 @@ class Daemon:
         self._mode_at_stop: Mode | None = None
         self._run_index = -1                 # increments each time RUNNING starts
         self._recording_error_seen = False
+        self._last_missed_seq: int | None = None
         self.rec: Recorder | None = None
         self.live = live
         # counters
@@ -76,14 +80,19 @@ class Daemon:
         self.cycles_total = 0
         self.deadline_misses = 0
         self.seq_gaps = 0
-        self.superseded = 0
         self.max_gap_ns = 0                  # largest interval between samples while RUNNING
         self.rejected: dict[str, int] = {}
         self.faults: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------ callbacks
-    def _on_state(self, payload: bytes) -> None:  # Zenoh thread: hand off and return
-        self._inbox.put((time.monotonic_ns(), payload))
+    def _on_state(self, payload: bytes) -> None:
+        """Runs on Zenoh's receive thread: the cycle runs right here, with no hand-off to
+        another thread (a thread wake-up and a GIL transfer per cycle). The lock keeps it
+        apart from the main thread's ctl, status and stale checks."""
+        rx_ns = time.monotonic_ns()
+        with self._lock:
+            if not self._closing:
+                self._handle_sample(rx_ns, payload, self._send)
 
     def _on_bridge(self, alive: bool) -> None:
         self._bridge_alive = alive
@@ -119,7 +128,11 @@ class Daemon:
         if self.rec is not None and payload:
             self.rec.rejected(rx_ns, payload, reason)
 
-    def _miss(self, t_ns: int, what: str) -> None:
+    def _miss(self, t_ns: int, seq: int, what: str) -> None:
+        """Cycle `seq` missed its deadline. A cycle is counted once, whichever checks saw it."""
+        if seq == self._last_missed_seq:
+            return
+        self._last_missed_seq = seq
         self.deadline_misses += 1
         self._consecutive_misses += 1
         self._event(t_ns, LOG_WARNING, f"deadline miss: {what}")
@@ -189,7 +202,7 @@ class Daemon:
             # outside RUNNING a repeated or restarted sequence is just the device talking
         elif self._last_seq is not None and m.seq > self._last_seq + 1 and mode is Mode.RUNNING:
             self.seq_gaps += m.seq - self._last_seq - 1
-            self._miss(rx_ns, f"{m.seq - self._last_seq - 1} samples missing before seq {m.seq}")
+            self._miss(rx_ns, m.seq, f"{m.seq - self._last_seq - 1} samples missing before seq {m.seq}")
         gap_ns = rx_ns - self._last_rx_ns
         first_sample_of_link = self._last_seq is None
         self._last_seq, self._last_rx_ns = m.seq, rx_ns
@@ -202,10 +215,11 @@ class Daemon:
 
         if self.sup.mode is Mode.RUNNING and self._running_cycles > 0:
             # how the previous reply fared, as the device saw it
-            if m.applied_cmd_seq != self._last_reply_seq:
-                self._miss(rx_ns, f"the device applied the command for seq {m.applied_cmd_seq}, not {self._last_reply_seq}")
+            prev = self._last_reply_seq
+            if m.applied_cmd_seq != prev:
+                self._miss(rx_ns, prev, f"the device applied the command for seq {m.applied_cmd_seq}, not {prev}")
             elif m.applied_cmd_latency_ns > self.deadline_ns:
-                self._miss(rx_ns, f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us at seq {m.seq}")
+                self._miss(rx_ns, prev, f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us for seq {prev}")
             else:
                 self._consecutive_misses = 0
             if m.applied_cmd_latency_ns >= 0:
@@ -239,7 +253,7 @@ class Daemon:
         done_ns = time.monotonic_ns()
         self.compute.add_ns(done_ns - rx_ns)
         if self.sup.mode is Mode.RUNNING and done_ns - rx_ns > self.deadline_ns:
-            self._miss(done_ns, f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {m.seq}")
+            self._miss(done_ns, m.seq, f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {m.seq}")
         if self.rec is not None:
             self.rec.cycle(m.seq, rx_ns, self._run_index if diag is not None else None, payload, out, diag,
                            self._ctrl, done_ns - rx_ns,
@@ -279,74 +293,60 @@ class Daemon:
             if self.rec is not None:
                 self.rec.close()
             raise
-        send = None
         try:
-            send = link.publisher(self.keys.command)
+            self._send = link.publisher(self.keys.command)
             publish_status = link.publisher(self.keys.status, realtime=False)
             poll_ctl = link.queryable(self.keys.ctl)
-            link.subscribe(self.keys.state, self._on_state)
             link.watch_liveliness(self.keys.alive_bridge, self._on_bridge)
             link.token(self.keys.alive_controller)
             realtime.prepare_loop()
+            link.subscribe(self.keys.state, self._on_state)   # from here on, samples run cycles
             self.notify.status("waiting for the device")
             status_period_ns = round(1e9 / cfg.daemon.status_rate_hz)
             next_status_ns = time.monotonic_ns()
-            idle_wait_s = min(self.stale_ns * 1e-9, 0.05)
+            idle_wait_ns = min(self.stale_ns, 50_000_000)
             end_ns = None if duration_s is None else time.monotonic_ns() + round(duration_s * 1e9)
             drain_until_ns: int | None = None
             while True:
-                if (self._stop or (end_ns is not None and time.monotonic_ns() >= end_ns)) and drain_until_ns is None:
-                    # Stop: disable now, and keep answering every state with zero torque for a few
-                    # periods, so the device has our "disabled" before the session goes away.
-                    now_ns = time.monotonic_ns()
-                    self._mode_at_stop = self.sup.mode
-                    self.sup.disable(now_ns, reason="stop")
-                    self._ctrl = None
-                    drain_until_ns = now_ns + STOP_DRAIN_PERIODS * self.period_ns
-                if drain_until_ns is not None and time.monotonic_ns() >= drain_until_ns:
-                    break
                 now_ns = time.monotonic_ns()
-                while (req := poll_ctl()) is not None:
-                    payload, reply = req
-                    reply(json.dumps(self._ctl(payload, now_ns)).encode())
-                if self.sup.mode in (Mode.ARMED, Mode.RUNNING) and self._last_seq is not None:
-                    timeout_s = max(0.0, (self._last_rx_ns + self.stale_ns - now_ns) * 1e-9)
-                else:
-                    timeout_s = idle_wait_s
-                try:
-                    rx_ns, payload = self._inbox.get(timeout=timeout_s)
-                except queue.Empty:
-                    now_ns = time.monotonic_ns()
-                    if self.sup.mode is Mode.RUNNING or (self.sup.mode is Mode.ARMED and not self.link_up(now_ns)):
-                        if now_ns - self._last_rx_ns > self.stale_ns:
-                            if self.sup.mode is Mode.RUNNING:
-                                self.max_gap_ns = max(self.max_gap_ns, now_ns - self._last_rx_ns)
-                            self._fault(now_ns, "stale_input")
-                else:
-                    # latest value wins: samples that queued up behind are superseded, not answered late
-                    while True:
-                        try:
-                            rx_ns, payload = self._inbox.get_nowait()
-                            self.superseded += 1
-                        except queue.Empty:
-                            break
-                    self._handle_sample(rx_ns, payload, send)
-                now_ns = time.monotonic_ns()
-                if now_ns >= next_status_ns:
-                    next_status_ns = now_ns + status_period_ns
-                    st = self.status(now_ns)
-                    publish_status(json.dumps(st).encode())
-                    if self.rec is not None:
-                        self.rec.status(now_ns, st)
-                    self.notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
-                                       + (f" fault={st['fault']}" if st["fault"] else ""))
-                if self._consecutive_misses < cfg.daemon.max_consecutive_misses:
-                    self.notify.watchdog()
+                with self._lock:
+                    if (self._stop or (end_ns is not None and now_ns >= end_ns)) and drain_until_ns is None:
+                        # Stop: disable now, and keep answering every state with zero torque for a
+                        # few periods, so the device has our "disabled" before the session goes.
+                        self._mode_at_stop = self.sup.mode
+                        self.sup.disable(now_ns, reason="stop")
+                        self._ctrl = None
+                        drain_until_ns = now_ns + STOP_DRAIN_PERIODS * self.period_ns
+                    if drain_until_ns is not None and now_ns >= drain_until_ns:
+                        self._closing = True
+                        break
+                    while (req := poll_ctl()) is not None:
+                        payload, reply = req
+                        reply(json.dumps(self._ctl(payload, now_ns)).encode())
+                    self._check_stale(now_ns)
+                    if now_ns >= next_status_ns:
+                        next_status_ns = now_ns + status_period_ns
+                        st = self.status(now_ns)
+                        publish_status(json.dumps(st).encode())
+                        if self.rec is not None:
+                            self.rec.status(now_ns, st)
+                        self.notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
+                                           + (f" fault={st['fault']}" if st["fault"] else ""))
+                    if self._consecutive_misses < cfg.daemon.max_consecutive_misses:
+                        self.notify.watchdog()
+                    # wake when the input would turn stale, or to serve ctl and status
+                    if self.sup.mode in (Mode.ARMED, Mode.RUNNING) and self._last_seq is not None:
+                        wake_ns = self._last_rx_ns + self.stale_ns + 1
+                    else:
+                        wake_ns = now_ns + idle_wait_ns
+                    wake_ns = min(wake_ns, next_status_ns)
+                time.sleep(max(0.0, (wake_ns - time.monotonic_ns()) * 1e-9))
         finally:
+            self._closing = True
             self.notify.stopping()
-            if send is not None and self._last_seq is not None:
+            if self._send is not None and self._last_seq is not None:
                 try:  # leave the device with zero torque, whatever state we were in
-                    send(self.codec.encode_command(self._last_seq, time.monotonic_ns(), safety.ZERO))
+                    self._send(self.codec.encode_command(self._last_seq, time.monotonic_ns(), safety.ZERO))
                 except Exception:
                     pass
             link.close()
@@ -357,6 +357,14 @@ class Daemon:
             self.write_summary()
         return 0
 
+    def _check_stale(self, now_ns: int) -> None:
+        """No sample for stale_after_periods while ARMED or RUNNING: FAULT. Holds the lock."""
+        if self.sup.mode is Mode.RUNNING or (self.sup.mode is Mode.ARMED and not self.link_up(now_ns)):
+            if self._last_seq is not None and now_ns - self._last_rx_ns > self.stale_ns:
+                if self.sup.mode is Mode.RUNNING:
+                    self.max_gap_ns = max(self.max_gap_ns, now_ns - self._last_rx_ns)
+                self._fault(now_ns, "stale_input")
+
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
         s = self.acc.result()
@@ -366,7 +374,6 @@ class Daemon:
             "seq_gaps": self.seq_gaps,
             "max_sample_gap_ms": self.max_gap_ns / 1e6,
             "stale_after_ms": self.stale_ns / 1e6,
-            "superseded": self.superseded,
             "rejected": dict(self.rejected),
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),

@@ -144,7 +144,8 @@ def controller_state_dict(st: CycleState) -> dict[str, Any]:
     law = st.law
     return {
         "cycle": st.cycle, "t0_ns": st.t0_ns, "t_prev_ns": st.t_prev_ns, "x_start_m": list(st.x_start_m),
-        "est": {"q_prev_rad": list(st.est.q_prev_rad), "qd_rad_s": list(st.est.qd_rad_s)},
+        "est": {"q_prev_rad": list(st.est.q_prev_rad), "qd_rad_s": list(st.est.qd_rad_s),
+                "stage1_rad_s": list(st.est.stage1_rad_s)},
         "law": None if law is None else {"started": law.started, "r0": list(law.r0), "int_r": list(law.int_r),
                                          "int_sgn_r": list(law.int_sgn_r), "phi_hat_m": list(law.phi_hat_m)},
         "safety": {"fault": st.safety.fault, "fault_cycle": st.safety.fault_cycle, "last_nm": list(st.safety.last_nm)},
@@ -157,7 +158,8 @@ def controller_state_from_dict(d: dict[str, Any]) -> CycleState:
     law = d["law"]
     return CycleState(
         d["cycle"], d["t0_ns"], d["t_prev_ns"], tuple(d["x_start_m"]),
-        estimator.EstimatorState(tuple(d["est"]["q_prev_rad"]), tuple(d["est"]["qd_rad_s"])),
+        estimator.EstimatorState(tuple(d["est"]["q_prev_rad"]), tuple(d["est"]["qd_rad_s"]),
+                                 tuple(d["est"]["stage1_rad_s"])),
         None if law is None else controller.RobustAdaptiveState(
             law["started"], tuple(law["r0"]), tuple(law["int_r"]), tuple(law["int_sgn_r"]), tuple(law["phi_hat_m"])),
         safety.SafetyState(d["safety"]["fault"], d["safety"]["fault_cycle"], tuple(d["safety"]["last_nm"])),

@@ -85,7 +85,7 @@ class ControlStep:
             cycle = state.cycle + 1
             dt = (sample.t_ns - state.t_prev_ns) * 1e-9
             if dt > 0.0:
-                est = estimator.update(state.est, q, dt, cfg.estimator.cutoff_hz)
+                est = estimator.update(state.est, q, dt, cfg.estimator.cutoff_hz, cfg.estimator.stages)
             else:
                 est, dt = state.est, self.period_s
                 upstream_fault = "non_monotonic_device_time"
