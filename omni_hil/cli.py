@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output directory (default: <log>-analysis beside the log)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("bench", help="measure the loop against the transport's floor on this machine")
+    p.add_argument("--quick", action="store_true", help="short runs (about a minute in all)")
+    p.add_argument("--soak", type=positive_seconds, metavar="MINUTES", help="also run the 100 Hz loop this long; adds memory growth")
+    p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field (both rates)")
+
     p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
     _add_config_args(p)
     return parser
@@ -238,6 +244,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    return bench.main_bench(args.quick, args.soak, Path(args.json) if args.json else None,
+                            parse_overrides(args.overrides))
+
+
 def format_timing(s: dict) -> str:
     def pct(d: dict) -> str:
         if d.get("p50") is None:
@@ -251,7 +264,7 @@ def format_timing(s: dict) -> str:
 
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
-            "analyze": cmd_analyze, "check-config": cmd_check_config}
+            "analyze": cmd_analyze, "bench": cmd_bench, "check-config": cmd_check_config}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -77,6 +77,7 @@ class Daemon:
         self.acc = SummaryAccumulator(cfg)
         self.latency = LatencyStats()
         self.compute = LatencyStats()
+        self.period = LatencyStats()         # interval between samples while RUNNING
         self.cycles_total = 0
         self.deadline_misses = 0
         self.seq_gaps = 0
@@ -209,6 +210,7 @@ class Daemon:
         self.cycles_total += 1
         if not first_sample_of_link and self.sup.mode is Mode.RUNNING:
             self.max_gap_ns = max(self.max_gap_ns, gap_ns)
+            self.period.add_ns(gap_ns)
             if gap_ns > self.stale_ns:
                 self._fault(rx_ns, "stale_input")
         self.notify.ready(status="link up, IDLE")
@@ -377,6 +379,7 @@ class Daemon:
             "rejected": dict(self.rejected),
             "latency_us": self.latency.summary(),
             "compute_us": self.compute.summary(),
+            "period_us": self.period.summary(),
             "mode_at_stop": (self._mode_at_stop or self.sup.mode).value,
             "recording": self.rec.counters() if self.rec is not None else None,
             "transitions": [{"t_s": round(self._now_s(e.t_ns), 6), "from": e.old.value, "to": e.new.value,

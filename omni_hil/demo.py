@@ -69,7 +69,9 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float) -> di
     raise RuntimeError(f"no link between daemon and emulator within {timeout_s:g} s")
 
 
-def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False) -> dict[str, Any]:
+def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False,
+        monitor=None) -> dict[str, Any]:
+    """monitor(daemon, emulator), if given, is called about once a second while running."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = loopback_config(cfg)
     cfg_path = write_config(cfg, out_dir / "config.yaml")
@@ -89,6 +91,8 @@ def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: 
         end = time.monotonic() + duration_s
         while (left := end - time.monotonic()) > 0:
             time.sleep(min(left, 1.0))
+            if monitor is not None:
+                monitor(daemon, emulator)
             if daemon.poll() is not None or emulator.poll() is not None:
                 raise RuntimeError("a process exited during the run: see daemon.log and emulator.log")
     finally:
