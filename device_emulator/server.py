@@ -62,6 +62,9 @@ class Emulator:
         self.flags = 0
         self.pacer: Pacer | None = None
         self.docked = cfg.emulator.docked_until_enabled and self.mode == "realtime"
+        self._lockstep_put = None            # set while lock-step runs: commands advance the plant
+        self._lockstep_end: int | None = None
+        self._lockstep_data = b""
 
     # ---------------------------------------------------------------- callbacks
     def _on_command(self, payload: bytes) -> None:  # Zenoh thread
@@ -77,6 +80,8 @@ class Emulator:
             return
         with self._arrived:
             self._latest = Received(msg, now, now - tx)
+            if self._lockstep_put is not None and msg.answers_seq == self.seq and msg.enable:
+                self._lockstep_advance(msg)   # right here: no hand-off to the main thread
             self._arrived.notify()
 
     def _on_controller(self, alive: bool) -> None:
@@ -174,30 +179,38 @@ class Emulator:
             self._publish(put, self._state_bytes(self.plant.read_counts()))
 
     def _run_lockstep(self, put, duration_s: float | None) -> None:
+        """The command callback advances the plant (``_lockstep_advance``); this thread
+        only waits, resending the current state when no answer comes (a daemon started
+        later, a lost message) or while the commands say "disabled" (the plant holds)."""
         self.flags = wire.FLAG_LOCKSTEP
-        end_seq = None if duration_s is None else round(duration_s * self.cfg.loop.rate_hz)
+        self._lockstep_end = None if duration_s is None else round(duration_s * self.cfg.loop.rate_hz)
         resend_s = self.cfg.emulator.lockstep_resend_s
         while not self._controller_alive and not self._stop.is_set():
             self._stop.wait(0.01)       # a state sent before anyone listens is lost
-        data = self._state_bytes(self.plant.read_counts())
-        self._publish(put, data)
-        while not self._stop.is_set() and (end_seq is None or self.seq < end_seq):
+        with self._arrived:
+            self._lockstep_data = self._state_bytes(self.plant.read_counts())
+            self._lockstep_put = put
+            self._publish(put, self._lockstep_data)
+        while not self._stop.is_set() and not self._lockstep_done():
             with self._arrived:
-                answered = self._arrived.wait_for(
-                    lambda: self._stop.is_set() or (self._latest is not None and self._latest.msg.answers_seq == self.seq),
-                    timeout=resend_s)
-            if self._stop.is_set():
-                break
-            last = self._latest
-            if not answered or last is None or not last.msg.enable:
-                # no answer yet, or "disabled": the plant holds and the same state is resent
-                if answered:
-                    self._stop.wait(resend_s)
-                self._publish(put, data)
-                continue
-            self._apply_and_advance(last.msg.torque_nm, 1)
-            data = self._state_bytes(self.plant.read_counts())
-            self._publish(put, data)
+                seq = self.seq
+                self._arrived.wait(timeout=resend_s)
+                if self.seq == seq and not self._stop.is_set() and not self._lockstep_done():
+                    self._publish(put, self._lockstep_data)   # no progress: say it again
+        with self._arrived:
+            self._lockstep_put = None
+
+    def _lockstep_done(self) -> bool:
+        return self._lockstep_end is not None and self.seq >= self._lockstep_end
+
+    def _lockstep_advance(self, msg: wire.CommandMsg) -> None:
+        """One period with the torque that answers the current state. Holds the lock."""
+        if self._lockstep_done():
+            return
+        self._apply_and_advance(msg.torque_nm, 1)
+        self._lockstep_data = self._state_bytes(self.plant.read_counts())
+        if not self._lockstep_done():
+            self._publish(self._lockstep_put, self._lockstep_data)
 
 
 def run(cfg: OmniConfig, mode: str | None, duration_s: float | None, trace_path: Path | None) -> int:
