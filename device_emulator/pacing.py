@@ -1,8 +1,11 @@
 """Pacing on a monotonic clock with absolute deadlines: sleep until shortly before the
 deadline, then spin. Deadlines are k·period from the start, so error never accumulates;
-a tick that is late by whole periods skips them (counted) instead of bursting. The spin
-yields the GIL on every pass (``sleep(0)``): a Zenoh callback that arrives meanwhile
-runs at once instead of waiting out the interpreter's switch interval."""
+a tick that is late by whole periods skips them (counted) instead of bursting.
+
+The spin is a busy loop. Yielding in it (``sleep(0)``) was measured worse on the 1 kHz
+bench: each yield costs ~60 µs, lateness p50 went from 0 to ~70 µs and skipped ticks
+from 4-6 to 7-10 per 3000. A callback that arrives during the spin waits at most the
+spin (``emulator.spin_s``, 200 µs)."""
 
 from __future__ import annotations
 
@@ -26,7 +29,8 @@ class Pacer:
             rem = deadline - time.monotonic_ns()
             if rem <= 0:
                 break
-            time.sleep((rem - spin) * 1e-9 if rem > spin else 0)
+            if rem > spin:
+                time.sleep((rem - spin) * 1e-9)
         late = time.monotonic_ns() - deadline
         self.late_max_ns = max(self.late_max_ns, late)
         n = 1 + late // self.period_ns
