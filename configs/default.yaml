@@ -91,6 +91,12 @@ daemon:
   status_rate_hz: 10.0
   ctl_timeout_s: 2.0
 
+realtime:                               # all off: opt in on a machine that allows them
+  sched_fifo_priority: 0
+  lock_memory: false
+  daemon_cpus: []
+  emulator_cpus: []
+
 recording:
   enabled: true
   compression: zstd

@@ -140,6 +140,7 @@ class Emulator:
     # ---------------------------------------------------------------- loops
     def run(self, duration_s: float | None = None) -> int:
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        realtime.apply_os_settings(self.cfg.realtime, self.cfg.realtime.emulator_cpus, "omni-emulator")
         link = Link(self.cfg.transport, "emulator").open()
         try:
             put = link.publisher(self.keys.state)

@@ -243,6 +243,19 @@ class EmulatorConfig(_Cfg):
     mismatch: MismatchConfig
 
 
+# ------------------------------------------------------------------------- realtime
+class RealtimeConfig(_Cfg):
+    """Operating-system measures for the daemon and emulator processes (omni_hil.realtime).
+    Applied at start, before the Zenoh session, so that its threads inherit them. Where
+    the system refuses one (no CAP_SYS_NICE, RLIMIT_MEMLOCK), the process says so and
+    goes on without it."""
+
+    sched_fifo_priority: Annotated[int, Field(ge=0, le=99, description="SCHED_FIFO at this priority; 0 keeps normal scheduling")]
+    lock_memory: bool = Field(description="mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop")
+    daemon_cpus: list[Annotated[int, Field(ge=0)]] = Field(description="CPUs the daemon may run on; empty: any")
+    emulator_cpus: list[Annotated[int, Field(ge=0)]] = Field(description="CPUs the emulator may run on; empty: any")
+
+
 # ------------------------------------------------------------------------ recording
 class RecordingConfig(_Cfg):
     """The MCAP flight recorder (omni_hil.recorder)."""
@@ -276,6 +289,7 @@ class OmniConfig(_Cfg):
     safety: SafetyConfig
     transport: TransportConfig
     daemon: DaemonConfig
+    realtime: RealtimeConfig
     recording: RecordingConfig
     emulator: EmulatorConfig
     sim: SimConfig

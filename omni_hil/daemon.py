@@ -289,6 +289,7 @@ class Daemon:
         cfg = self.cfg
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         self._open_recorder()       # before the link: an unwritable log path fails here, with nothing open
+        self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
         try:
             link = Link(cfg.transport, "daemon").open()
         except Exception:

@@ -118,3 +118,20 @@ def test_check_config_prints_resolved_tree():
     res = run_cli("omni_hil.cli", "check-config", "--set", "loop.rate_hz=250")
     assert res.returncode == 0 and "rate_hz: 250.0" in res.stdout
     assert not math.isnan(float(res.stdout.split("rate_hz:")[1].split()[0]))
+
+
+def test_realtime_measures_apply_or_say_why(cfg, capsys):
+    import os
+
+    from omni_hil import realtime
+
+    rt = cfg.realtime.model_copy(update={"sched_fifo_priority": 0, "lock_memory": False})
+    cpu = sorted(os.sched_getaffinity(0))[0]
+    before = os.sched_getaffinity(0)
+    try:
+        notes = realtime.apply_os_settings(rt, [cpu], "test")
+        assert os.sched_getaffinity(0) == {cpu} and "pinned" in notes[0]
+        notes = realtime.apply_os_settings(rt, [10_000], "test")   # no such CPU
+        assert "refused" in notes[0] and "refused" in capsys.readouterr().err
+    finally:
+        os.sched_setaffinity(0, before)
