@@ -1,0 +1,28 @@
+"""omni-hil bench --quick as a user runs it: it must run every section and report every
+figure. It asserts the figures exist and are sane, not that targets are met: speed
+targets are read from the bench on a quiet machine, not asserted in tests."""
+
+import json
+import math
+
+from tests.conftest import run_cli
+
+
+def test_bench_quick_reports_every_section(tmp_path):
+    out = tmp_path / "bench.json"
+    res = run_cli("omni_hil.cli", "bench", "--quick", "--json", str(out), timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    r = json.loads(out.read_text())
+    for rate in ("100", "1000"):
+        e = r["echo"][rate]
+        assert e["count"] > 0.9 * e["sent"] and 0 < e["p50"] <= e["p99"] <= e["max"]
+    for k in ("loop_100", "loop_1k", "loop_1k_norec"):
+        assert r[k]["cycles"] > 0 and r[k]["latency_us"]["count"] > 0 and "deadline_misses" in r[k]
+    assert r["loop_1k"]["rate_hz"] == 1000.0 and r["loop_1k"]["mcap_bytes"] > 0
+    assert r["replay"]["identical"] is True and r["replay"]["cycles"] == r["loop_1k"]["cycles"]
+    sc = r["scheduling"]
+    assert abs(sc["pacer"]["drift_ms"]) < abs(sc["naive"]["drift_ms"])  # absolute deadlines do not drift
+    c = r["compute"]
+    assert 0 < c["step_us"]["p50"] < 10_000 and c["lockstep_in_process_x"] > 1 and c["lockstep_over_zenoh_x"] > 0.5
+    assert all(math.isfinite(v) and v > 0 for v in r["tracking"].values())
+    assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr
