@@ -71,6 +71,7 @@ class Daemon:
         self._run_index = -1                 # increments each time RUNNING starts
         self._recording_error_seen = False
         self._last_missed_seq: int | None = None
+        self._last_applied_seq: int | None = None
         self.rec: Recorder | None = None
         self.live = live
         # counters
@@ -224,10 +225,11 @@ class Daemon:
                 self._miss(rx_ns, prev, f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us for seq {prev}")
             else:
                 self._consecutive_misses = 0
-            if m.applied_cmd_latency_ns >= 0:
-                self.latency.add_ns(m.applied_cmd_latency_ns)
+            if m.applied_cmd_latency_ns >= 0 and m.applied_cmd_seq != self._last_applied_seq:
+                self.latency.add_ns(m.applied_cmd_latency_ns)   # each command once, late ones included
             if m.flags & wire.FLAG_WATCHDOG:
                 self._fault(rx_ns, "device_watchdog")
+        self._last_applied_seq = m.applied_cmd_seq
         if m.faults and self.sup.mode in (Mode.ARMED, Mode.RUNNING):
             self._fault(rx_ns, f"device_fault_0x{m.faults:x}")
 

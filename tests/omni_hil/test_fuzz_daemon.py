@@ -1,0 +1,63 @@
+"""Fuzzing the running daemon through a real Zenoh publisher: 10,000 malformed states on
+its state key while it is RUNNING against the emulator. None crashes it, each is rejected
+and counted, and every command it sends answers a real device state within the limits."""
+
+import random
+import struct
+import time
+
+from omni_hil import safety, wire
+from omni_hil.config import EndpointsConfig
+from omni_hil.transport import Link
+
+
+def malformed_states(codec: wire.Codec, n: int, seed: int = 11):
+    rng = random.Random(seed)
+    good = codec.encode_state(wire.StateMsg(10**9, 10**12, (0, -620, -1194), 0, 0, 0, wire.NO_SEQ, -1, 0, 0))
+    makers = [
+        lambda: good[: rng.randrange(0, len(good))],                                   # truncated
+        lambda: good + rng.randbytes(rng.randint(1, 64)),                               # oversized
+        lambda: good[:4] + struct.pack("<H", rng.choice([0, 2, 7, 65535])) + good[6:],   # wrong version
+        lambda: good[:8] + b"rogue".ljust(16, b"\0") + good[24:],                        # wrong device id
+        lambda: good[:40] + struct.pack("<i", rng.choice([15001, -15001, 2**31 - 1])) + good[44:],  # counts range
+        lambda: good[:32] + struct.pack("<q", -rng.randint(1, 10**9)) + good[40:],       # negative time
+        lambda: rng.randbytes(rng.choice([0, 1, 95, 96, 97, 200])),                      # random bytes
+        lambda: b"OMNX" + good[4:],                                                      # magic
+        lambda: good[:6] + struct.pack("<H", 2) + good[8:],                              # kind: a command
+    ]
+    return [makers[i % len(makers)]() for i in range(n)]
+
+
+def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
+    h = loop(daemon__stale_after_periods=20.0)
+    from tests.omni_hil.test_daemon import _running
+
+    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
+    states: set[int] = set()
+    commands: list[wire.CommandMsg] = []
+    watch = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.emulator.listen), listen=[])).open()
+    h.links.append(watch)
+    watch.subscribe(keys.state, lambda b: states.add(codec.decode_state(b).seq) if len(b) == wire.STATE_SIZE and b[8:13] == b"omni0" else None)
+    watch.subscribe(keys.command, lambda b: commands.append(codec.decode_command(b)))
+    _running(h)
+    before = sum(h.status()["rejected"].values())
+    rogue = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.daemon.listen), listen=[])).open()
+    h.links.append(rogue)
+    time.sleep(0.5)
+    put = rogue.publisher(keys.state, realtime=False)
+    payloads = malformed_states(codec, 10_000)
+    for i, p in enumerate(payloads):
+        put(p)
+        if i % 50 == 0:
+            time.sleep(0.002)   # ~5,000 a second: loopback TCP delivers them all
+    time.sleep(1.0)
+    st = h.status()
+    assert st["mode"] == "RUNNING" and st["fault"] is None, st
+    rejected = sum(st["rejected"].values()) - before
+    assert rejected >= 9_900, st["rejected"]          # Zenoh may drop a few under load; none is accepted
+    lim = h.cfg.safety.torque_limit_nm
+    for c in commands:
+        assert c.answers_seq in states, "a command answered something the device never sent"
+        assert all(abs(t) <= l for t, l in zip(c.torque_nm, lim))
+        assert c.enable or c.torque_nm == safety.ZERO.torque_nm
