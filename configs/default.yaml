@@ -69,6 +69,7 @@ safety:
   workspace_min_m: [-0.25, -0.25, -0.30]
   workspace_max_m: [0.25, 0.20, 0.20]
   anti_windup: true
+  device_time_tolerance_periods: 1.0   # a device clock that jumps is not one to integrate on
 
 transport:
   key_prefix: omni
@@ -88,6 +89,7 @@ daemon:
   stale_after_periods: 1.5
   reply_deadline_periods: 0.5
   max_consecutive_misses: 3
+  max_out_of_order_samples: 2          # a stray duplicate or two a run are tolerated; a stream of them is a second publisher
   status_rate_hz: 10.0
   ctl_timeout_s: 2.0
 

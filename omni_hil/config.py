@@ -142,6 +142,8 @@ class SafetyConfig(_Cfg):
     workspace_max_m: Vec3 = Field(description="trip: fault when the tip leaves this box, upper corner [m]")
     anti_windup: bool = Field(description=(
         "freeze a joint's integrals while its command is limited and the integrand pushes further into the limit"))
+    device_time_tolerance_periods: Annotated[float, Field(gt=0.0, description=(
+        "trip: fault when the device's time step differs from (sequence step x period) by more than this many periods: a clock jump [1]"))]
 
     @model_validator(mode="after")
     def _box(self) -> "SafetyConfig":
@@ -178,6 +180,8 @@ class DaemonConfig(_Cfg):
     reply_deadline_periods: Annotated[float, Field(gt=0.0, le=1.0, description=(
         "a cycle misses its deadline when the torque reaches the device (or leaves the daemon) later than this many periods after the state [1]"))]
     max_consecutive_misses: Annotated[int, Field(ge=1, description="this many missed deadlines in a row mean FAULT")]
+    max_out_of_order_samples: Annotated[int, Field(ge=0, description=(
+        "while RUNNING, more than this many samples not newer than the last (duplicated, reordered, a second publisher) mean FAULT [1]"))]
     status_rate_hz: Annotated[float, Field(gt=0.0, le=10.0, description="rate of the status publication [Hz]")]
     ctl_timeout_s: Pos = Field(description="how long omni-hil ctl waits for the daemon's answer [s]")
 

@@ -67,6 +67,7 @@ class Daemon:
         self._last_reply_seq: int | None = None
         self._running_cycles = 0
         self._consecutive_misses = 0
+        self._out_of_order = 0               # samples not newer than the last, this run
         self._mode_at_stop: Mode | None = None
         self._run_index = -1                 # increments each time RUNNING starts
         self._recording_error_seen = False
@@ -200,6 +201,9 @@ class Daemon:
         if self._last_seq is not None and m.seq <= self._last_seq:
             if mode is Mode.RUNNING:
                 self._reject("old_seq", rx_ns, payload)   # duplicated or reordered: never answered twice
+                self._out_of_order += 1
+                if self._out_of_order > self.cfg.daemon.max_out_of_order_samples:
+                    self._fault(rx_ns, "out_of_order_samples")   # two publishers, or a link replaying
                 return
             # outside RUNNING a repeated or restarted sequence is just the device talking
         elif self._last_seq is not None and m.seq > self._last_seq + 1 and mode is Mode.RUNNING:
@@ -240,12 +244,14 @@ class Daemon:
             self._ctrl = None
             self._running_cycles = 0
             self._consecutive_misses = 0
+            self._out_of_order = 0
             self._run_index += 1
 
         command = safety.ZERO
-        diag = None
+        diag = ctrl = None
         if self.sup.mode is Mode.RUNNING:
-            self._ctrl, command, diag = self.step.step(self._ctrl, Sample(m.seq, m.device_time_ns, m.counts))
+            ctrl, command, diag = self.step.step(self._ctrl, Sample(m.seq, m.device_time_ns, m.counts))
+            self._ctrl = ctrl                # (a fault below drops it; the record keeps this cycle's)
             self._running_cycles += 1
             self.acc.add(diag)
             if diag.new_fault is not None:
@@ -260,7 +266,7 @@ class Daemon:
             self._miss(done_ns, m.seq, f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {m.seq}")
         if self.rec is not None:
             self.rec.cycle(m.seq, rx_ns, self._run_index if diag is not None else None, payload, out, diag,
-                           self._ctrl, done_ns - rx_ns,
+                           ctrl, done_ns - rx_ns,
                            m.applied_cmd_latency_ns if m.applied_cmd_latency_ns >= 0 else None)
             if self.rec.error is not None and not self._recording_error_seen:
                 self._recording_error_seen = True
@@ -290,6 +296,8 @@ class Daemon:
     def run(self, duration_s: float | None = None) -> int:
         cfg = self.cfg
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        # a file-size limit (RLIMIT_FSIZE) must fail the write, not kill the controller
+        old[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         self._open_recorder()       # before the link: an unwritable log path fails here, with nothing open
         self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
         try:
@@ -375,6 +383,7 @@ class Daemon:
         s = self.acc.result()
         s["faults"] = list(self.faults)  # every latched fault, the control step's included (t_s: daemon uptime)
         s.update({
+            "samples_handled": self.cycles_total,   # every valid state, answered (zero torque outside RUNNING)
             "deadline_misses": self.deadline_misses,
             "seq_gaps": self.seq_gaps,
             "max_sample_gap_ms": self.max_gap_ns / 1e6,

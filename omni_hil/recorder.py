@@ -186,7 +186,13 @@ class Recorder:
                 time.sleep(min(0.005, interval))
             self._finish_file()
         except Exception as exc:  # disk full, I/O error: the writer stops, the loop is told
-            self.error = f"{exc.__class__.__name__}: {getattr(exc, 'strerror', None) or exc}"
+            where = ""
+            if self.files:
+                try:   # the MCAP writer's message has no OS reason: say where it stopped
+                    where = f"writing {self.files[-1].name} stopped at {self.files[-1].stat().st_size} bytes: "
+                except OSError:
+                    where = f"writing {self.files[-1].name}: "
+            self.error = f"{where}{exc.__class__.__name__}: {getattr(exc, 'strerror', None) or exc}"
             w, self._writer = self._writer, None
             if w is not None:
                 try:

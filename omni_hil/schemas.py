@@ -143,7 +143,7 @@ def decode_io(data: bytes) -> tuple[int, int, int | None, bytes, bytes | None, s
 def controller_state_dict(st: CycleState) -> dict[str, Any]:
     law = st.law
     return {
-        "cycle": st.cycle, "t0_ns": st.t0_ns, "t_prev_ns": st.t_prev_ns, "x_start_m": list(st.x_start_m),
+        "cycle": st.cycle, "t0_ns": st.t0_ns, "t_prev_ns": st.t_prev_ns, "seq_prev": st.seq_prev, "x_start_m": list(st.x_start_m),
         "est": {"q_prev_rad": list(st.est.q_prev_rad), "qd_rad_s": list(st.est.qd_rad_s),
                 "stage1_rad_s": list(st.est.stage1_rad_s)},
         "law": None if law is None else {"started": law.started, "r0": list(law.r0), "int_r": list(law.int_r),
@@ -157,7 +157,7 @@ def controller_state_from_dict(d: dict[str, Any]) -> CycleState:
 
     law = d["law"]
     return CycleState(
-        d["cycle"], d["t0_ns"], d["t_prev_ns"], tuple(d["x_start_m"]),
+        d["cycle"], d["t0_ns"], d["t_prev_ns"], d["seq_prev"], tuple(d["x_start_m"]),
         estimator.EstimatorState(tuple(d["est"]["q_prev_rad"]), tuple(d["est"]["qd_rad_s"]),
                                  tuple(d["est"]["stage1_rad_s"])),
         None if law is None else controller.RobustAdaptiveState(

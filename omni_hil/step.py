@@ -30,6 +30,7 @@ class CycleState(NamedTuple):
     cycle: int                         # index of the last cycle run
     t0_ns: int                         # device time of the first cycle
     t_prev_ns: int
+    seq_prev: int                      # sequence number of the last sample
     x_start_m: Vec3                    # pose at the first cycle, where the blend starts
     est: estimator.EstimatorState
     law: law.RobustAdaptiveState | None
@@ -63,6 +64,7 @@ class ControlStep:
         self.cfg = cfg
         self.rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
         self.period_s = 1.0 / cfg.loop.rate_hz
+        self.time_tolerance_s = cfg.safety.device_time_tolerance_periods * self.period_s
         k = cfg.kinematics
         self._fk_args = (k.l1_m, k.l2_m, k.ly_m, k.lz_m)
 
@@ -80,15 +82,21 @@ class ControlStep:
             cycle, dt = 0, self.period_s
             est = estimator.initial(q)
             law_state = law.robust_adaptive_init(cfg.controller.robust_adaptive)
-            state = CycleState(0, sample.t_ns, sample.t_ns, x, est, law_state, safety.SafetyState())
+            state = CycleState(0, sample.t_ns, sample.t_ns, sample.seq, x, est, law_state, safety.SafetyState())
         else:
             cycle = state.cycle + 1
             dt = (sample.t_ns - state.t_prev_ns) * 1e-9
-            if dt > 0.0:
+            # the device's clock must advance by one period per sequence step: a clock that
+            # stands still, runs back or jumps would be integrated and differentiated as it is
+            expected = (sample.seq - state.seq_prev) * self.period_s
+            if dt <= 0.0:
+                upstream_fault = "non_monotonic_device_time"
+            elif abs(dt - expected) > self.time_tolerance_s:
+                upstream_fault = "device_time_jump"
+            if upstream_fault is None:
                 est = estimator.update(state.est, q, dt, cfg.estimator.cutoff_hz, cfg.estimator.stages)
             else:
                 est, dt = state.est, self.period_s
-                upstream_fault = "non_monotonic_device_time"
         qd = est.qd_rad_s
 
         t_s = (sample.t_ns - state.t0_ns) * 1e-9
@@ -112,7 +120,7 @@ class ControlStep:
             new_law_state = law.freeze_integrals(law_state, new_law_state, out.r, out.torque_nm,
                                                  command.torque_nm, safe.limited)
 
-        new_state = CycleState(cycle, state.t0_ns, sample.t_ns, state.x_start_m, est, new_law_state, new_safety)
+        new_state = CycleState(cycle, state.t0_ns, sample.t_ns, sample.seq, state.x_start_m, est, new_law_state, new_safety)
         phi = new_law_state.phi_hat_m if new_law_state is not None else (math.nan, math.nan)
         diag = Diagnostics(cycle, t_s, dt, q, qd, x, x_ref, xd_ref, e, out.r, out.torque_nm, command.torque_nm,
                            phi, safe.saturated, out.condition, new_safety.fault, safe.new_fault)

@@ -129,9 +129,16 @@ def query(tcfg: TransportConfig, key: str, payload: bytes, timeout_s: float) -> 
     the daemon listens (or, without a listener, where it connects: a router in client
     mode). None when nobody answered in time."""
     endpoints = EndpointsConfig(connect=list(tcfg.daemon.listen or tcfg.daemon.connect), listen=[])
-    conf = session_config(tcfg, endpoints)
+    # a client talks to that one endpoint only: a peer would also connect to every peer it
+    # hears of (gossip), and hang on a device process that is frozen
+    conf = session_config(tcfg.model_copy(update={"mode": "client"}), endpoints)
+    conf.insert_json5("connect/timeout_ms", json.dumps(round(timeout_s * 1000)))
     zenoh.init_log_from_env_or("error")
-    with zenoh.open(conf) as session:
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError:
+        return None        # nobody listens there
+    with session:
         for reply in session.get(key, payload=payload, timeout=timeout_s):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()

@@ -67,11 +67,11 @@ class LoopHarness:
         self.procs.append(p)
         return p
 
-    def start_daemon(self, *args: str, env: dict | None = None) -> subprocess.Popen:
+    def start_daemon(self, *args: str, env: dict | None = None, preexec_fn=None) -> subprocess.Popen:
         log = open(self.tmp / "daemon.log", "a")
         p = subprocess.Popen([sys.executable, "-m", "omni_hil.cli", "run", "--config", str(self.cfg_path),
                               "--out", str(self.tmp / "out"), *args],
-                             env=self._env(env), stdout=log, stderr=subprocess.STDOUT)
+                             env=self._env(env), stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec_fn)
         self.procs.append(p)
         return p
 
@@ -113,29 +113,47 @@ class LoopHarness:
 
 
 class StateWatcher:
-    """Subscribes to the device's state key and keeps (rx monotonic time, StateMsg)."""
+    """Subscribes to the device's state key and the daemon's command key (connected to
+    both sides' listeners) and keeps (rx monotonic time, message) for each; states that
+    do not decode (a test's own forgeries) are left out."""
 
-    def __init__(self, cfg):
+    def __init__(self, cfg, endpoints=None):
         from omni_hil import wire
         from omni_hil.config import EndpointsConfig
         from omni_hil.transport import Link
 
         self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
         self.samples: list = []
+        self.commands: list = []
         self._lock = _threading.Lock()
-        self.link = Link(cfg.transport, "daemon",
-                         EndpointsConfig(connect=list(cfg.transport.emulator.listen), listen=[])).open()
+        connect = list(cfg.transport.emulator.listen) + list(cfg.transport.daemon.listen)
+        self.link = Link(cfg.transport, "daemon", endpoints or EndpointsConfig(connect=connect, listen=[])).open()
         keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
         self.link.subscribe(keys.state, self._on)
+        self.link.subscribe(keys.command, self._on_command)
 
     def _on(self, payload: bytes) -> None:
-        m = self.codec.decode_state(payload)
+        from omni_hil import wire
+
+        try:
+            m = self.codec.decode_state(payload)
+        except wire.WireError:
+            return
         with self._lock:
             self.samples.append((_time.monotonic(), m))
+
+    def _on_command(self, payload: bytes) -> None:
+        m = self.codec.decode_command(payload)
+        with self._lock:
+            self.commands.append((_time.monotonic(), m))
 
     def since(self, t: float) -> list:
         with self._lock:
             return [(ts, m) for ts, m in self.samples if ts >= t]
+
+    def commands_since(self, t: float) -> list:
+        with self._lock:
+            return [(ts, m) for ts, m in self.commands if ts >= t]
 
     def close(self) -> None:
         self.link.close()

@@ -61,6 +61,24 @@ def test_backwards_device_time_faults_the_step(cfg):
     assert d.fault == "non_monotonic_device_time" and cmd == safety.ZERO
 
 
+@pytest.mark.parametrize("jump_ns", [25_000_000, 10_000_000_000])
+def test_a_jump_of_the_device_clock_faults_the_step(cfg, jump_ns):
+    """The device's time must advance one period per sequence step, to within the tolerance."""
+    step = ControlStep(cfg)
+    period = cfg.loop.period_ns
+    tol = cfg.safety.device_time_tolerance_periods * period
+    st, _, _ = step.step(None, Sample(0, 10**9, (0, -620, -1194)))
+    st, _, d = step.step(st, Sample(1, 10**9 + period, (0, -621, -1194)))
+    assert d.fault is None
+    # three samples lost: four periods, on time, is no jump
+    st, _, d = step.step(st, Sample(5, 10**9 + 5 * period + round(0.9 * tol), (0, -622, -1194)))
+    assert d.fault is None
+    st, cmd, d = step.step(st, Sample(6, 10**9 + 6 * period + jump_ns, (0, -622, -1194)))
+    assert d.new_fault == "device_time_jump" and cmd == safety.ZERO
+    st, cmd, d = step.step(st, Sample(7, 10**9 + 7 * period + jump_ns, (0, -622, -1194)))
+    assert d.fault == "device_time_jump" and cmd == safety.ZERO
+
+
 def test_no_command_in_a_run_exceeds_limits_or_slew(cfg_with):
     c = cfg_with(reference__blend_s=0.5, safety__slew_limit_nm_per_s=[0.5, 0.5, 0.5])  # limits active
     cmds = []

@@ -1,0 +1,244 @@
+"""Fault injection with real processes on real Zenoh sessions: SIGSTOP/SIGCONT of either
+side, a burst of duplicated and reordered states, a jump of the device clock, the disk
+filling while recording, SIGTERM at random moments. For each fault:
+- the daemon latches FAULT and answers with zero torque (enable off);
+- the emulator applies zero torque once commands go stale;
+- after the cause is gone nothing moves until reset and enable, and the re-armed run starts
+  from zero torque, within the slew limit (no torque step);
+- the log is complete up to the fault and holds it.
+The router faults (killed, restarted) are in test_security.py, next to the router."""
+
+from __future__ import annotations
+
+import json
+import random
+import resource
+import signal
+import time
+
+import pytest
+
+from omni_hil import logs, schemas, wire
+from omni_hil.config import EndpointsConfig
+from omni_hil.transport import Link
+from tests.omni_hil.test_daemon import _running
+
+STALE = {"daemon__stale_after_periods": 20.0}   # tolerant of this VM's stalls; the faults below are longer
+
+
+def _torque_on(m: wire.StateMsg) -> bool:
+    return bool(m.flags & wire.FLAG_TORQUE_ON)
+
+
+def assert_zero_after(watcher, t_fault_mono: float, settle_s: float) -> None:
+    """Every command the daemon sent after the fault is zero and disabled; the device
+    applies no torque once one period has passed."""
+    cmds = [m for _, m in watcher.commands_since(0.0) if m.daemon_time_ns * 1e-9 > t_fault_mono]
+    assert cmds, "no command seen after the fault"
+    assert all(not m.enable and m.torque_nm == (0.0, 0.0, 0.0) for m in cmds)
+    late = watcher.since(t_fault_mono + settle_s)
+    assert late and not any(_torque_on(m) for _, m in late), "the device kept applying torque"
+
+
+def assert_rearm_without_a_step(h, watcher) -> None:
+    """Stays FAULT until reset; after reset and enable the first enabled command is zero
+    and each next one within the slew limit of the one before."""
+    time.sleep(0.3)
+    assert h.status()["mode"] == "FAULT"
+    assert h.ctl("enable")["ok"] is False
+    assert h.ctl("reset")["ok"]
+    t_arm = time.monotonic()
+    assert h.ctl("enable")["ok"]
+    h.wait_status(lambda s: s["mode"] in ("RUNNING", "FAULT") and s["running_cycles"] > 20, what="re-armed")
+    enabled = [m for ts, m in watcher.commands_since(t_arm) if m.enable]
+    assert len(enabled) > 10
+    assert enabled[0].torque_nm == (0.0, 0.0, 0.0), "re-arming gave a torque step"
+    slew = h.cfg.safety.slew_limit_nm_per_s
+    for a, b in zip(enabled, enabled[1:]):
+        dt = (b.answers_seq - a.answers_seq) * h.period_s
+        assert all(abs(tb - ta) <= s * dt + 1e-12 for ta, tb, s in zip(a.torque_nm, b.torque_nm, slew))
+
+
+def stop_and_read_log(h, fault_reason: str) -> dict:
+    """SIGTERM the daemon; its log is finished, holds the fault as an event, and has a
+    record for every sample the daemon handled, none dropped."""
+    daemon = h.procs[0]
+    daemon.send_signal(signal.SIGTERM)
+    assert daemon.wait(timeout=15) == 0
+    summary = json.loads((h.tmp / "out" / "summary.json").read_text())
+    (path,) = sorted((h.tmp / "out").glob("*.mcap"))
+    info = logs.read_info(path)
+    events, io_seqs = [], []
+    for topic, _, data in logs.iter_messages(info, [schemas.TOPIC_LOG, schemas.TOPIC_IO]):
+        if topic == schemas.TOPIC_LOG:
+            events.append(json.loads(data)["message"])
+        else:
+            seq, _, _, _, _, rejected = schemas.decode_io(data)
+            if rejected is None:
+                io_seqs.append(seq)
+    assert not info.truncated, info.end_note
+    assert summary["recording"]["records_dropped"] == 0
+    assert any("-> FAULT" in e and fault_reason in e for e in events), events
+    assert len(io_seqs) == summary["samples_handled"], "a handled sample is missing from the log"
+    return summary
+
+
+def test_sigstop_of_the_daemon_zeroes_the_device_and_faults_on_sigcont(loop):
+    h = loop(**STALE)
+    watcher = h.watch_states()
+    _running(h)
+    daemon = h.procs[0]
+    t_stop = time.monotonic()
+    daemon.send_signal(signal.SIGSTOP)
+    time.sleep(1.0)
+    during = watcher.since(t_stop + h.cfg.emulator.watchdog_periods * h.period_s + 0.1)
+    assert during and all(m.flags & wire.FLAG_WATCHDOG and not _torque_on(m) for _, m in during)
+    daemon.send_signal(signal.SIGCONT)
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT after SIGCONT")
+    reason = st["fault"]
+    assert reason in ("stale_input", "device_watchdog"), st["faults"]
+    assert_zero_after(watcher, t_stop, settle_s=1.0)
+    assert_rearm_without_a_step(h, watcher)
+    stop_and_read_log(h, reason)
+
+
+def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_no_torque(loop):
+    h = loop(**STALE)
+    watcher = h.watch_states()
+    emu = _running(h)
+    t_stop = time.monotonic()
+    emu.send_signal(signal.SIGSTOP)
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
+    assert st["fault"] == "stale_input"
+    time.sleep(0.5)
+    t_cont = time.monotonic()
+    emu.send_signal(signal.SIGCONT)
+    time.sleep(0.5)
+    resumed = watcher.since(t_cont)
+    assert len(resumed) > 10
+    # its last command went stale while it was stopped: the device's own watchdog zeroes it
+    assert not any(_torque_on(m) for _, m in resumed)
+    assert_zero_after(watcher, t_stop, settle_s=0.5)
+    assert_rearm_without_a_step(h, watcher)
+    stop_and_read_log(h, "stale_input")
+
+
+def _rogue(h) -> Link:
+    rogue = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.daemon.listen), listen=[])).open()
+    h.links.append(rogue)
+    time.sleep(0.3)   # let the session come up before publishing
+    return rogue
+
+
+def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults(loop):
+    h = loop(**STALE)
+    watcher = h.watch_states()
+    _running(h)
+    keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
+    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    put = _rogue(h).publisher(keys.state, realtime=False)
+    recent = [m for _, m in watcher.since(time.monotonic() - 0.3)][-20:]
+    burst = recent + recent[::-1] + random.Random(3).sample(recent, len(recent))
+    t_burst = time.monotonic()
+    for m in burst:
+        put(codec.encode_state(m))
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
+    assert st["fault"] == "out_of_order_samples"
+    assert st["rejected"].get("old_seq", 0) > h.cfg.daemon.max_out_of_order_samples
+    answered = [m.answers_seq for _, m in watcher.commands_since(0.0) if m.enable]
+    assert len(answered) == len(set(answered)), "a state was answered twice with torque"
+    time.sleep(0.8)
+    # the burst's own answers (zero torque, the daemon already in FAULT) are in the first 0.2 s
+    assert_zero_after(watcher, t_burst + 0.2, settle_s=0.3)
+    assert_rearm_without_a_step(h, watcher)
+    stop_and_read_log(h, "out_of_order_samples")
+
+
+def test_a_jump_of_the_device_clock_faults_with_zero_torque(loop):
+    h = loop(**STALE)
+    watcher = h.watch_states()
+    _running(h)
+    keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
+    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    put = _rogue(h).publisher(keys.state, realtime=False)
+    last = watcher.since(time.monotonic() - 0.1)[-1][1]
+    # the device's next samples, its clock 10 s ahead: ahead in sequence, so the daemon takes them
+    jumped = last._replace(seq=last.seq + 5, device_time_ns=last.device_time_ns + 5 * h.cfg.loop.period_ns + 10**10)
+    t_jump = time.monotonic()
+    put(codec.encode_state(jumped))
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
+    assert st["fault"] == "device_time_jump", st["faults"]
+    time.sleep(0.5)
+    assert_zero_after(watcher, t_jump, settle_s=0.3)
+    assert_rearm_without_a_step(h, watcher)
+    stop_and_read_log(h, "device_time_jump")
+
+
+def _limit_file_size(limit: int):
+    def set_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return set_limit
+
+
+@pytest.mark.parametrize("policy", ["continue", "stop"])
+def test_a_full_disk_while_recording_follows_the_policy_and_never_hangs(loop, policy):
+    # The daemon's files may not grow past 300 kB (RLIMIT_FSIZE): about 5 s of recording.
+    h = loop(recording__on_write_error=policy, recording__chunk_interval_s=0.2, **STALE)
+    watcher = h.watch_states()
+    h.start_daemon(preexec_fn=_limit_file_size(300_000))
+    h.start_emulator()
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    assert h.ctl("enable")["ok"]
+    st = h.wait_status(lambda s: (s["recording"] or {}).get("error") is not None, timeout_s=60.0,
+                       what="the recording to fail")
+    assert "I/O error" in st["recording"]["error"] and "stopped at 300000 bytes" in st["recording"]["error"]
+    time.sleep(1.0)
+    st = h.status()
+    if policy == "stop":
+        assert st["mode"] == "FAULT" and st["fault"] == "recording_failed"
+        t_fault = next(f["t_mono_s"] for f in st["faults"] if f["reason"] == "recording_failed")
+        assert_zero_after(watcher, t_fault, settle_s=0.3)
+    else:
+        assert st["mode"] == "RUNNING", st["faults"]    # the arm is controlled, unrecorded
+        assert any(_torque_on(m) for _, m in watcher.since(time.monotonic() - 0.3))
+    daemon = h.procs[0]
+    daemon.send_signal(signal.SIGTERM)
+    assert daemon.wait(timeout=15) == 0                 # no hang on the failed writer
+    summary = json.loads((h.tmp / "out" / "summary.json").read_text())
+    assert "stopped at 300000 bytes" in summary["recording"]["error"]
+    (path,) = sorted((h.tmp / "out").glob("*.mcap"))
+    info = logs.read_info(path)
+    n = sum(1 for _ in logs.iter_messages(info, [schemas.TOPIC_IO]))
+    assert info.truncated and n > 100                   # readable up to the last chunk written
+
+
+def test_sigterm_at_a_random_moment_always_leaves_a_complete_log(loop):
+    """Five daemons, each stopped at a random moment: before the device is there, while
+    IDLE, while running. Each exits 0 with a finished MCAP (summary and index)."""
+    from mcap.reader import make_reader
+
+    h = loop(**STALE)
+    h.start_emulator()
+    rng = random.Random(20261214)
+    for i in range(5):
+        out = h.tmp / f"out{i}"
+        d = h.start_daemon("--out", str(out))   # the later --out wins
+        time.sleep(rng.uniform(0.0, 2.5))
+        if rng.random() < 0.6:
+            try:
+                h.ctl("enable")
+            except Exception:
+                pass   # not up yet: that is one of the moments
+            time.sleep(rng.uniform(0.0, 1.0))
+        d.send_signal(signal.SIGTERM)
+        rc = d.wait(timeout=15)
+        files = sorted(out.glob("*.mcap"))
+        if rc == -signal.SIGTERM:   # still importing: the default action, before any file existed
+            assert not files
+            continue
+        assert rc == 0 and len(files) == 1, (rc, files)
+        with open(files[0], "rb") as f:
+            reader = make_reader(f)
+            assert reader.get_summary() is not None, f"{files[0]} has no summary"
+            sum(1 for _ in reader.iter_messages())
+        assert (out / "summary.json").is_file()
