@@ -85,6 +85,15 @@ transport:
     connect: []
     listen: ["tcp/127.0.0.1:7447"]
 
+security:                               # off: peers on loopback. configs/secure.yaml turns it on
+  enabled: false
+  router:
+    listen: ["tcp/127.0.0.1:7449"]
+    users_file: zenoh-users.txt         # user:password lines, read by the router only
+  controller: {user: omni-controller, password_file: controller.password}
+  bridge: {user: omni-bridge, password_file: bridge.password}
+  operator: {user: omni-operator, password_file: operator.password}
+
 daemon:
   stale_after_periods: 1.5
   reply_deadline_periods: 0.5

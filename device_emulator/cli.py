@@ -53,12 +53,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.print_model:
         return print_model(cfg, tuple(args.q) if args.q else None)
+    from omni_hil.security import SecurityError
     from omni_hil.transport import TransportError
 
     from . import server
 
     try:
         return server.run(cfg, args.mode, args.duration, args.trace)
+    except SecurityError as exc:
+        print(f"omni-emulator: {exc}", file=sys.stderr)
+        return 2
     except TransportError as exc:
         print(f"omni-emulator: {exc}", file=sys.stderr)
         return 1

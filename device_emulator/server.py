@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import NamedTuple, TextIO
 
-from omni_hil import realtime, wire
+from omni_hil import realtime, security, wire
 from omni_hil.config import OmniConfig
 from omni_hil.transport import Link
 
@@ -139,9 +139,10 @@ class Emulator:
 
     # ---------------------------------------------------------------- loops
     def run(self, duration_s: float | None = None) -> int:
+        auth = security.credentials(self.cfg, "bridge")   # a bad password file fails here, nothing open
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         realtime.apply_os_settings(self.cfg.realtime, self.cfg.realtime.emulator_cpus, "omni-emulator")
-        link = Link(self.cfg.transport, "emulator").open()
+        link = Link(self.cfg.transport, "emulator", auth=auth).open()
         try:
             put = link.publisher(self.keys.state)
             link.subscribe(self.keys.command, self._on_command)

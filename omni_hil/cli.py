@@ -13,6 +13,7 @@ from pathlib import Path
 from . import __version__
 from .summary import format_table
 from .config import ConfigError, OmniConfig, load_config, parse_overrides, with_overrides
+from .security import SecurityError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
@@ -86,6 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field (both rates)")
 
+    p = sub.add_parser("router", help="the Zenoh router with users, passwords and access control (security.enabled)")
+    _add_config_args(p)
+    p.add_argument("--print-config", action="store_true", help="print the router's Zenoh config (JSON, for zenohd -c) and exit")
+    p.add_argument("--audit", action="store_true",
+                   help="log every access-control decision, denied ones with the user (verbose: every message)")
+
     p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
     _add_config_args(p)
     return parser
@@ -147,6 +154,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"omni-hil run: cannot record to {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_FAIL
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from . import router
+
+    cfg = _load(args)
+    if args.print_config:
+        print(router.zenohd_config_text(cfg))
+        return EXIT_OK
+    return router.run(cfg, audit=args.audit)
 
 
 def cmd_ctl(args: argparse.Namespace) -> int:
@@ -264,7 +281,8 @@ def format_timing(s: dict) -> str:
 
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
-            "analyze": cmd_analyze, "bench": cmd_bench, "check-config": cmd_check_config}
+            "analyze": cmd_analyze, "bench": cmd_bench, "router": cmd_router,
+            "check-config": cmd_check_config}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -273,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
         return COMMANDS[args.command](args)
     except ConfigError as exc:
         print(f"omni-hil {args.command}: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except SecurityError as exc:
+        print(f"omni-hil {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
 
 

@@ -260,6 +260,44 @@ class RealtimeConfig(_Cfg):
     emulator_cpus: list[Annotated[int, Field(ge=0)]] = Field(description="CPUs the emulator may run on; empty: any")
 
 
+# ------------------------------------------------------------------------- security
+_USER = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$", description="Zenoh user name")]
+
+
+class IdentityConfig(_Cfg):
+    """Who a process is to the router: a user name and the file that holds its password."""
+
+    user: _USER
+    password_file: str = Field(min_length=1, description=(
+        "file holding the password (first line); a relative path is looked up in "
+        "$CREDENTIALS_DIRECTORY when systemd set it, else in the working directory"))
+
+
+class RouterConfig(_Cfg):
+    listen: list[str] = Field(min_length=1, description="endpoints the router listens on (the only way in)")
+    users_file: str = Field(min_length=1, description=(
+        "the router's user:password dictionary, one user per line (relative: as password_file)"))
+
+
+class SecurityConfig(_Cfg):
+    """Authentication and access control at a Zenoh router (omni-hil router, or zenohd with
+    the config ``omni-hil router --print-config`` gives). Only the controller may put
+    torque commands and status, only the bridge device states, only operators ask ctl."""
+
+    enabled: bool = Field(description="connect through the router with a user and password; ACL on every key")
+    router: RouterConfig
+    controller: IdentityConfig
+    bridge: IdentityConfig
+    operator: IdentityConfig
+
+    @model_validator(mode="after")
+    def _distinct(self) -> "SecurityConfig":
+        users = [self.controller.user, self.bridge.user, self.operator.user]
+        if len(set(users)) != len(users):
+            raise ValueError(f"controller, bridge and operator need distinct users, got {users}")
+        return self
+
+
 # ------------------------------------------------------------------------ recording
 class RecordingConfig(_Cfg):
     """The MCAP flight recorder (omni_hil.recorder)."""
@@ -292,6 +330,7 @@ class OmniConfig(_Cfg):
     controller: ControllerConfig
     safety: SafetyConfig
     transport: TransportConfig
+    security: SecurityConfig
     daemon: DaemonConfig
     realtime: RealtimeConfig
     recording: RecordingConfig
@@ -308,6 +347,13 @@ class OmniConfig(_Cfg):
         if self.estimator.cutoff_hz >= self.loop.rate_hz / 2:
             raise ValueError(
                 f"estimator.cutoff_hz ({self.estimator.cutoff_hz}) must be below the Nyquist rate ({self.loop.rate_hz / 2} Hz)")
+        if self.security.enabled:
+            t = self.transport
+            if t.mode != "client" or t.daemon.listen or t.emulator.listen or not (t.daemon.connect and t.emulator.connect):
+                raise ValueError("security.enabled needs transport.mode: client, both sides connecting to the router "
+                                 "and neither listening (a listener would let anyone in past the router)")
+            if t.multicast_scouting:
+                raise ValueError("security.enabled needs transport.multicast_scouting: false")
         q0 = self.emulator.initial_q_rad
         inside = all(lo <= q <= hi for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, q0))
         if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from . import wire
+from . import security, wire
 from .config import OmniConfig
 from .transport import query
 
@@ -21,7 +21,9 @@ def request(cfg: OmniConfig, cmd: str, timeout_s: float | None = None) -> dict[s
         raise ValueError(f"unknown ctl command {cmd!r}: expected one of {', '.join(COMMANDS)}")
     keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
     timeout_s = cfg.daemon.ctl_timeout_s if timeout_s is None else timeout_s
-    raw = query(cfg.transport, keys.ctl, json.dumps({"cmd": cmd}).encode(), timeout_s)
+    raw = query(cfg.transport, keys.ctl, json.dumps({"cmd": cmd}).encode(), timeout_s,
+                auth=security.credentials(cfg, "operator"))
     if raw is None:
-        raise NoDaemon(f"no daemon answered on {keys.ctl} within {timeout_s:g} s")
+        hint = f" (or the router refused user {cfg.security.operator.user})" if cfg.security.enabled else ""
+        raise NoDaemon(f"no daemon answered on {keys.ctl} within {timeout_s:g} s{hint}")
     return json.loads(raw)

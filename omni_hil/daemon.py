@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import __version__, realtime, safety, wire
+from . import __version__, realtime, safety, security, wire
 from .config import OmniConfig
 from .sdnotify import SdNotify
 from .recorder import Recorder
@@ -295,13 +295,14 @@ class Daemon:
     # ------------------------------------------------------------------ main loop
     def run(self, duration_s: float | None = None) -> int:
         cfg = self.cfg
+        auth = security.credentials(cfg, "controller")   # a bad password file fails here, nothing open
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         # a file-size limit (RLIMIT_FSIZE) must fail the write, not kill the controller
         old[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         self._open_recorder()       # before the link: an unwritable log path fails here, with nothing open
         self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
         try:
-            link = Link(cfg.transport, "daemon").open()
+            link = Link(cfg.transport, "daemon", auth=auth).open()
         except Exception:
             if self.rec is not None:
                 self.rec.close()

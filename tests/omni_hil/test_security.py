@@ -1,0 +1,221 @@
+"""Security: the daemon and the emulator as Zenoh clients of a real router process
+(``omni-hil router``) with users, passwords and access control; rogue clients that
+forge torque commands and device states; the router killed and restarted."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from omni_hil import security, wire
+from omni_hil.config import EndpointsConfig, with_overrides
+from omni_hil.demo import free_port, write_config
+from omni_hil.transport import Link, TransportError
+from tests.conftest import CONFIGS, LoopHarness, StateWatcher, run_cli
+from tests.omni_hil.test_daemon import _running
+from tests.omni_hil.test_faults import assert_rearm_without_a_step, assert_zero_after
+
+PASSWORDS = {"controller": "c0ntr0l-pw", "bridge": "br1dge-pw", "operator": "0perat0r-pw"}
+FORGED_NM = (0.123456789, -0.123456789, 0.0987654321)
+
+
+class SecureHarness(LoopHarness):
+    """LoopHarness behind a router: both sides clients of it, neither listening; users
+    file and password files written here; the router is procs[0]."""
+
+    def __init__(self, tmp_path, overrides: dict | None = None, audit: bool = False):
+        super().__init__(tmp_path, overrides)
+        self.router_ep = f"tcp/127.0.0.1:{free_port()}"
+        sec = self.cfg.security
+        users = {r: getattr(sec, r).user for r in security.ROLES}
+        (tmp_path / "users.txt").write_text("".join(f"{users[r]}:{PASSWORDS[r]}\n" for r in security.ROLES))
+        for r in security.ROLES:
+            (tmp_path / f"{r}.password").write_text(PASSWORDS[r] + "\n")
+        self.cfg = with_overrides(self.cfg, {
+            "transport.mode": "client",
+            "transport.daemon.connect": [self.router_ep], "transport.daemon.listen": [],
+            "transport.emulator.connect": [self.router_ep], "transport.emulator.listen": [],
+            "security.enabled": True,
+            "security.router.listen": [self.router_ep],
+            "security.router.users_file": str(tmp_path / "users.txt"),
+            **{f"security.{r}.password_file": str(tmp_path / f"{r}.password") for r in security.ROLES},
+        })
+        self.cfg_path = write_config(self.cfg, tmp_path / "config.yaml")
+        self.audit = audit
+
+    def start_router(self, name: str = "router") -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "a")
+        p = subprocess.Popen([sys.executable, "-m", "omni_hil.cli", "router", "--config", str(self.cfg_path),
+                              *(["--audit"] if self.audit else [])],
+                             env=self._env({"NO_COLOR": "1"}), stdout=log, stderr=subprocess.STDOUT)
+        self.procs.append(p)
+        deadline = time.monotonic() + 20
+        while "listening on" not in (self.tmp / f"{name}.log").read_text():
+            assert p.poll() is None and time.monotonic() < deadline, (self.tmp / f"{name}.log").read_text()
+            time.sleep(0.05)
+        return p
+
+    def watcher(self, role: str = "operator") -> StateWatcher:
+        w = StateWatcher(self.cfg, EndpointsConfig(connect=[self.router_ep], listen=[]),
+                         auth=(getattr(self.cfg.security, role).user, PASSWORDS[role]))
+        self.links.append(w)
+        return w
+
+    def client(self, user: str | None, password: str | None) -> Link:
+        auth = None if user is None else (user, password)
+        link = Link(self.cfg.transport, "daemon", EndpointsConfig(connect=[self.router_ep], listen=[]), auth).open()
+        self.links.append(link)
+        return link
+
+    def router_log(self) -> str:
+        return re.sub(r"\x1b\[[0-9;]*m", "", (self.tmp / "router.log").read_text())
+
+
+@pytest.fixture
+def secure(tmp_path):
+    made: list[SecureHarness] = []
+
+    def make(audit: bool = False, **dotted) -> SecureHarness:
+        h = SecureHarness(tmp_path, {k.replace("__", "."): v for k, v in dotted.items()}, audit)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def test_the_router_config_denies_by_default_and_lets_each_role_only_its_own_puts(cfg, tmp_path):
+    users = tmp_path / "u.txt"
+    users.write_text("omni-controller:a\nomni-bridge:b\nomni-operator:c\n")
+    c = with_overrides(cfg, {"transport.mode": "client", "transport.daemon.listen": [], "transport.emulator.listen": [],
+                             "transport.emulator.connect": ["tcp/127.0.0.1:7449"],
+                             "transport.daemon.connect": ["tcp/127.0.0.1:7449"],
+                             "security.enabled": True, "security.router.users_file": str(users)})
+    acl = security.router_config(c)["access_control"]
+    assert acl["default_permission"] == "deny"
+    rules = {r["id"]: r for r in acl["rules"]}
+    k = wire.keys(c.transport.key_prefix, c.transport.device_id)
+
+    def may_put_in(role: str) -> set[str]:
+        pol = next(p for p in acl["policies"] if p["subjects"] == [role])
+        return {key for rid in pol["rules"] for key in rules[rid]["key_exprs"]
+                if rules[rid]["messages"] == ["put"] and rules[rid]["flows"] == ["ingress"]}
+
+    assert may_put_in("controller") == {k.command, k.status}
+    assert may_put_in("bridge") == {k.state}
+    assert may_put_in("operator") == set()
+    # a users file without a role's user, or a security config that leaves a listener open
+    users.write_text("omni-controller:a\n")
+    with pytest.raises(security.SecurityError, match="no line for omni-bridge, omni-operator"):
+        security.router_config(c)
+    res = run_cli("omni_hil.cli", "check-config", "--set", "security.enabled=true")
+    assert res.returncode == 2 and "transport.mode: client" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_missing_password_file_is_a_clear_error_and_opens_nothing(secure, tmp_path):
+    h = secure()
+    (tmp_path / "controller.password").unlink()
+    res = run_cli("omni_hil.cli", "run", "--config", str(h.cfg_path), "--out", str(tmp_path / "o"), timeout=60)
+    assert res.returncode == 2
+    assert "security.controller.password_file: cannot read" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_path):
+    h = secure(audit=True, daemon__stale_after_periods=20.0)
+    h.start_router()
+    trace = tmp_path / "applied.txt"
+    watcher = h.watcher()
+    h.start_daemon()
+    h.start_emulator("--trace", str(trace))
+    h.wait_status(lambda s: s["link_up"], what="link up through the router")
+    assert h.ctl("enable")["ok"]
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 50, what="running")
+
+    # 1. no credentials, a wrong password, an unknown user: no session at all
+    for user, pw in ((None, None), ("omni-operator", "guess"), ("mallory", "x")):
+        with pytest.raises(TransportError):
+            h.client(user, pw)
+
+    # 2. known users, wrong keys: the operator forges both; the bridge's identity puts
+    #    commands, the controller's puts states
+    keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
+    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    rogues = {r: h.client(getattr(h.cfg.security, r).user, PASSWORDS[r]) for r in security.ROLES}
+    time.sleep(0.5)
+    before = h.status()
+    put_cmd = {r: rogues[r].publisher(keys.command) for r in ("operator", "bridge")}
+    put_state = {r: rogues[r].publisher(keys.state) for r in ("operator", "controller")}
+    from omni_hil import safety
+
+    forged = safety.Command(FORGED_NM, True)   # built here only to forge: a rogue has its own encoder
+    for _ in range(100):
+        last = watcher.since(time.monotonic() - 0.1)[-1][1]
+        for put in put_cmd.values():
+            put(codec.encode_command(last.seq, time.monotonic_ns(), forged))
+            put(codec.encode_command(last.seq + 1, time.monotonic_ns(), forged))
+        ahead = last._replace(seq=last.seq + 3, device_time_ns=last.device_time_ns + 10**10, counts=(900, 900, 900))
+        for put in put_state.values():
+            put(codec.encode_state(ahead))
+        time.sleep(0.01)
+    time.sleep(0.5)
+    st = h.status()
+    # the daemon saw no forged state: no fault, nothing rejected, no clock jump, no gap
+    assert st["mode"] == "RUNNING" and st["fault"] is None, st["faults"]
+    assert st["rejected"] == before["rejected"] == {}
+    assert st["seq_gaps"] == before["seq_gaps"]
+    # the device applied no forged torque, and no operator saw one go by
+    h.procs[2].send_signal(signal.SIGTERM)   # the emulator: flush its trace
+    h.procs[2].wait(timeout=15)
+    applied = [float.fromhex(x) for line in trace.read_text().splitlines() for x in line.split()[1:]]
+    assert len(applied) > 3 * 100 and not any(t in FORGED_NM for t in applied)
+    assert not any(m.torque_nm == FORGED_NM for _, m in watcher.commands)
+    assert not any(m.counts == (900, 900, 900) for _, m in watcher.samples)
+    # and the router says who tried what
+    log = h.router_log()
+    assert "Invalid password" in log
+    for user, key in (("omni-operator", keys.command), ("omni-operator", keys.state),
+                      ("omni-bridge", keys.command), ("omni-controller", keys.state)):
+        assert re.search(rf"Username\({user}\).*is unauthorized to Put \(ingress\) on {re.escape(key)}", log), (user, key)
+
+
+def test_router_killed_and_restarted_faults_the_daemon_and_rearms_without_a_step(secure):
+    h = secure(daemon__stale_after_periods=20.0)
+    router = h.start_router()
+    watcher = h.watcher()
+    _running_behind(h)
+    t_kill = time.monotonic()
+    router.send_signal(signal.SIGKILL)
+    router.wait()
+    # the daemon hears nothing: stale; the device hears nothing: its watchdog
+    st = _status_eventually(h, lambda s: s["mode"] == "FAULT", "FAULT", after_router=lambda: h.start_router("router2"))
+    assert st["fault"] == "stale_input", st["faults"]
+    h.wait_status(lambda s: s["link_up"], what="link up again through the restarted router")
+    time.sleep(0.5)
+    fresh = watcher.since(time.monotonic() - 0.4)
+    assert fresh and not any(m.flags & wire.FLAG_TORQUE_ON for _, m in fresh)
+    assert any(m.flags & wire.FLAG_WATCHDOG for _, m in fresh) or all(not m.flags & wire.FLAG_TORQUE_ON for _, m in fresh)
+    assert_zero_after(watcher, t_kill + 1.0, settle_s=0.1)
+    assert_rearm_without_a_step(h, watcher)
+
+
+def _running_behind(h) -> None:
+    h.start_daemon()
+    h.start_emulator()
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    assert h.ctl("enable")["ok"]
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 50, what="running")
+
+
+def _status_eventually(h, pred, what: str, after_router) -> dict:
+    """With the router gone nobody can ask the daemon: restart it, then ask."""
+    time.sleep(1.0)
+    after_router()
+    return h.wait_status(pred, timeout_s=20.0, what=what)
