@@ -114,6 +114,25 @@ def test_cli_bad_usage_is_clear(tmp_path):
     assert res.returncode == 2 and "KEY=VALUE" in res.stderr
 
 
+@pytest.mark.parametrize("module,args,says", [
+    ("omni_hil.cli", ["frobnicate"], "invalid choice: 'frobnicate'"),
+    ("omni_hil.cli", ["ctl", "frobnicate"], "invalid choice: 'frobnicate'"),
+    ("omni_hil.cli", ["replay", "/nonexistent.mcap"], "/nonexistent.mcap: no such file"),
+    ("omni_hil.cli", ["analyze", "configs/default.yaml"], "not an omni-hil log"),
+    ("omni_hil.cli", ["sim", "--config", "/nonexistent.yaml"], "/nonexistent.yaml: cannot read"),
+    ("omni_hil.cli", ["sim", "--set", "nosuch.section=1"], "nosuch is not a section"),
+    ("omni_hil.cli", ["run", "--duration", "abc"], "not a number: 'abc'"),
+    ("omni_hil.cli", ["router"], "security.enabled is false"),
+    ("device_emulator.cli", ["--mode", "fast"], "invalid choice: 'fast'"),
+    ("device_emulator.cli", ["--set", "emulator.mode=warp"], "emulator.mode: Input should be"),
+])
+def test_bad_command_lines_exit_2_with_the_reason_and_no_traceback(module, args, says):
+    res = run_cli(module, *args, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert says in res.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in res.stderr
+
+
 def test_check_config_prints_resolved_tree():
     res = run_cli("omni_hil.cli", "check-config", "--set", "loop.rate_hz=250")
     assert res.returncode == 0 and "rate_hz: 250.0" in res.stdout
@@ -135,3 +154,87 @@ def test_realtime_measures_apply_or_say_why(cfg, capsys):
         assert "refused" in notes[0] and "refused" in capsys.readouterr().err
     finally:
         os.sched_setaffinity(0, before)
+
+
+# ---------------------------------------------------------------- every field, generically
+def _leaf_fields(model=None, prefix=""):
+    """(dotted path, FieldInfo) of every leaf field of the config tree."""
+    import typing
+
+    from pydantic import BaseModel
+
+    from omni_hil.config import OmniConfig
+
+    model = model or OmniConfig
+    for name, info in model.model_fields.items():
+        ann = info.annotation
+        sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        if sub is None:   # Optional[Model]
+            sub = next((a for a in typing.get_args(ann) if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if sub is not None:
+            yield from _leaf_fields(sub, f"{prefix}{name}.")
+        else:
+            yield f"{prefix}{name}", info
+
+
+LEAVES = list(_leaf_fields())
+
+
+def _present(cfg, dotted):
+    node = cfg.model_dump(mode="json")
+    for k in dotted.split("."):
+        if not isinstance(node, dict) or k not in node:
+            return False
+        node = node[k]
+    return True
+
+
+@pytest.mark.parametrize("dotted", [d for d, _ in LEAVES])
+def test_every_field_of_the_wrong_type_names_its_path_in_one_line(cfg, dotted):
+    if not _present(cfg, dotted):
+        pytest.skip(f"{dotted} is not in the default config (a section left out)")
+    with pytest.raises(ConfigError) as ei:
+        with_overrides(cfg, {dotted: {"not": "a value"}})
+    msg = str(ei.value)
+    assert dotted in msg and "\n" not in msg, msg
+
+
+def _violations(info):
+    """Values just past each bound of a scalar numeric field."""
+    import annotated_types as at
+
+    out = []
+    for m in info.metadata:
+        if isinstance(m, at.Gt):
+            out.append(m.gt)
+        elif isinstance(m, at.Ge):
+            out.append(m.ge - 1 if isinstance(m.ge, int) else m.ge - 1e-3)
+        elif isinstance(m, at.Lt):
+            out.append(m.lt)
+        elif isinstance(m, at.Le):
+            out.append(m.le + 1 if isinstance(m.le, int) else m.le + 1e-3)
+    return out
+
+
+BOUNDED = [(d, v) for d, info in LEAVES for v in _violations(info)]
+
+
+def test_bounds_are_checked_on_enough_fields():
+    assert len({d for d, _ in BOUNDED}) >= 40, sorted({d for d, _ in BOUNDED})
+
+
+@pytest.mark.parametrize("dotted,value", BOUNDED)
+def test_every_bound_is_enforced_with_its_path(cfg, dotted, value):
+    if not _present(cfg, dotted):
+        pytest.skip(f"{dotted} is not in the default config")
+    with pytest.raises(ConfigError) as ei:
+        with_overrides(cfg, {dotted: value})
+    msg = str(ei.value)
+    assert dotted in msg and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize("dotted", [d for d, info in LEAVES if info.annotation is float])
+def test_every_float_refuses_nan(cfg, dotted):
+    with pytest.raises(ConfigError) as ei:
+        with_overrides(cfg, {dotted: float("nan")})
+    assert dotted in str(ei.value)

@@ -57,6 +57,7 @@ def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
     rejected = sum(st["rejected"].values()) - before
     assert rejected >= 9_900, st["rejected"]          # Zenoh may drop a few under load; none is accepted
     lim = h.cfg.safety.torque_limit_nm
+    assert len(commands) > 100      # the loop went on answering the device all along
     for c in commands:
         assert c.answers_seq in states, "a command answered something the device never sent"
         assert all(abs(t) <= l for t, l in zip(c.torque_nm, lim))
