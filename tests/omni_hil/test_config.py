@@ -238,3 +238,22 @@ def test_every_float_refuses_nan(cfg, dotted):
     with pytest.raises(ConfigError) as ei:
         with_overrides(cfg, {dotted: float("nan")})
     assert dotted in str(ei.value)
+
+
+@pytest.mark.parametrize("unit", sorted(p.name for p in CONFIGS.glob("*.service")))
+def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
+    import shlex
+
+    from device_emulator import cli as emulator_cli
+    from omni_hil import cli
+
+    text = (CONFIGS / unit).read_text()
+    exec_start = next(line.split("=", 1)[1] for line in text.splitlines() if line.startswith("ExecStart="))
+    argv = shlex.split(exec_start.replace("%i", "omni0"))
+    assert argv[0].startswith("/opt/omni-hil/.venv/bin/")
+    if argv[0].endswith("/omni-hil"):
+        args = cli.build_parser().parse_args(argv[1:])
+        assert args.command in cli.COMMANDS and args.config == "/etc/omni-hil/omni0.yaml"
+        assert "Type=notify" in text and "WatchdogSec=" in text   # both send READY and ping the watchdog
+    else:
+        assert argv[0].endswith("/omni-emulator") and "--config" in argv
