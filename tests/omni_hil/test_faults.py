@@ -40,6 +40,12 @@ def assert_zero_after(watcher, t_fault_mono: float, settle_s: float) -> None:
     assert late and not any(_torque_on(m) for _, m in late), "the device kept applying torque"
 
 
+def _latched_at(status: dict) -> float:
+    """When the daemon latched its fault (monotonic s), plus 1 ms: a cycle that had the
+    lock at that moment may still send its command just after."""
+    return status["faults"][-1]["t_mono_s"] + 0.001
+
+
 def assert_rearm_without_a_step(h, watcher) -> None:
     """Stays FAULT until reset; after reset and enable the first enabled command is zero
     and each next one within the slew limit of the one before."""
@@ -123,23 +129,24 @@ def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_n
     stop_and_read_log(h, "stale_input")
 
 
-def _rogue(h) -> Link:
-    rogue = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.daemon.listen), listen=[])).open()
-    h.links.append(rogue)
-    time.sleep(0.3)   # let the session come up before publishing
-    return rogue
-
-
-def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults(loop):
-    h = loop(**STALE)
+def _running_with_a_second_state_publisher(h):
+    """The loop RUNNING, a watcher, and a second publisher on the state key (connected to
+    the daemon's listener): what puts the injected samples in. Returns (watcher, put, codec)."""
     watcher = h.watch_states()
     _running(h)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
-    put = _rogue(h).publisher(keys.state, realtime=False)
+    link = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.daemon.listen), listen=[])).open()
+    h.links.append(link)
+    time.sleep(0.3)   # let the session come up before publishing
+    return watcher, link.publisher(keys.state, realtime=False), codec
+
+
+def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults(loop):
+    h = loop(**STALE)
+    watcher, put, codec = _running_with_a_second_state_publisher(h)
     recent = [m for _, m in watcher.since(time.monotonic() - 0.3)][-20:]
     burst = recent + recent[::-1] + random.Random(3).sample(recent, len(recent))
-    t_burst = time.monotonic()
     for m in burst:
         put(codec.encode_state(m))
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
@@ -148,28 +155,22 @@ def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults
     answered = [m.answers_seq for _, m in watcher.commands_since(0.0) if m.enable]
     assert len(answered) == len(set(answered)), "a state was answered twice with torque"
     time.sleep(0.8)
-    # the burst's own answers (zero torque, the daemon already in FAULT) are in the first 0.2 s
-    assert_zero_after(watcher, t_burst + 0.2, settle_s=0.3)
+    assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, "out_of_order_samples")
 
 
 def test_a_jump_of_the_device_clock_faults_with_zero_torque(loop):
     h = loop(**STALE)
-    watcher = h.watch_states()
-    _running(h)
-    keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
-    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
-    put = _rogue(h).publisher(keys.state, realtime=False)
+    watcher, put, codec = _running_with_a_second_state_publisher(h)
     last = watcher.since(time.monotonic() - 0.1)[-1][1]
     # the device's next samples, its clock 10 s ahead: ahead in sequence, so the daemon takes them
     jumped = last._replace(seq=last.seq + 5, device_time_ns=last.device_time_ns + 5 * h.cfg.loop.period_ns + 10**10)
-    t_jump = time.monotonic()
     put(codec.encode_state(jumped))
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
     assert st["fault"] == "device_time_jump", st["faults"]
     time.sleep(0.5)
-    assert_zero_after(watcher, t_jump, settle_s=0.3)
+    assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, "device_time_jump")
 
