@@ -244,7 +244,6 @@ def test_every_float_refuses_nan(cfg, dotted):
 def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
     import shlex
 
-    from device_emulator import cli as emulator_cli
     from omni_hil import cli
 
     text = (CONFIGS / unit).read_text()

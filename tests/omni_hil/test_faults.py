@@ -65,10 +65,10 @@ def assert_rearm_without_a_step(h, watcher) -> None:
         assert all(abs(tb - ta) <= s * dt + 1e-12 for ta, tb, s in zip(a.torque_nm, b.torque_nm, slew))
 
 
-def stop_and_read_log(h, fault_reason: str) -> dict:
-    """SIGTERM the daemon; its log is finished, holds the fault as an event, and has a
-    record for every sample the daemon handled, none dropped."""
-    daemon = h.procs[0]
+def stop_and_read_log(h, fault_reason: str, daemon=None) -> dict:
+    """SIGTERM the daemon (default: the first process started); its log is finished, holds
+    the fault as an event, and has a record for every sample the daemon handled, none dropped."""
+    daemon = daemon or h.procs[0]
     daemon.send_signal(signal.SIGTERM)
     assert daemon.wait(timeout=15) == 0
     summary = json.loads((h.tmp / "out" / "summary.json").read_text())

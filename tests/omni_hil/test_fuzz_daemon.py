@@ -1,7 +1,10 @@
-"""Fuzzing the running daemon through a real Zenoh publisher: 10,000 malformed states on
-its state key while it is RUNNING against the emulator. None crashes it, each is rejected
-and counted, and every command it sends answers a real device state within the limits."""
+"""Fuzzing both running processes through a real Zenoh publisher. 10,000 malformed states
+on the daemon's state key while it is RUNNING against the emulator: none crashes it, each
+is rejected and counted, and every command it sends answers a real device state within
+the limits. 10,000 malformed commands on the emulator's command key: each is refused and
+counted in its states, and it keeps its rate."""
 
+import math
 import random
 import struct
 import time
@@ -62,3 +65,45 @@ def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
         assert c.answers_seq in states, "a command answered something the device never sent"
         assert all(abs(t) <= l for t, l in zip(c.torque_nm, lim))
         assert c.enable or c.torque_nm == safety.ZERO.torque_nm
+
+
+def malformed_commands(codec: wire.Codec, n: int, seed: int = 12):
+    rng = random.Random(seed)
+    good = codec.encode_command(1, 10**9, safety.ZERO)
+    makers = [
+        lambda: good[: rng.randrange(0, len(good))],                                   # truncated
+        lambda: good + rng.randbytes(rng.randint(1, 64)),                               # oversized
+        lambda: good[:4] + struct.pack("<H", rng.choice([0, 2, 65535])) + good[6:],      # wrong version
+        lambda: good[:8] + b"rogue".ljust(16, b"\0") + good[24:],                        # wrong device id
+        lambda: good[:40] + struct.pack("<d", rng.choice([math.nan, math.inf, -math.inf])) + good[48:],  # NaN/Inf
+        lambda: rng.randbytes(rng.choice([0, 1, 71, 72, 73, 200])),                      # random bytes
+        lambda: good[:6] + struct.pack("<H", 1) + good[8:],                              # kind: a state
+    ]
+    return [makers[i % len(makers)]() for i in range(n)]
+
+
+def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_rate(loop):
+    h = loop(daemon__stale_after_periods=20.0)
+    from tests.omni_hil.test_daemon import _running
+
+    watcher = h.watch_states()
+    _running(h)
+    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
+    rogue = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.emulator.listen), listen=[])).open()
+    h.links.append(rogue)
+    time.sleep(0.5)
+    before = watcher.since(time.monotonic() - 0.2)[-1][1].rejected_commands
+    put = rogue.publisher(keys.command, realtime=False)
+    t0 = time.monotonic()
+    for i, p in enumerate(malformed_commands(codec, 10_000)):
+        put(p)
+        if i % 50 == 0:
+            time.sleep(0.002)
+    time.sleep(1.0)
+    during = watcher.since(t0)
+    # the device went on ticking at its rate, and counted what it refused (in its own states)
+    assert len(during) >= 0.8 * (time.monotonic() - t0) * h.cfg.loop.rate_hz
+    assert during[-1][1].rejected_commands - before >= 9_900
+    st = h.status()
+    assert st["mode"] == "RUNNING" and st["fault"] is None, st["faults"]

@@ -4,7 +4,6 @@ forge torque commands and device states; the router killed and restarted."""
 
 from __future__ import annotations
 
-import json
 import re
 import signal
 import subprocess
@@ -17,9 +16,8 @@ from omni_hil import security, wire
 from omni_hil.config import EndpointsConfig, with_overrides
 from omni_hil.demo import free_port, write_config
 from omni_hil.transport import Link, TransportError
-from tests.conftest import CONFIGS, LoopHarness, StateWatcher, run_cli
-from tests.omni_hil.test_daemon import _running
-from tests.omni_hil.test_faults import assert_rearm_without_a_step, assert_zero_after
+from tests.conftest import LoopHarness, StateWatcher, run_cli
+from tests.omni_hil.test_faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log
 
 PASSWORDS = {"controller": "c0ntr0l-pw", "bridge": "br1dge-pw", "operator": "0perat0r-pw"}
 FORGED_NM = (0.123456789, -0.123456789, 0.0987654321)
@@ -204,6 +202,7 @@ def test_router_killed_and_restarted_faults_the_daemon_and_rearms_without_a_step
     assert any(m.flags & wire.FLAG_WATCHDOG for _, m in fresh) or all(not m.flags & wire.FLAG_TORQUE_ON for _, m in fresh)
     assert_zero_after(watcher, t_kill + 1.0, settle_s=0.1)
     assert_rearm_without_a_step(h, watcher)
+    stop_and_read_log(h, "stale_input", daemon=h.procs[1])
 
 
 def _running_behind(h) -> None:
