@@ -65,6 +65,8 @@ class Emulator:
         self._lockstep_put = None            # set while lock-step runs: commands advance the plant
         self._lockstep_end: int | None = None
         self._lockstep_data = b""
+        self._lockstep_first_ns: int | None = None   # wall time of the first and last lock-step advance
+        self._lockstep_last_ns = 0
 
     # ---------------------------------------------------------------- callbacks
     def _on_command(self, payload: bytes) -> None:  # Zenoh thread
@@ -164,12 +166,15 @@ class Emulator:
 
     def report(self) -> dict:
         """What the device side saw, printed as one JSON line at exit."""
-        return {
+        r = {
             "mode": self.mode, "ticks": self.seq, "late_commands": self.late_commands,
             "rejected_commands": self.rejected_commands, "watchdog_ticks": self.watchdog_ticks,
             "skipped_ticks": self.pacer.skipped if self.pacer else 0,
             "max_tick_lateness_us": round(self.pacer.late_max_ns / 1000) if self.pacer else 0,
         }
+        if self._lockstep_first_ns is not None:   # the loop's own pace, without start-up and shutdown
+            r["lockstep_wall_s"] = (self._lockstep_last_ns - self._lockstep_first_ns) * 1e-9
+        return r
 
     def _run_realtime(self, put, duration_s: float | None) -> None:
         end_seq = None if duration_s is None else round(duration_s * self.cfg.loop.rate_hz)
@@ -209,6 +214,10 @@ class Emulator:
         """One period with the torque that answers the current state. Holds the lock."""
         if self._lockstep_done():
             return
+        now = time.monotonic_ns()
+        if self._lockstep_first_ns is None:
+            self._lockstep_first_ns = now
+        self._lockstep_last_ns = now
         self._apply_and_advance(msg.torque_nm, 1)
         self._lockstep_data = self._state_bytes(self.plant.read_counts())
         if not self._lockstep_done():

@@ -27,9 +27,10 @@ from pathlib import Path
 from typing import Any
 
 from . import ctl, demo, sim, wire
-from .config import OmniConfig, default_config_dir, load_config, with_overrides
+from .config import EndpointsConfig, OmniConfig, default_config_dir, load_config, with_overrides
 from .stats import LatencyStats
 from .step import ControlStep
+from .transport import Link
 
 
 class Durations:
@@ -118,15 +119,38 @@ def _rss_kb(pid: int) -> int | None:
 
 
 def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None) -> dict[str, Any]:
+    """The demo's two processes for duration_s. A fault (a stall of a shared machine) is
+    reset and re-armed, as an operator would, so the figures cover the whole duration:
+    the summary's misses and latencies are over every RUNNING cycle, its faults list each."""
     rss: list[tuple[float, int]] = []
     t0 = time.monotonic()
+    latest: dict[str, Any] = {}
+    watch: list[Link] = []
 
-    def monitor(daemon, _emulator) -> None:
+    def on_status(payload: bytes) -> None:
+        latest["status"] = json.loads(payload)
+
+    def monitor(daemon, _emulator, run_cfg: OmniConfig) -> None:
         kb = _rss_kb(daemon.pid)
         if kb is not None:
             rss.append((time.monotonic() - t0, kb))
+        if not watch:   # one session for the whole run: a new one each second would load the loop
+            t = run_cfg.transport
+            link = Link(t.model_copy(update={"mode": "client"}), "daemon",
+                        EndpointsConfig(connect=list(t.daemon.listen), listen=[])).open()
+            link.subscribe(wire.keys(t.key_prefix, t.device_id).status, on_status)
+            watch.append(link)
+        st = latest.get("status")
+        if st is not None and st["mode"] == "FAULT":
+            latest.pop("status")
+            ctl.request(run_cfg, "reset")
+            ctl.request(run_cfg, "enable")
 
-    s = demo.run(cfg, duration_s, out, log=log, monitor=monitor)
+    try:
+        s = demo.run(cfg, duration_s, out, log=log, monitor=monitor)
+    finally:
+        for link in watch:
+            link.close()
     logs = sorted(out.glob("*.mcap"))
     s["mcap_bytes"] = sum(p.stat().st_size for p in logs)
     s["mcap"] = str(logs[0]) if logs else None
@@ -184,21 +208,28 @@ def lockstep_in_process(cfg: OmniConfig, sim_s: float) -> float:
     return sim_s / (time.perf_counter() - t)
 
 
-def lockstep_over_zenoh(cfg: OmniConfig, sim_s: float, tmp: Path) -> float:
+def lockstep_over_zenoh(cfg: OmniConfig, sim_s: float, tmp: Path) -> dict[str, float]:
+    """Speed of the lock-step loop over Zenoh: 'loop' from the emulator's first to its last
+    advance (what the loop sustains), 'end_to_end' from enable to the emulator's exit
+    (adds the ctl session, about 0.3 s, and the emulator's shutdown)."""
     c = demo.loopback_config(with_overrides(cfg, {"recording.enabled": False, "daemon.stale_after_periods": 1000.0}))
     path = demo.write_config(c, tmp / "lockstep.yaml")
     py = sys.executable
     daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(path)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     emu = subprocess.Popen([py, "-m", "device_emulator.cli", "--config", str(path), "--mode", "lockstep",
-                            "--duration", str(sim_s)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            "--duration", str(sim_s)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         demo.wait_link(c, daemon, 30.0)
         t = time.perf_counter()
         if not ctl.request(c, "enable")["ok"]:
             raise RuntimeError("lockstep: enable refused")
-        emu.wait(timeout=600)
-        return sim_s / (time.perf_counter() - t)
+        out, _ = emu.communicate(timeout=600)
+        end_to_end = sim_s / (time.perf_counter() - t)
+        report = json.loads(out.strip().splitlines()[-1])
+        periods = report["ticks"] - 1          # advances between the first and the last
+        loop = periods / cfg.loop.rate_hz / report["lockstep_wall_s"]
+        return {"loop": loop, "end_to_end": end_to_end}
     finally:
         demo._stop(daemon)
         demo._stop(emu)
@@ -254,6 +285,14 @@ def _lat(d: dict) -> str:
     return f"{_f(d.get('p50'))} / {_f(d.get('p99'))} / {_f(d.get('max'))}"
 
 
+def _faults(summary: dict) -> str:
+    """'none', or the count of each fault reason: '2 stale_input, 1 deadline_misses'."""
+    counts: dict[str, int] = {}
+    for f in summary["faults"]:
+        counts[f["reason"]] = counts.get(f["reason"], 0) + 1
+    return ", ".join(f"{n} {reason}" for reason, n in counts.items()) or "none"
+
+
 def _growth_mb(rss: list) -> float | None:
     if len(rss) < 3:
         return None
@@ -276,9 +315,8 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
         rows.append((f"b. loop {name}: period p50/p99/max µs", _lat(l.get("period_us", {})), ""))
         per10k = l["deadline_misses"] / cyc * 10_000
         derived[f"misses_per_10k_{name}"] = per10k
-        rows.append((f"b. loop {name}: cycles, misses (per 10k), gaps, faults",
-                     f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, "
-                     f"{','.join(f['reason'] for f in l['faults']) or 'none'}",
+        rows.append((f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
+                     f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
                      "≤ 1 per 10k, no fault" if name == "1 kHz" else ""))
         ratio = (l["latency_us"]["p50"] or math.nan) / (e["p50"] or math.nan)
         ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
@@ -293,7 +331,9 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
     c = r["compute"]
     rows.append(("d. control step p50/p99/max µs", _lat(c["step_us"]), "p50 ≤ 30"))
     rows.append(("d. lock-step in process, 100 Hz", f"{c['lockstep_in_process_x']:.0f}× real time", "≥ 100×"))
-    rows.append(("d. lock-step over Zenoh, 100 Hz", f"{c['lockstep_over_zenoh_x']:.1f}× real time", "≥ 10×"))
+    z = c["lockstep_over_zenoh_x"]
+    rows.append(("d. lock-step over Zenoh, 100 Hz: loop (end to end)",
+                 f"{z['loop']:.1f}× ({z['end_to_end']:.1f}×) real time", "≥ 10×"))
     on, off = l1k["latency_us"]["p99"], l1kn["latency_us"]["p99"]
     cost = (on - off) / off if on and off else math.nan
     derived["recording_cost_p99"] = cost
@@ -309,8 +349,8 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
         s = r["soak"]
         g = _growth_mb(s["rss_kb"])
         derived["soak_memory_growth_mb"] = g
-        rows.append(("soak 100 Hz: minutes, misses, faults", f"{s['cycles'] / 100 / 60:.1f}, {s['deadline_misses']}, "
-                     f"{','.join(f['reason'] for f in s['faults']) or 'none'}", "0 misses"))
+        rows.append(("soak 100 Hz: minutes running, misses, faults re-armed",
+                     f"{s['cycles'] / s['rate_hz'] / 60:.1f}, {s['deadline_misses']}, {_faults(s)}", "0 misses"))
         rows.append(("soak: daemon memory growth", _f(g, "{:.2f} MB"), "≤ 5 MB"))
     return rows, derived
 

@@ -71,7 +71,8 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float) -> di
 
 def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False,
         monitor=None) -> dict[str, Any]:
-    """monitor(daemon, emulator), if given, is called about once a second while running."""
+    """monitor(daemon, emulator, cfg), if given, is called about once a second while
+    running, with the loopback config the two processes run with."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = loopback_config(cfg)
     cfg_path = write_config(cfg, out_dir / "config.yaml")
@@ -92,7 +93,7 @@ def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: 
         while (left := end - time.monotonic()) > 0:
             time.sleep(min(left, 1.0))
             if monitor is not None:
-                monitor(daemon, emulator)
+                monitor(daemon, emulator, cfg)
             if daemon.poll() is not None or emulator.poll() is not None:
                 raise RuntimeError("a process exited during the run: see daemon.log and emulator.log")
     finally:

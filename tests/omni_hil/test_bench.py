@@ -23,6 +23,18 @@ def test_bench_quick_reports_every_section(tmp_path):
     sc = r["scheduling"]
     assert abs(sc["pacer"]["drift_ms"]) < abs(sc["naive"]["drift_ms"])  # absolute deadlines do not drift
     c = r["compute"]
-    assert 0 < c["step_us"]["p50"] < 10_000 and c["lockstep_in_process_x"] > 1 and c["lockstep_over_zenoh_x"] > 0.5
+    assert 0 < c["step_us"]["p50"] < 10_000 and c["lockstep_in_process_x"] > 1 and c["lockstep_over_zenoh_x"]["loop"] >= c["lockstep_over_zenoh_x"]["end_to_end"] > 0.5
     assert all(math.isfinite(v) and v > 0 for v in r["tracking"].values())
     assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr
+
+
+def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_path):
+    """A deadline no reply can meet: every run faults at once; the bench resets and
+    re-arms each time (once a second), and the summary lists every fault."""
+    from omni_hil import bench
+
+    c = cfg_with(daemon__reply_deadline_periods=0.001, daemon__max_consecutive_misses=1)
+    s = bench.full_loop(c, 4.0, tmp_path / "loop")
+    assert len(s["faults"]) >= 2 and {f["reason"] for f in s["faults"]} == {"deadline_misses"}
+    assert [t["to"] for t in s["transitions"]].count("RUNNING") >= 2
+    assert bench._faults(s) == f"{len(s['faults'])} deadline_misses"
