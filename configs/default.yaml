@@ -87,12 +87,19 @@ transport:
 
 security:                               # off: peers on loopback. configs/secure.yaml turns it on
   enabled: false
+  tls: false                            # configs/secure-tls.yaml: mutual TLS as well
+  ca_file: ca.pem
   router:
     listen: ["tcp/127.0.0.1:7449"]
     users_file: zenoh-users.txt         # user:password lines, read by the router only
-  controller: {user: omni-controller, password_file: controller.password}
-  bridge: {user: omni-bridge, password_file: bridge.password}
-  operator: {user: omni-operator, password_file: operator.password}
+    cert_file: router.pem
+    key_file: router.key
+  controller: {user: omni-controller, password_file: controller.password,
+               cert_file: omni-controller.pem, key_file: omni-controller.key}
+  bridge: {user: omni-bridge, password_file: bridge.password,
+           cert_file: omni-bridge.pem, key_file: omni-bridge.key}
+  operator: {user: omni-operator, password_file: operator.password,
+             cert_file: omni-operator.pem, key_file: omni-operator.key}
 
 daemon:
   stale_after_periods: 1.5

@@ -141,10 +141,10 @@ class Emulator:
 
     # ---------------------------------------------------------------- loops
     def run(self, duration_s: float | None = None) -> int:
-        auth = security.credentials(self.cfg, "bridge")   # a bad password file fails here, nothing open
+        login = security.login(self.cfg, "bridge")   # a bad password or certificate fails here, nothing open
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         realtime.apply_os_settings(self.cfg.realtime, self.cfg.realtime.emulator_cpus, "omni-emulator")
-        link = Link(self.cfg.transport, "emulator", auth=auth).open()
+        link = Link(self.cfg.transport, "emulator", login=login).open()
         try:
             put = link.publisher(self.keys.state)
             link.subscribe(self.keys.command, self._on_command)

@@ -118,6 +118,9 @@ def _rss_kb(pid: int) -> int | None:
     return None
 
 
+REARM_AFTER_S = 2.0   # the bench's operator waits this long after a fault before reset and enable
+
+
 def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None) -> dict[str, Any]:
     """The demo's two processes for duration_s. A fault (a stall of a shared machine) is
     reset and re-armed, as an operator would, so the figures cover the whole duration:
@@ -141,7 +144,9 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
             link.subscribe(wire.keys(t.key_prefix, t.device_id).status, on_status)
             watch.append(link)
         st = latest.get("status")
-        if st is not None and st["mode"] == "FAULT":
+        # re-arm once the arm has settled: after a fault it falls (zero torque), and a
+        # controller started on a falling arm trips joint_velocity, as it should
+        if st is not None and st["mode"] == "FAULT" and time.monotonic() - st["faults"][-1]["t_mono_s"] >= REARM_AFTER_S:
             latest.pop("status")
             ctl.request(run_cfg, "reset")
             ctl.request(run_cfg, "enable")

@@ -264,19 +264,24 @@ class RealtimeConfig(_Cfg):
 _USER = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$", description="Zenoh user name")]
 
 
+_CRED = "(relative: looked up in $CREDENTIALS_DIRECTORY when systemd set it, else in the working directory)"
+
+
 class IdentityConfig(_Cfg):
-    """Who a process is to the router: a user name and the file that holds its password."""
+    """Who a process is to the router: a user name, its password, and with TLS its
+    certificate, whose common name must be the user name."""
 
     user: _USER
-    password_file: str = Field(min_length=1, description=(
-        "file holding the password (first line); a relative path is looked up in "
-        "$CREDENTIALS_DIRECTORY when systemd set it, else in the working directory"))
+    password_file: str = Field(min_length=1, description=f"file holding the password, first line {_CRED}")
+    cert_file: str = Field(min_length=1, description=f"with security.tls: its certificate (PEM, CN = user) {_CRED}")
+    key_file: str = Field(min_length=1, description=f"with security.tls: its private key (PEM) {_CRED}")
 
 
 class RouterConfig(_Cfg):
     listen: list[str] = Field(min_length=1, description="endpoints the router listens on (the only way in)")
-    users_file: str = Field(min_length=1, description=(
-        "the router's user:password dictionary, one user per line (relative: as password_file)"))
+    users_file: str = Field(min_length=1, description=f"the router's user:password dictionary, one per line {_CRED}")
+    cert_file: str = Field(min_length=1, description=f"with security.tls: the router's certificate (PEM) {_CRED}")
+    key_file: str = Field(min_length=1, description=f"with security.tls: the router's private key (PEM) {_CRED}")
 
 
 class SecurityConfig(_Cfg):
@@ -285,6 +290,10 @@ class SecurityConfig(_Cfg):
     torque commands and status, only the bridge device states, only operators ask ctl."""
 
     enabled: bool = Field(description="connect through the router with a user and password; ACL on every key")
+    tls: bool = Field(description=(
+        "also mutual TLS on every link (tls/ endpoints): traffic encrypted, and each side proves its identity "
+        "with a certificate from ca_file, whose common name the ACL requires besides the user"))
+    ca_file: str = Field(min_length=1, description=f"with tls: the CA that signs every certificate (PEM) {_CRED}")
     router: RouterConfig
     controller: IdentityConfig
     bridge: IdentityConfig
@@ -354,6 +363,11 @@ class OmniConfig(_Cfg):
                                  "and neither listening (a listener would let anyone in past the router)")
             if t.multicast_scouting:
                 raise ValueError("security.enabled needs transport.multicast_scouting: false")
+            if self.security.tls:
+                eps = list(t.daemon.connect) + list(t.emulator.connect) + list(self.security.router.listen)
+                plain = [e for e in eps if not e.startswith("tls/")]
+                if plain:
+                    raise ValueError(f"security.tls needs tls/ endpoints everywhere, not {plain}")
         q0 = self.emulator.initial_q_rad
         inside = all(lo <= q <= hi for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, q0))
         if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:

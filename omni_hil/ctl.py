@@ -22,7 +22,7 @@ def request(cfg: OmniConfig, cmd: str, timeout_s: float | None = None) -> dict[s
     keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
     timeout_s = cfg.daemon.ctl_timeout_s if timeout_s is None else timeout_s
     raw = query(cfg.transport, keys.ctl, json.dumps({"cmd": cmd}).encode(), timeout_s,
-                auth=security.credentials(cfg, "operator"))
+                login=security.login(cfg, "operator"))
     if raw is None:
         hint = f" (or the router refused user {cfg.security.operator.user})" if cfg.security.enabled else ""
         raise NoDaemon(f"no daemon answered on {keys.ctl} within {timeout_s:g} s{hint}")

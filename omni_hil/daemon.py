@@ -295,14 +295,14 @@ class Daemon:
     # ------------------------------------------------------------------ main loop
     def run(self, duration_s: float | None = None) -> int:
         cfg = self.cfg
-        auth = security.credentials(cfg, "controller")   # a bad password file fails here, nothing open
+        login = security.login(cfg, "controller")   # a bad password or certificate fails here, nothing open
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         # a file-size limit (RLIMIT_FSIZE) must fail the write, not kill the controller
         old[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         self._open_recorder()       # before the link: an unwritable log path fails here, with nothing open
         self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
         try:
-            link = Link(cfg.transport, "daemon", auth=auth).open()
+            link = Link(cfg.transport, "daemon", login=login).open()
         except Exception:
             if self.rec is not None:
                 self.rec.close()

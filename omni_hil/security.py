@@ -14,7 +14,9 @@ user, so that routing works; data and requests only as above. Anyone else cannot
 
 ``router_config`` builds the router's whole Zenoh config from the omni-hil config, for
 ``omni-hil router`` (a Zenoh router in this package) or for zenohd
-(``omni-hil router --print-config``). ``credentials`` reads a process's own password.
+(``omni-hil router --print-config``). ``login`` gives a process's own Zenoh login entries
+(its password read from its file; with ``security.tls`` also its certificate: mutual TLS,
+the traffic encrypted, and the ACL requires the certificate's common name to be the user).
 """
 
 from __future__ import annotations
@@ -53,12 +55,31 @@ def _read_password(field: str, path_text: str) -> str:
     return lines[0].strip()
 
 
-def credentials(cfg: OmniConfig, role: str) -> tuple[str, str] | None:
-    """(user, password) for this process's role, or None with security off."""
+def _existing(field: str, path_text: str) -> str:
+    path = resolve(path_text)
+    if not path.is_file():
+        raise SecurityError(f"{field}: no such file: {path}")
+    return str(path.resolve())
+
+
+def login(cfg: OmniConfig, role: str) -> dict[str, Any] | None:
+    """The Zenoh config entries that log this process in as ``role`` (user and password,
+    and with TLS its certificate), or None with security off. A file that is missing or
+    empty raises SecurityError, before anything is opened."""
     if not cfg.security.enabled:
         return None
-    ident = getattr(cfg.security, role)
-    return ident.user, _read_password(f"security.{role}.password_file", ident.password_file)
+    sec = cfg.security
+    ident = getattr(sec, role)
+    entries: dict[str, Any] = {"transport/auth/usrpwd": {
+        "user": ident.user, "password": _read_password(f"security.{role}.password_file", ident.password_file)}}
+    if sec.tls:
+        entries["transport/link/tls"] = {
+            "root_ca_certificate": _existing("security.ca_file", sec.ca_file),
+            "connect_certificate": _existing(f"security.{role}.cert_file", ident.cert_file),
+            "connect_private_key": _existing(f"security.{role}.key_file", ident.key_file),
+            "enable_mtls": True,       # present the certificate (Zenoh sends none without it)
+        }
+    return entries
 
 
 def _users_file(cfg: OmniConfig) -> Path:
@@ -107,7 +128,9 @@ def access_control(cfg: OmniConfig) -> dict[str, Any]:
         _rule("hear_ctl", ["reply"], ["egress"], [k.ctl]),
     ]
     sec = cfg.security
-    subjects = [{"id": r, "usernames": [getattr(sec, r).user]} for r in ROLES]
+    # with TLS a subject must match both: the login's user and the certificate's common name
+    subjects = [{"id": r, "usernames": [getattr(sec, r).user]}
+                | ({"cert_common_names": [getattr(sec, r).user]} if sec.tls else {}) for r in ROLES]
     policies = [
         {"id": "controller", "subjects": ["controller"], "rules": [
             "declare", "tokens_seen", "controller_token", "put_command", "put_status", "get_state",
@@ -124,11 +147,20 @@ def router_config(cfg: OmniConfig) -> dict[str, Any]:
     """The router's whole Zenoh config, as JSON for zenoh.Config or zenohd."""
     if not cfg.security.enabled:
         raise SecurityError("security.enabled is false: a router without authentication would let anyone in")
+    sec = cfg.security
+    transport: dict[str, Any] = {"auth": {"usrpwd": {"dictionary_file": str(_users_file(cfg))}}}
+    if sec.tls:
+        transport["link"] = {"tls": {
+            "root_ca_certificate": _existing("security.ca_file", sec.ca_file),
+            "listen_certificate": _existing("security.router.cert_file", sec.router.cert_file),
+            "listen_private_key": _existing("security.router.key_file", sec.router.key_file),
+            "enable_mtls": True,       # a client without a certificate from ca_file gets no link
+        }}
     return {
         "mode": "router",
-        "listen": {"endpoints": list(cfg.security.router.listen)},
+        "listen": {"endpoints": list(sec.router.listen)},
         "connect": {"endpoints": []},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"dictionary_file": str(_users_file(cfg))}}},
+        "transport": transport,
         "access_control": access_control(cfg),
     }

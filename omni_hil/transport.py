@@ -22,10 +22,13 @@ from .config import EndpointsConfig, TransportConfig
 Side = str  # "daemon" | "emulator"
 
 
-def session_config(tcfg: TransportConfig, endpoints: EndpointsConfig, auth: tuple[str, str] | None = None) -> zenoh.Config:
+Login = dict[str, Any]   # Zenoh config entries that log a process in (security.login): path -> value
+
+
+def session_config(tcfg: TransportConfig, endpoints: EndpointsConfig, login: Login | None = None) -> zenoh.Config:
     conf = zenoh.Config()
-    if auth is not None:
-        conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": auth[0], "password": auth[1]}))
+    for path, value in (login or {}).items():
+        conf.insert_json5(path, json.dumps(value))
     conf.insert_json5("mode", json.dumps(tcfg.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(tcfg.multicast_scouting))
     conf.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
@@ -44,17 +47,17 @@ class TransportError(RuntimeError):
 
 class Link:
     def __init__(self, tcfg: TransportConfig, side: Side, endpoints: EndpointsConfig | None = None,
-                 auth: tuple[str, str] | None = None):
+                 login: Login | None = None):
         self._tcfg = tcfg
         self._endpoints = endpoints or (tcfg.daemon if side == "daemon" else tcfg.emulator)
-        self._auth = auth
+        self._login = login
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
 
     def open(self) -> "Link":
         zenoh.init_log_from_env_or("error")
         try:
-            self._session = zenoh.open(session_config(self._tcfg, self._endpoints, self._auth))
+            self._session = zenoh.open(session_config(self._tcfg, self._endpoints, self._login))
         except zenoh.ZError as exc:
             raise TransportError(f"cannot open the Zenoh session ({self._endpoints}): {exc}") from None
         return self
@@ -129,14 +132,14 @@ class Link:
 
 
 def query(tcfg: TransportConfig, key: str, payload: bytes, timeout_s: float,
-          auth: tuple[str, str] | None = None) -> bytes | None:
+          login: Login | None = None) -> bytes | None:
     """One request to the daemon's queryable from a short-lived session that connects where
     the daemon listens (or, without a listener, where it connects: a router in client
     mode). None when nobody answered in time."""
     endpoints = EndpointsConfig(connect=list(tcfg.daemon.listen or tcfg.daemon.connect), listen=[])
     # a client talks to that one endpoint only: a peer would also connect to every peer it
     # hears of (gossip), and hang on a device process that is frozen
-    conf = session_config(tcfg.model_copy(update={"mode": "client"}), endpoints, auth)
+    conf = session_config(tcfg.model_copy(update={"mode": "client"}), endpoints, login)
     conf.insert_json5("connect/timeout_ms", json.dumps(round(timeout_s * 1000)))
     zenoh.init_log_from_env_or("error")
     try:

@@ -117,7 +117,7 @@ class StateWatcher:
     both sides' listeners) and keeps (rx monotonic time, message) for each; states that
     do not decode (a test's own forgeries) are left out."""
 
-    def __init__(self, cfg, endpoints=None, auth=None):
+    def __init__(self, cfg, endpoints=None, login=None):
         from omni_hil import wire
         from omni_hil.config import EndpointsConfig
         from omni_hil.transport import Link
@@ -127,7 +127,7 @@ class StateWatcher:
         self.commands: list = []
         self._lock = _threading.Lock()
         connect = list(cfg.transport.emulator.listen) + list(cfg.transport.daemon.listen)
-        self.link = Link(cfg.transport, "daemon", endpoints or EndpointsConfig(connect=connect, listen=[]), auth).open()
+        self.link = Link(cfg.transport, "daemon", endpoints or EndpointsConfig(connect=connect, listen=[]), login).open()
         keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
         self.link.subscribe(keys.state, self._on)
         self.link.subscribe(keys.command, self._on_command)

@@ -30,11 +30,11 @@ def test_bench_quick_reports_every_section(tmp_path):
 
 def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_path):
     """A deadline no reply can meet: every run faults at once; the bench resets and
-    re-arms each time (once a second), and the summary lists every fault."""
+    re-arms each time (REARM_AFTER_S after the fault), and the summary lists every fault."""
     from omni_hil import bench
 
     c = cfg_with(daemon__reply_deadline_periods=0.001, daemon__max_consecutive_misses=1)
-    s = bench.full_loop(c, 4.0, tmp_path / "loop")
+    s = bench.full_loop(c, 2 * bench.REARM_AFTER_S + 2.0, tmp_path / "loop")
     assert len(s["faults"]) >= 2 and {f["reason"] for f in s["faults"]} == {"deadline_misses"}
     assert [t["to"] for t in s["transitions"]].count("RUNNING") >= 2
     assert bench._faults(s) == f"{len(s['faults'])} deadline_misses"

@@ -5,7 +5,9 @@ forge torque commands and device states; the router killed and restarted."""
 from __future__ import annotations
 
 import re
+import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -13,7 +15,7 @@ import time
 import pytest
 
 from omni_hil import security, wire
-from omni_hil.config import EndpointsConfig, with_overrides
+from omni_hil.config import ConfigError, EndpointsConfig, with_overrides
 from omni_hil.demo import free_port, write_config
 from omni_hil.transport import Link, TransportError
 from tests.conftest import LoopHarness, StateWatcher, run_cli
@@ -23,18 +25,45 @@ PASSWORDS = {"controller": "c0ntr0l-pw", "bridge": "br1dge-pw", "operator": "0pe
 FORGED_NM = (0.123456789, -0.123456789, 0.0987654321)
 
 
+def make_certificates(d, names, ca_name: str = "ca") -> None:
+    """A CA and, for each name, a key and a certificate it signs (CN = name, valid for
+    127.0.0.1 and localhost), with openssl."""
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-days", "2",
+        "-subj", f"/CN=omni-hil test {ca_name}", "-keyout", str(d / f"{ca_name}.key"), "-out", str(d / f"{ca_name}.pem"))
+    (d / "san.cnf").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\nbasicConstraints=CA:FALSE\n")
+    for n in names:
+        run("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-subj", f"/CN={n}",
+            "-keyout", str(d / f"{n}.key"), "-out", str(d / f"{n}.csr"))
+        run("x509", "-req", "-in", str(d / f"{n}.csr"), "-CA", str(d / f"{ca_name}.pem"), "-CAkey",
+            str(d / f"{ca_name}.key"), "-CAcreateserial", "-days", "2", "-extfile", str(d / "san.cnf"),
+            "-out", str(d / f"{n}.pem"))
+
+
 class SecureHarness(LoopHarness):
     """LoopHarness behind a router: both sides clients of it, neither listening; users
-    file and password files written here; the router is procs[0]."""
+    file, password files and (with tls) certificates written here; the router is procs[0]."""
 
-    def __init__(self, tmp_path, overrides: dict | None = None, audit: bool = False):
+    def __init__(self, tmp_path, overrides: dict | None = None, audit: bool = False, tls: bool = False):
         super().__init__(tmp_path, overrides)
-        self.router_ep = f"tcp/127.0.0.1:{free_port()}"
+        self.tls = tls
+        self.router_ep = f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_port()}"
         sec = self.cfg.security
         users = {r: getattr(sec, r).user for r in security.ROLES}
         (tmp_path / "users.txt").write_text("".join(f"{users[r]}:{PASSWORDS[r]}\n" for r in security.ROLES))
         for r in security.ROLES:
             (tmp_path / f"{r}.password").write_text(PASSWORDS[r] + "\n")
+        tls_files = {}
+        if tls:
+            make_certificates(tmp_path, ["router", *users.values(), "mallory"])
+            make_certificates(tmp_path, ["outsider"], ca_name="other-ca")
+            tls_files = {"security.tls": True, "security.ca_file": str(tmp_path / "ca.pem"),
+                         "security.router.cert_file": str(tmp_path / "router.pem"),
+                         "security.router.key_file": str(tmp_path / "router.key"),
+                         **{f"security.{r}.cert_file": str(tmp_path / f"{users[r]}.pem") for r in security.ROLES},
+                         **{f"security.{r}.key_file": str(tmp_path / f"{users[r]}.key") for r in security.ROLES}}
         self.cfg = with_overrides(self.cfg, {
             "transport.mode": "client",
             "transport.daemon.connect": [self.router_ep], "transport.daemon.listen": [],
@@ -43,6 +72,7 @@ class SecureHarness(LoopHarness):
             "security.router.listen": [self.router_ep],
             "security.router.users_file": str(tmp_path / "users.txt"),
             **{f"security.{r}.password_file": str(tmp_path / f"{r}.password") for r in security.ROLES},
+            **tls_files,
         })
         self.cfg_path = write_config(self.cfg, tmp_path / "config.yaml")
         self.audit = audit
@@ -59,15 +89,30 @@ class SecureHarness(LoopHarness):
             time.sleep(0.05)
         return p
 
+    def login(self, user: str | None, password: str | None, cert: str | None = None, ca: str = "ca") -> dict:
+        """Zenoh login entries for a test client: a user and password (or none), and with
+        tls the named certificate (or none) and the CA it trusts."""
+        entries: dict = {} if user is None else {"transport/auth/usrpwd": {"user": user, "password": password}}
+        if self.tls:
+            t = {"root_ca_certificate": str(self.tmp / f"{ca}.pem")}
+            if cert is not None:
+                t |= {"connect_certificate": str(self.tmp / f"{cert}.pem"),
+                      "connect_private_key": str(self.tmp / f"{cert}.key"), "enable_mtls": True}
+            entries["transport/link/tls"] = t
+        return entries
+
     def watcher(self, role: str = "operator") -> StateWatcher:
+        user = getattr(self.cfg.security, role).user
         w = StateWatcher(self.cfg, EndpointsConfig(connect=[self.router_ep], listen=[]),
-                         auth=(getattr(self.cfg.security, role).user, PASSWORDS[role]))
+                         login=self.login(user, PASSWORDS[role], cert=user))
         self.links.append(w)
         return w
 
-    def client(self, user: str | None, password: str | None) -> Link:
-        auth = None if user is None else (user, password)
-        link = Link(self.cfg.transport, "daemon", EndpointsConfig(connect=[self.router_ep], listen=[]), auth).open()
+    def client(self, user: str | None, password: str | None, cert: str | None = "<user>") -> Link:
+        """A Zenoh client of the router; with tls it presents the certificate named like
+        its user unless told another (None: none)."""
+        link = Link(self.cfg.transport, "daemon", EndpointsConfig(connect=[self.router_ep], listen=[]),
+                    self.login(user, password, user if cert == "<user>" else cert)).open()
         self.links.append(link)
         return link
 
@@ -79,8 +124,8 @@ class SecureHarness(LoopHarness):
 def secure(tmp_path):
     made: list[SecureHarness] = []
 
-    def make(audit: bool = False, **dotted) -> SecureHarness:
-        h = SecureHarness(tmp_path, {k.replace("__", "."): v for k, v in dotted.items()}, audit)
+    def make(audit: bool = False, tls: bool = False, **dotted) -> SecureHarness:
+        h = SecureHarness(tmp_path, {k.replace("__", "."): v for k, v in dotted.items()}, audit, tls)
         made.append(h)
         return h
 
@@ -109,6 +154,20 @@ def test_the_router_config_denies_by_default_and_lets_each_role_only_its_own_put
     assert may_put_in("controller") == {k.command, k.status}
     assert may_put_in("bridge") == {k.state}
     assert may_put_in("operator") == set()
+    # with tls: every subject needs the certificate's common name as well, and the router mutual TLS
+    for name in ("ca.pem", "router.pem", "router.key"):
+        (tmp_path / name).write_text("-")
+    t = with_overrides(c, {"security.tls": True, "security.ca_file": str(tmp_path / "ca.pem"),
+                           "security.router.cert_file": str(tmp_path / "router.pem"),
+                           "security.router.key_file": str(tmp_path / "router.key"),
+                           "security.router.listen": ["tls/127.0.0.1:7449"],
+                           "transport.emulator.connect": ["tls/127.0.0.1:7449"],
+                           "transport.daemon.connect": ["tls/127.0.0.1:7449"]})
+    rc = security.router_config(t)
+    assert rc["transport"]["link"]["tls"]["enable_mtls"] is True
+    assert all(sub["cert_common_names"] == sub["usernames"] for sub in rc["access_control"]["subjects"])
+    with pytest.raises(ConfigError, match="tls/ endpoints everywhere"):
+        with_overrides(t, {"transport.daemon.connect": ["tcp/127.0.0.1:7449"]})
     # a users file without a role's user, or a security config that leaves a listener open
     users.write_text("omni-controller:a\n")
     with pytest.raises(security.SecurityError, match="no line for omni-bridge, omni-operator"):
@@ -126,8 +185,11 @@ def test_a_missing_password_file_is_a_clear_error_and_opens_nothing(secure, tmp_
     assert not (tmp_path / "o").exists()
 
 
-def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_path):
-    h = secure(audit=True, daemon__stale_after_periods=20.0)
+@pytest.mark.parametrize("tls", [False, True], ids=["password", "password+mTLS"])
+def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_path, tls):
+    if tls and shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make the test certificates")
+    h = secure(audit=True, tls=tls, daemon__stale_after_periods=20.0)
     h.start_router()
     trace = tmp_path / "applied.txt"
     watcher = h.watcher()
@@ -141,16 +203,27 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
     for user, pw in ((None, None), ("omni-operator", "guess"), ("mallory", "x")):
         with pytest.raises(TransportError):
             h.client(user, pw)
+    if tls:   # the right password, but no certificate, or one the CA did not sign: no link
+        for cert in (None, "outsider"):
+            with pytest.raises(TransportError):
+                h.client("omni-operator", PASSWORDS["operator"], cert=cert)
 
     # 2. known users, wrong keys: the operator forges both; the bridge's identity puts
     #    commands, the controller's puts states
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
     rogues = {r: h.client(getattr(h.cfg.security, r).user, PASSWORDS[r]) for r in security.ROLES}
+    mallory_heard: list[bytes] = []
+    if tls:   # a certificate of the lab's CA, but not the operator's, with the operator's password
+        rogues["mallory"] = h.client("omni-operator", PASSWORDS["operator"], cert="mallory")
+        # an operator may read the states; this is no operator (its own forgeries, delivered
+        # inside its own session, are left out)
+        rogues["mallory"].subscribe(keys.state, lambda b: None if b[40:52] == struct.pack("<3i", 900, 900, 900)
+                                    else mallory_heard.append(b))
     time.sleep(0.5)
     before = h.status()
-    put_cmd = {r: rogues[r].publisher(keys.command) for r in ("operator", "bridge")}
-    put_state = {r: rogues[r].publisher(keys.state) for r in ("operator", "controller")}
+    put_cmd = {r: rogues[r].publisher(keys.command) for r in ("operator", "bridge", "mallory") if r in rogues}
+    put_state = {r: rogues[r].publisher(keys.state) for r in ("operator", "controller", "mallory") if r in rogues}
     from omni_hil import safety
 
     forged = safety.Command(FORGED_NM, True)   # built here only to forge: a rogue has its own encoder
@@ -176,12 +249,15 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
     assert len(applied) > 3 * 100 and not any(t in FORGED_NM for t in applied)
     assert not any(m.torque_nm == FORGED_NM for _, m in watcher.commands)
     assert not any(m.counts == (900, 900, 900) for _, m in watcher.samples)
+    assert mallory_heard == [] and len(watcher.samples) > 100   # the CN must match the user, or nothing
     # and the router says who tried what
     log = h.router_log()
     assert "Invalid password" in log
     for user, key in (("omni-operator", keys.command), ("omni-operator", keys.state),
                       ("omni-bridge", keys.command), ("omni-controller", keys.state)):
         assert re.search(rf"Username\({user}\).*is unauthorized to Put \(ingress\) on {re.escape(key)}", log), (user, key)
+    # (the lab certificate with another's password matches no subject at all: Zenoh 1.10
+    # denies such a session everything without a log line; its forgeries went nowhere above)
 
 
 def test_router_killed_and_restarted_faults_the_daemon_and_rearms_without_a_step(secure):
