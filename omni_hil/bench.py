@@ -79,17 +79,24 @@ def echo_floor(cfg: OmniConfig, rate_hz: float, duration_s: float, tmp: Path) ->
     keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
     stats = LatencyStats()
     sent = {"t": 0}
+    over = [0]                 # round trips longer than one period: a deadline the floor itself misses
+    period_ns = round(1e9 / rate_hz)
     alive = threading.Event()
+
+    def on_echo(_payload: bytes) -> None:
+        rtt = time.monotonic_ns() - sent["t"]
+        stats.add_ns(rtt)
+        over[0] += rtt > period_ns
+
     link = Link(cfg.transport, "emulator").open()
     try:
         put = link.publisher(keys.state)
-        link.subscribe(keys.command, lambda payload: stats.add_ns(time.monotonic_ns() - sent["t"]))
+        link.subscribe(keys.command, on_echo)
         link.watch_liveliness(keys.alive_controller, lambda up: alive.set() if up else None)
         if not alive.wait(20.0):
             raise RuntimeError("the echo process did not come up")
         realtime.prepare_loop()
         payload = b"\0" * wire.STATE_SIZE
-        period_ns = round(1e9 / rate_hz)
         pacer = Pacer(period_ns, round(cfg.emulator.spin_s * 1e9))
         n = 0
         for _ in range(round(duration_s * rate_hz)):
@@ -104,6 +111,7 @@ def echo_floor(cfg: OmniConfig, rate_hz: float, duration_s: float, tmp: Path) ->
         child.wait(timeout=10)
     s = stats.summary()
     s["sent"] = n
+    s["over_period"] = over[0]
     return s
 
 
@@ -313,6 +321,10 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
     rows: list[tuple[str, str, str]] = []
     rows.append(("a. echo 100 Hz, RTT p50/p99/max µs", _lat(e100), ""))
     rows.append(("a. echo 1 kHz, RTT p50/p99/max µs", _lat(e1k), ""))
+    floor10k = e1k["over_period"] / max(1, e1k["sent"]) * 10_000
+    derived["echo_over_1ms_per_10k"] = floor10k
+    rows.append(("a. echo 1 kHz: round trips over 1 ms (per 10k)", f"{e1k['over_period']} ({floor10k:.1f})",
+                 "the floor of b's misses"))
     for name, l, e in (("100 Hz", l100, e100), ("1 kHz", l1k, e1k)):
         cyc = max(1, l["cycles"])
         rows.append((f"b. loop {name}: reply latency p50/p99/max µs", _lat(l["latency_us"]),

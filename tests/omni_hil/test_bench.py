@@ -16,6 +16,8 @@ def test_bench_quick_reports_every_section(tmp_path):
     for rate in ("100", "1000"):
         e = r["echo"][rate]
         assert e["count"] > 0.9 * e["sent"] and 0 < e["p50"] <= e["p99"] <= e["max"]
+        assert 0 <= e["over_period"] <= e["count"]
+        assert (e["over_period"] > 0) == (e["max"] > 1e6 / float(rate))   # counted against its own period
     for k in ("loop_100", "loop_1k", "loop_1k_norec"):
         assert r[k]["cycles"] > 0 and r[k]["latency_us"]["count"] > 0 and "deadline_misses" in r[k]
     assert r["loop_1k"]["rate_hz"] == 1000.0 and r["loop_1k"]["mcap_bytes"] > 0
