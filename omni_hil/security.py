@@ -48,7 +48,7 @@ def _read_password(field: str, path_text: str) -> str:
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise SecurityError(f"{field}: cannot read {path}: {getattr(exc, 'strerror', None) or exc}") from None
+        raise SecurityError(f"{field}: cannot read {path.absolute()}: {getattr(exc, 'strerror', None) or exc}") from None
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise SecurityError(f"{field}: {path} is empty")
@@ -58,7 +58,7 @@ def _read_password(field: str, path_text: str) -> str:
 def _existing(field: str, path_text: str) -> str:
     path = resolve(path_text)
     if not path.is_file():
-        raise SecurityError(f"{field}: no such file: {path}")
+        raise SecurityError(f"{field}: no such file: {path.absolute()}")
     return str(path.resolve())
 
 
@@ -87,7 +87,7 @@ def _users_file(cfg: OmniConfig) -> Path:
     try:
         lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
     except (OSError, UnicodeDecodeError) as exc:
-        raise SecurityError(f"security.router.users_file: cannot read {path}: "
+        raise SecurityError(f"security.router.users_file: cannot read {path.absolute()}: "
                             f"{getattr(exc, 'strerror', None) or exc}") from None
     users = set()
     for i, ln in enumerate(lines, 1):
