@@ -98,6 +98,17 @@ class LoopHarness:
             _time.sleep(0.05)
         raise AssertionError(f"timed out waiting for {what or pred}: last status {last}")
 
+    def publisher(self, key: str, connect: list[str]):
+        """A second publisher on `key`, in a session of the test's connected to `connect`
+        (one side's listener): what puts injected or malformed payloads in. Returns put."""
+        from omni_hil.config import EndpointsConfig
+        from omni_hil.transport import Link
+
+        link = Link(self.cfg.transport, "daemon", EndpointsConfig(connect=list(connect), listen=[])).open()
+        self.links.append(link)
+        _time.sleep(0.3)   # let the session come up before publishing
+        return link.publisher(key, realtime=False)
+
     def watch_states(self) -> "StateWatcher":
         w = StateWatcher(self.cfg)
         self.links.append(w)

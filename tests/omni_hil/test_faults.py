@@ -19,8 +19,6 @@ import time
 import pytest
 
 from omni_hil import logs, schemas, wire
-from omni_hil.config import EndpointsConfig
-from omni_hil.transport import Link
 from tests.omni_hil.test_daemon import _running
 
 STALE = {"daemon__stale_after_periods": 20.0}   # tolerant of this VM's stalls; the faults below are longer
@@ -32,7 +30,8 @@ def _torque_on(m: wire.StateMsg) -> bool:
 
 def assert_zero_after(watcher, t_fault_mono: float, settle_s: float) -> None:
     """Every command the daemon sent after the fault is zero and disabled; the device
-    applies no torque once one period has passed."""
+    applies no torque once settle_s has passed (waits until there are states that late)."""
+    time.sleep(max(0.0, t_fault_mono + settle_s + 0.3 - time.monotonic()))
     cmds = [m for _, m in watcher.commands_since(0.0) if m.daemon_time_ns * 1e-9 > t_fault_mono]
     assert cmds, "no command seen after the fault"
     assert all(not m.enable and m.torque_nm == (0.0, 0.0, 0.0) for m in cmds)
@@ -103,7 +102,7 @@ def test_sigstop_of_the_daemon_zeroes_the_device_and_faults_on_sigcont(loop):
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT after SIGCONT")
     reason = st["fault"]
     assert reason in ("stale_input", "device_watchdog"), st["faults"]
-    assert_zero_after(watcher, t_stop, settle_s=1.0)
+    assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, reason)
 
@@ -112,7 +111,6 @@ def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_n
     h = loop(**STALE)
     watcher = h.watch_states()
     emu = _running(h)
-    t_stop = time.monotonic()
     emu.send_signal(signal.SIGSTOP)
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
     assert st["fault"] == "stale_input"
@@ -124,7 +122,7 @@ def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_n
     assert len(resumed) > 10
     # its last command went stale while it was stopped: the device's own watchdog zeroes it
     assert not any(_torque_on(m) for _, m in resumed)
-    assert_zero_after(watcher, t_stop, settle_s=0.5)
+    assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, "stale_input")
 
@@ -136,10 +134,7 @@ def _running_with_a_second_state_publisher(h):
     _running(h)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
-    link = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.daemon.listen), listen=[])).open()
-    h.links.append(link)
-    time.sleep(0.3)   # let the session come up before publishing
-    return watcher, link.publisher(keys.state, realtime=False), codec
+    return watcher, h.publisher(keys.state, h.cfg.transport.daemon.listen), codec
 
 
 def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults(loop):

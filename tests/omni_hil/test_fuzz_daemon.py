@@ -45,10 +45,7 @@ def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
     watch.subscribe(keys.command, lambda b: commands.append(codec.decode_command(b)))
     _running(h)
     before = sum(h.status()["rejected"].values())
-    rogue = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.daemon.listen), listen=[])).open()
-    h.links.append(rogue)
-    time.sleep(0.5)
-    put = rogue.publisher(keys.state, realtime=False)
+    put = h.publisher(keys.state, h.cfg.transport.daemon.listen)
     payloads = malformed_states(codec, 10_000)
     for i, p in enumerate(payloads):
         put(p)
@@ -90,11 +87,8 @@ def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_ra
     _running(h)
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
-    rogue = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.emulator.listen), listen=[])).open()
-    h.links.append(rogue)
-    time.sleep(0.5)
+    put = h.publisher(keys.command, h.cfg.transport.emulator.listen)
     before = watcher.since(time.monotonic() - 0.2)[-1][1].rejected_commands
-    put = rogue.publisher(keys.command, realtime=False)
     t0 = time.monotonic()
     for i, p in enumerate(malformed_commands(codec, 10_000)):
         put(p)
