@@ -158,7 +158,7 @@ def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults
 def test_a_jump_of_the_device_clock_faults_with_zero_torque(loop):
     h = loop(**STALE)
     watcher, put, codec = _running_with_a_second_state_publisher(h)
-    last = watcher.since(time.monotonic() - 0.1)[-1][1]
+    last = watcher.samples[-1][1]
     # the device's next samples, its clock 10 s ahead: ahead in sequence, so the daemon takes them
     jumped = last._replace(seq=last.seq + 5, device_time_ns=last.device_time_ns + 5 * h.cfg.loop.period_ns + 10**10)
     put(codec.encode_state(jumped))

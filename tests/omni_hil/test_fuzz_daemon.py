@@ -88,7 +88,7 @@ def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_ra
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     put = h.publisher(keys.command, h.cfg.transport.emulator.listen)
-    before = watcher.since(time.monotonic() - 0.2)[-1][1].rejected_commands
+    before = watcher.samples[-1][1].rejected_commands
     t0 = time.monotonic()
     for i, p in enumerate(malformed_commands(codec, 10_000)):
         put(p)

@@ -189,7 +189,9 @@ def test_a_missing_password_file_is_a_clear_error_and_opens_nothing(secure, tmp_
 def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_path, tls):
     if tls and shutil.which("openssl") is None:
         pytest.skip("openssl is needed to make the test certificates")
-    h = secure(audit=True, tls=tls, daemon__stale_after_periods=20.0)
+    # timing is not this test's subject: the router's audit log slows every hop, so late
+    # replies must not fault the run (a forged state would, by its clock or sequence)
+    h = secure(audit=True, tls=tls, daemon__stale_after_periods=20.0, daemon__max_consecutive_misses=100_000)
     h.start_router()
     trace = tmp_path / "applied.txt"
     watcher = h.watcher()
@@ -228,7 +230,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
 
     forged = safety.Command(FORGED_NM, True)   # built here only to forge: a rogue has its own encoder
     for _ in range(100):
-        last = watcher.since(time.monotonic() - 0.1)[-1][1]
+        last = watcher.samples[-1][1]
         for put in put_cmd.values():
             put(codec.encode_command(last.seq, time.monotonic_ns(), forged))
             put(codec.encode_command(last.seq + 1, time.monotonic_ns(), forged))
