@@ -148,7 +148,7 @@ def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(loop):
 
 
 def test_restarted_emulator_gets_no_torque_until_reset_and_enable(loop):
-    h = loop()  # the default threshold: the kill must fault the daemon
+    h = loop(**TOLERANT)  # a kill stops the samples for good: it faults at any threshold
     watcher = h.watch_states()
     emu = _running(h)
     emu.send_signal(signal.SIGKILL)
