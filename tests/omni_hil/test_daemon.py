@@ -92,7 +92,8 @@ class NotifyListener:
 # This shared test machine stalls a vCPU for 10-40 ms about once a minute (measured with
 # bare sleep loops; neither SCHED_FIFO nor mlockall helps). Tests whose subject is not
 # staleness run with a threshold above such stalls; the stale test keeps the default.
-TOLERANT = {"daemon__stale_after_periods": 20.0}
+# For tests whose subject is not timing: this VM's stalls (tens of ms) must not fault them.
+TOLERANT = {"daemon__stale_after_periods": 20.0, "daemon__max_consecutive_misses": 1000}
 
 
 def _running(h, attempts: int = 3):

@@ -19,9 +19,8 @@ import time
 import pytest
 
 from omni_hil import logs, schemas, wire
+from tests.omni_hil.test_daemon import TOLERANT as STALE   # this VM's stalls; the faults below are longer
 from tests.omni_hil.test_daemon import _running
-
-STALE = {"daemon__stale_after_periods": 20.0}   # tolerant of this VM's stalls; the faults below are longer
 
 
 def _torque_on(m: wire.StateMsg) -> bool:

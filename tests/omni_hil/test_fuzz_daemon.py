@@ -32,8 +32,9 @@ def malformed_states(codec: wire.Codec, n: int, seed: int = 11):
 
 
 def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
-    h = loop(daemon__stale_after_periods=20.0)
-    from tests.omni_hil.test_daemon import _running
+    from tests.omni_hil.test_daemon import TOLERANT, _running
+
+    h = loop(**TOLERANT)
 
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
@@ -80,8 +81,9 @@ def malformed_commands(codec: wire.Codec, n: int, seed: int = 12):
 
 
 def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_rate(loop):
-    h = loop(daemon__stale_after_periods=20.0)
-    from tests.omni_hil.test_daemon import _running
+    from tests.omni_hil.test_daemon import TOLERANT, _running
+
+    h = loop(**TOLERANT)
 
     watcher = h.watch_states()
     _running(h)
