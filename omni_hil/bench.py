@@ -26,11 +26,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import ctl, demo, sim, wire
-from .config import EndpointsConfig, OmniConfig, default_config_dir, load_config, with_overrides
+from . import ctl, demo, security, sim, wire
+from .config import OmniConfig, default_config_dir, load_config, with_overrides
 from .stats import LatencyStats
 from .step import ControlStep
-from .transport import Link
+from .transport import Link, operator_link
 
 
 class Durations:
@@ -147,8 +147,7 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
             rss.append((time.monotonic() - t0, kb))
         if not watch:   # one session for the whole run: a new one each second would load the loop
             t = run_cfg.transport
-            link = Link(t.model_copy(update={"mode": "client"}), "daemon",
-                        EndpointsConfig(connect=list(t.daemon.listen), listen=[])).open()
+            link = operator_link(t, security.login(run_cfg, "operator")).open()
             link.subscribe(wire.keys(t.key_prefix, t.device_id).status, on_status)
             watch.append(link)
         st = latest.get("status")

@@ -25,20 +25,27 @@ Side = str  # "daemon" | "emulator"
 Login = dict[str, Any]   # Zenoh config entries that log a process in (security.login): path -> value
 
 
-def session_config(tcfg: TransportConfig, endpoints: EndpointsConfig, login: Login | None = None) -> zenoh.Config:
+def _zenoh_config(entries: dict[str, Any]) -> zenoh.Config:
+    """A zenoh.Config from {path: value} entries (values as JSON)."""
     conf = zenoh.Config()
-    for path, value in (login or {}).items():
+    for path, value in entries.items():
         conf.insert_json5(path, json.dumps(value))
-    conf.insert_json5("mode", json.dumps(tcfg.mode))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(tcfg.multicast_scouting))
-    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
-    conf.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
-    conf.insert_json5("connect/retry", json.dumps({
-        "period_init_ms": round(tcfg.reconnect_initial_s * 1000),
-        "period_max_ms": round(tcfg.reconnect_max_s * 1000),
-        "period_increase_factor": 2,
-    }))
     return conf
+
+
+def session_config(tcfg: TransportConfig, endpoints: EndpointsConfig, login: Login | None = None) -> zenoh.Config:
+    return _zenoh_config({
+        **(login or {}),
+        "mode": tcfg.mode,
+        "scouting/multicast/enabled": tcfg.multicast_scouting,
+        "connect/endpoints": list(endpoints.connect),
+        "listen/endpoints": list(endpoints.listen),
+        "connect/retry": {
+            "period_init_ms": round(tcfg.reconnect_initial_s * 1000),
+            "period_max_ms": round(tcfg.reconnect_max_s * 1000),
+            "period_increase_factor": 2,
+        },
+    })
 
 
 class TransportError(RuntimeError):
@@ -131,15 +138,25 @@ class Link:
         self.close()
 
 
+def _as_operator(tcfg: TransportConfig) -> tuple[TransportConfig, EndpointsConfig]:
+    """How an operator's session reaches the daemon: a client of the one endpoint where the
+    daemon listens (or, without a listener, where it connects: the router). A peer would
+    also connect to every peer it hears of (gossip), and hang on a frozen device process."""
+    return (tcfg.model_copy(update={"mode": "client"}),
+            EndpointsConfig(connect=list(tcfg.daemon.listen or tcfg.daemon.connect), listen=[]))
+
+
+def operator_link(tcfg: TransportConfig, login: Login | None = None) -> Link:
+    """A Link (not yet open) for watching the daemon the way ``query`` asks it."""
+    t, endpoints = _as_operator(tcfg)
+    return Link(t, "daemon", endpoints, login)
+
+
 def query(tcfg: TransportConfig, key: str, payload: bytes, timeout_s: float,
           login: Login | None = None) -> bytes | None:
-    """One request to the daemon's queryable from a short-lived session that connects where
-    the daemon listens (or, without a listener, where it connects: a router in client
-    mode). None when nobody answered in time."""
-    endpoints = EndpointsConfig(connect=list(tcfg.daemon.listen or tcfg.daemon.connect), listen=[])
-    # a client talks to that one endpoint only: a peer would also connect to every peer it
-    # hears of (gossip), and hang on a device process that is frozen
-    conf = session_config(tcfg.model_copy(update={"mode": "client"}), endpoints, login)
+    """One request to the daemon's queryable from a short-lived operator session. None when
+    nobody answered in time."""
+    conf = session_config(*_as_operator(tcfg), login)
     conf.insert_json5("connect/timeout_ms", json.dumps(round(timeout_s * 1000)))
     zenoh.init_log_from_env_or("error")
     try:
@@ -155,11 +172,8 @@ def query(tcfg: TransportConfig, key: str, payload: bytes, timeout_s: float,
 
 def open_router(config: dict[str, Any]) -> zenoh.Session:
     """A Zenoh router in this process, from a whole config (security.router_config)."""
-    conf = zenoh.Config()
-    for key, value in config.items():
-        conf.insert_json5(key, json.dumps(value))
     zenoh.init_log_from_env_or("warn,zenoh_transport::unicast::establishment=debug")
     try:
-        return zenoh.open(conf)
+        return zenoh.open(_zenoh_config(config))
     except zenoh.ZError as exc:
         raise TransportError(f"cannot start the router ({config.get('listen')}): {exc}") from None
