@@ -43,13 +43,18 @@ def resolve(path_text: str) -> Path:
     return p if p.is_absolute() or not base else Path(base) / p
 
 
-def _read_password(field: str, path_text: str) -> str:
-    path = resolve(path_text)
+def _read_lines(field: str, path_text: str) -> tuple[Path, list[str]]:
+    """A credentials file's absolute path and its lines; SecurityError naming the field
+    when it cannot be read."""
+    path = resolve(path_text).absolute()
     try:
-        text = path.read_text(encoding="utf-8")
+        return path, path.read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
-        raise SecurityError(f"{field}: cannot read {path.absolute()}: {getattr(exc, 'strerror', None) or exc}") from None
-    lines = text.splitlines()
+        raise SecurityError(f"{field}: cannot read {path}: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+def _read_password(field: str, path_text: str) -> str:
+    path, lines = _read_lines(field, path_text)
     if not lines or not lines[0].strip():
         raise SecurityError(f"{field}: {path} is empty")
     return lines[0].strip()
@@ -83,12 +88,8 @@ def login(cfg: OmniConfig, role: str) -> dict[str, Any] | None:
 
 
 def _users_file(cfg: OmniConfig) -> Path:
-    path = resolve(cfg.security.router.users_file)
-    try:
-        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SecurityError(f"security.router.users_file: cannot read {path.absolute()}: "
-                            f"{getattr(exc, 'strerror', None) or exc}") from None
+    path, lines = _read_lines("security.router.users_file", cfg.security.router.users_file)
+    lines = [ln for ln in lines if ln.strip()]
     users = set()
     for i, ln in enumerate(lines, 1):
         user, sep, password = ln.partition(":")
