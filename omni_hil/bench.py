@@ -15,6 +15,7 @@ are listed with each figure. This is a benchmark, not a test: it asserts nothing
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import statistics
@@ -299,9 +300,7 @@ def _lat(d: dict) -> str:
 
 def _faults(summary: dict) -> str:
     """'none', or the count of each fault reason: '2 stale_input, 1 deadline_misses'."""
-    counts: dict[str, int] = {}
-    for f in summary["faults"]:
-        counts[f["reason"]] = counts.get(f["reason"], 0) + 1
+    counts = collections.Counter(f["reason"] for f in summary["faults"])
     return ", ".join(f"{n} {reason}" for reason, n in counts.items()) or "none"
 
 
