@@ -18,8 +18,8 @@ import pytest
 
 from omni_hil.config import load_config, with_overrides
 from omni_hil.demo import write_config
-from omni_hil.security import ROLES
 from tests.conftest import CONFIGS, REPO
+from tests.omni_hil.test_security import write_credentials
 
 PASSWORDS = {"controller": "mh-c", "bridge": "mh-b", "operator": "mh-o"}
 
@@ -69,14 +69,11 @@ class TwoHosts:
         self.tmp, self.h = tmp, hosts
         ep = f"tcp/{hosts['dev_ip']}:7449"
         base = load_config(CONFIGS / "secure.yaml")
-        (tmp / "users.txt").write_text("".join(f"{getattr(base.security, r).user}:{PASSWORDS[r]}\n" for r in ROLES))
-        for r in ROLES:
-            (tmp / f"{r}.password").write_text(PASSWORDS[r] + "\n")
+        credentials = write_credentials(tmp, base.security, PASSWORDS)
         self.cfg = with_overrides(base, {
             "transport.daemon.connect": [ep], "transport.emulator.connect": [ep],
-            "security.router.listen": [ep], "security.router.users_file": str(tmp / "users.txt"),
+            "security.router.listen": [ep], **credentials,
             "daemon.stale_after_periods": 20.0,      # this VM's stalls; the cut below is 1.5 s
-            **{f"security.{r}.password_file": str(tmp / f"{r}.password") for r in ROLES},
         })
         self.path = write_config(self.cfg, tmp / "config.yaml")
         self.procs: dict[str, subprocess.Popen] = {}

@@ -42,6 +42,16 @@ def make_certificates(d, names, ca_name: str = "ca") -> None:
             "-out", str(d / f"{n}.pem"))
 
 
+def write_credentials(d, sec, passwords: dict[str, str]) -> dict:
+    """The router's users file and each role's password file in d; returns the config
+    overrides that point at them."""
+    (d / "users.txt").write_text("".join(f"{getattr(sec, r).user}:{passwords[r]}\n" for r in security.ROLES))
+    for r in security.ROLES:
+        (d / f"{r}.password").write_text(passwords[r] + "\n")
+    return {"security.router.users_file": str(d / "users.txt"),
+            **{f"security.{r}.password_file": str(d / f"{r}.password") for r in security.ROLES}}
+
+
 class SecureHarness(LoopHarness):
     """LoopHarness behind a router: both sides clients of it, neither listening; users
     file, password files and (with tls) certificates written here; the router is procs[0]."""
@@ -52,9 +62,7 @@ class SecureHarness(LoopHarness):
         self.router_ep = f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_port()}"
         sec = self.cfg.security
         users = {r: getattr(sec, r).user for r in security.ROLES}
-        (tmp_path / "users.txt").write_text("".join(f"{users[r]}:{PASSWORDS[r]}\n" for r in security.ROLES))
-        for r in security.ROLES:
-            (tmp_path / f"{r}.password").write_text(PASSWORDS[r] + "\n")
+        credentials = write_credentials(tmp_path, sec, PASSWORDS)
         tls_files = {}
         if tls:
             make_certificates(tmp_path, ["router", *users.values(), "mallory"])
@@ -70,8 +78,7 @@ class SecureHarness(LoopHarness):
             "transport.emulator.connect": [self.router_ep], "transport.emulator.listen": [],
             "security.enabled": True,
             "security.router.listen": [self.router_ep],
-            "security.router.users_file": str(tmp_path / "users.txt"),
-            **{f"security.{r}.password_file": str(tmp_path / f"{r}.password") for r in security.ROLES},
+            **credentials,
             **tls_files,
         })
         self.cfg_path = write_config(self.cfg, tmp_path / "config.yaml")
