@@ -4,6 +4,7 @@ forge torque commands and device states; the router killed and restarted."""
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import signal
@@ -250,10 +251,13 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
     # the daemon saw no forged state: no fault, nothing rejected, no clock jump, no gap
     assert st["mode"] == "RUNNING" and st["fault"] is None, st["faults"]
     assert st["rejected"] == before["rejected"] == {}
-    assert st["seq_gaps"] == before["seq_gaps"]
     # the device applied no forged torque, and no operator saw one go by
     h.procs[2].send_signal(signal.SIGTERM)   # the emulator: flush its trace
     h.procs[2].wait(timeout=15)
+    # every sequence gap the daemon saw is a tick the device itself skipped (a stall of this
+    # machine), none a forged sample ahead in sequence
+    report = json.loads((h.tmp / "emulator.log").read_text().strip().splitlines()[-1])
+    assert st["seq_gaps"] - before["seq_gaps"] <= report["skipped_ticks"]
     applied = [float.fromhex(x) for line in trace.read_text().splitlines() for x in line.split()[1:]]
     assert len(applied) > 3 * 100 and not any(t in FORGED_NM for t in applied)
     assert not any(m.torque_nm == FORGED_NM for _, m in watcher.commands)
