@@ -8,8 +8,8 @@
   plant is paused and the state is resent every ``lockstep_resend_s``.
 
 Either way: the command is clamped to the device limits; a command older than the last
-state counts as late; with no fresh command for ``watchdog_periods`` the torque is zero
-and the state says so (FLAG_WATCHDOG). With ``docked_until_enabled`` the realtime arm
+state counts as late; with no fresh command (one answering a state sent within
+``watchdog_periods``) the torque is zero and the state says so (FLAG_WATCHDOG). With ``docked_until_enabled`` the realtime arm
 rests at its initial pose, as a real Omni rests in its inkwell, until the first enabled
 command; from then on it is free (and falls if the torque stops).
 """
@@ -113,7 +113,10 @@ class Emulator:
         """The torque for the period that just ended: the latest fresh, enabled command."""
         last = self._latest
         flags = self.flags & wire.FLAG_LOCKSTEP
-        if last is None or now_ns - last.rx_ns > self.watchdog_ns:
+        # fresh = answering a state sent within the watchdog time: a command that arrives
+        # late (queued while this process or the link stalled) answers an old state, and
+        # its arrival being recent does not make it a fresh one
+        if last is None or now_ns - (last.rx_ns - last.latency_ns) > self.watchdog_ns:
             self.flags = flags | wire.FLAG_WATCHDOG
             self.watchdog_ticks += 1
             return ZERO

@@ -233,7 +233,7 @@ class MismatchConfig(_Cfg):
 class EmulatorConfig(_Cfg):
     mode: Literal["realtime", "lockstep"] = Field(description=(
         "realtime: publish at the device rate on a monotonic clock; lockstep: advance a period only once its torque came"))
-    watchdog_periods: Annotated[float, Field(gt=0.0, description="zero torque when no fresh command came for this many periods [1]")]
+    watchdog_periods: Annotated[float, Field(gt=0.0, description="zero torque unless the newest command answers a state sent within this many periods [1]")]
     spin_s: NonNeg = Field(description="realtime pacing: sleep until this long before a deadline, then spin [s]")
     lockstep_resend_s: Pos = Field(description="lockstep: resend the last state after this long without an answer [s]")
     docked_until_enabled: bool = Field(description=(
