@@ -92,8 +92,11 @@ class NotifyListener:
 # This shared test machine stalls a vCPU for 10-40 ms about once a minute (measured with
 # bare sleep loops; neither SCHED_FIFO nor mlockall helps). Tests whose subject is not
 # staleness run with a threshold above such stalls; the stale test keeps the default.
-# For tests whose subject is not timing: this VM's stalls (tens of ms) must not fault them.
-TOLERANT = {"daemon__stale_after_periods": 20.0, "daemon__max_consecutive_misses": 1000}
+# For tests whose subject is not timing: this VM's stalls (tens of ms) must not fault them,
+# on either side: the daemon's staleness and miss count, and the device's watchdog (a stall
+# makes the newest command answer a state older than watchdog_periods).
+TOLERANT = {"daemon__stale_after_periods": 20.0, "daemon__max_consecutive_misses": 1000,
+            "emulator__watchdog_periods": 20.0}
 
 
 def _running(h, attempts: int = 3):

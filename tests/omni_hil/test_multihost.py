@@ -20,6 +20,7 @@ from omni_hil.config import load_config, with_overrides
 from omni_hil.demo import write_config
 from tests.conftest import CONFIGS, REPO
 from tests.omni_hil.test_security import write_credentials
+from tests.omni_hil.test_daemon import TOLERANT
 
 PASSWORDS = {"controller": "mh-c", "bridge": "mh-b", "operator": "mh-o"}
 
@@ -73,7 +74,7 @@ class TwoHosts:
         self.cfg = with_overrides(base, {
             "transport.daemon.connect": [ep], "transport.emulator.connect": [ep],
             "security.router.listen": [ep], **credentials,
-            "daemon.stale_after_periods": 20.0,      # this VM's stalls; the cut below is 1.5 s
+            **{k.replace("__", "."): v for k, v in TOLERANT.items()},   # this VM's stalls; the cut below is 1.5 s
         })
         self.path = write_config(self.cfg, tmp / "config.yaml")
         self.procs: dict[str, subprocess.Popen] = {}

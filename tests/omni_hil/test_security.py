@@ -21,6 +21,7 @@ from omni_hil.demo import free_port, write_config
 from omni_hil.transport import Link, TransportError
 from tests.conftest import LoopHarness, StateWatcher, run_cli
 from tests.omni_hil.test_faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log
+from tests.omni_hil.test_daemon import TOLERANT
 
 PASSWORDS = {"controller": "c0ntr0l-pw", "bridge": "br1dge-pw", "operator": "0perat0r-pw"}
 FORGED_NM = (0.123456789, -0.123456789, 0.0987654321)
@@ -199,7 +200,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
         pytest.skip("openssl is needed to make the test certificates")
     # timing is not this test's subject: the router's audit log slows every hop, so late
     # replies must not fault the run (a forged state would, by its clock or sequence)
-    h = secure(audit=True, tls=tls, daemon__stale_after_periods=20.0, daemon__max_consecutive_misses=100_000)
+    h = secure(audit=True, tls=tls, **{**TOLERANT, "daemon__max_consecutive_misses": 100_000})
     h.start_router()
     trace = tmp_path / "applied.txt"
     watcher = h.watcher()
@@ -274,7 +275,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
 
 
 def test_router_killed_and_restarted_faults_the_daemon_and_rearms_without_a_step(secure):
-    h = secure(daemon__stale_after_periods=20.0)
+    h = secure(**TOLERANT)
     router = h.start_router()
     watcher = h.watcher()
     _running_behind(h)
