@@ -117,11 +117,20 @@ def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_n
     t_cont = time.monotonic()
     emu.send_signal(signal.SIGCONT)
     time.sleep(0.5)
-    resumed = watcher.since(t_cont)
+    # The stop may have caught the device between applying a period's torque and publishing
+    # its state: that state (or one queued in its Zenoh thread) arrives after SIGCONT and
+    # honestly reports the period before the stop. The first period after the resume is the
+    # one where the pacer skips the ticks the stop took: a jump in sequence.
+    states = watcher.since(0.0)
+    i0 = next(i for i, (ts, _) in enumerate(states) if ts >= t_cont)
+    jump = next(i for i in range(max(i0, 1), len(states)) if states[i][1].seq - states[i - 1][1].seq > 1)
+    assert jump - i0 <= 2, "more than two states of the stopped device were in flight"
+    resumed = states[jump:]
     assert len(resumed) > 10
     # its last command went stale while it was stopped: the device's own watchdog zeroes it
     assert not any(_torque_on(m) for _, m in resumed)
-    assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
+    t_fault = _latched_at(st)
+    assert_zero_after(watcher, t_fault, settle_s=max(0.3, resumed[0][0] - t_fault))
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, "stale_input")
 
