@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from omni_hil import schemas, sim
+from omni_hil import logs, schemas, sim
 from omni_hil.config import with_overrides
 from omni_hil.recorder import Recorder
 from omni_hil.replay import replay
@@ -53,6 +53,49 @@ def test_sim_log_reads_back_whole_with_an_independent_reader(sim_log):
     counts = read_all_and_validate(path)
     assert counts[schemas.TOPIC_IO] == counts[schemas.TOPIC_CYCLE] == summary["cycles"] == 6000
     assert counts[schemas.TOPIC_TF] == counts[schemas.TOPIC_JOINTS] > 0
+
+
+def _library_messages(path: Path, topics=None) -> list[tuple[str, int, bytes]]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(topics, log_time_order=False)]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_the_fast_reader_yields_what_the_library_reads(tmp_path, compression):
+    """logs.iter_messages splits chunks itself (for replay's speed): the same messages, in
+    the same order, as the mcap library's reader, whole and filtered by topic."""
+    path = _short_sim_log(tmp_path, "--set", f"recording.compression={compression}")
+    for topics in (None, [schemas.TOPIC_IO, schemas.TOPIC_CYCLE], [schemas.TOPIC_TF]):
+        info = logs.read_info(path)
+        ours = list(logs.iter_messages(info, topics))
+        assert not info.truncated, info.end_note
+        assert ours == _library_messages(path, topics) and len(ours) > 0
+
+
+def _short_sim_log(tmp_path: Path, *args: str) -> Path:
+    res = run_cli("omni_hil.cli", "sim", "--duration", "10", "--out", str(tmp_path), *args)
+    assert res.returncode == 0, res.stderr
+    path = tmp_path / "sim.mcap"
+    with open(path, "rb") as f:
+        assert len(make_reader(f).get_summary().chunk_indexes) >= 3
+    return path
+
+
+def test_a_chunk_damaged_inside_is_reported_not_read_past(tmp_path):
+    path = _short_sim_log(tmp_path)
+    data = bytearray(path.read_bytes())
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    ci = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)[1]
+    bad = tmp_path / "bad.mcap"
+    # the second chunk's compressed bytes garbled: it cannot decompress
+    start = ci.chunk_start_offset + ci.chunk_length - ci.compressed_size
+    data[start:start + 64] = bytes(64)
+    bad.write_bytes(bytes(data))
+    info = logs.read_info(bad)
+    got = list(logs.iter_messages(info))
+    assert info.truncated and "damaged" in info.end_note
+    assert got == _library_messages(path)[:len(got)] and len(got) > 0   # the first chunk, intact
 
 
 def test_channels_and_schemas_are_documented():
