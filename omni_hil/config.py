@@ -182,6 +182,9 @@ class DaemonConfig(_Cfg):
     max_consecutive_misses: Annotated[int, Field(ge=1, description="this many missed deadlines in a row mean FAULT")]
     max_out_of_order_samples: Annotated[int, Field(ge=0, description=(
         "while RUNNING, more than this many samples not newer than the last (duplicated, reordered, a second publisher) mean FAULT [1]"))]
+    start_at_rest_window_s: NonNeg = Field(description=(
+        "ARMED → RUNNING only once every joint has moved at most start_at_rest_motion_rad over this long; 0: at the first healthy sample [s]"))
+    start_at_rest_motion_rad: Pos = Field(description="the most a joint may move over start_at_rest_window_s for the arm to count as still [rad]")
     status_rate_hz: Annotated[float, Field(gt=0.0, le=10.0, description="rate of the status publication [Hz]")]
     ctl_timeout_s: Pos = Field(description="how long omni-hil ctl waits for the daemon's answer [s]")
 

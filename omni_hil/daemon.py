@@ -18,6 +18,7 @@ device fault bit, or the device's watchdog zeroing our torque, mean FAULT.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import threading
 import time
@@ -32,7 +33,7 @@ from .schemas import LOG_ERROR, LOG_INFO, LOG_WARNING
 from .stats import LatencyStats
 from .step import ControlStep, CycleState, Sample
 from .summary import SummaryAccumulator, json_safe
-from .supervisor import Mode, Supervisor
+from .supervisor import Mode, StillnessGate, Supervisor
 from .transport import Link
 
 
@@ -51,6 +52,10 @@ class Daemon:
         self.keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
         self.step = ControlStep(cfg)
         self.sup = Supervisor()
+        d = cfg.daemon
+        self._rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
+        window = 0 if d.start_at_rest_window_s == 0 else max(1, round(d.start_at_rest_window_s * cfg.loop.rate_hz))
+        self.still = StillnessGate(window, d.start_at_rest_motion_rad / self._rad_per_count)
         self.period_ns = cfg.loop.period_ns
         self.stale_ns = round(cfg.daemon.stale_after_periods * self.period_ns)
         self.deadline_ns = round(cfg.daemon.reply_deadline_periods * self.period_ns)
@@ -166,7 +171,15 @@ class Daemon:
             "uptime_s": round(self._now_s(now_ns), 3),
             "last_sample_mono_s": self._last_rx_ns * 1e-9 if self._last_seq is not None else None,
             "faults": self.faults[-10:],
+            "arming": None if self.sup.mode is not Mode.ARMED else self._arming(),
         }
+
+    def _arming(self) -> dict[str, Any]:
+        """Why ARMED has not started yet: how far each joint moved over the window so far."""
+        return {"waiting_for": "the arm to be still",
+                "window_samples": [self.still.filled, self.still.samples],
+                "moved_rad": [round(c * self._rad_per_count, 6) for c in self.still.spans()],
+                "max_rad": self.cfg.daemon.start_at_rest_motion_rad}
 
     def _ctl(self, payload: bytes, now_ns: int) -> dict[str, Any]:
         try:
@@ -237,7 +250,9 @@ class Daemon:
         if m.faults and self.sup.mode in (Mode.ARMED, Mode.RUNNING):
             self._fault(rx_ns, f"device_fault_0x{m.faults:x}")
 
-        if self.sup.mode is Mode.ARMED:
+        if self.sup.mode is not Mode.ARMED:
+            self.still.clear()
+        elif self.still.push(m.counts):
             n = len(self.sup.events)
             self.sup.start(rx_ns)
             self._transitions_logged(n)

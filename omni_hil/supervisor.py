@@ -1,7 +1,8 @@
 """The daemon's operating modes and their transitions, with nothing else in it.
 
   IDLE     link down or not enabled: zero torque (enable flag off)
-  ARMED    enabled by the operator; the controller starts at the next healthy sample
+  ARMED    enabled by the operator; the controller starts at the first healthy sample
+           once the arm is still (``StillnessGate``): never on a falling or swinging arm
   RUNNING  the controller's command goes out
   FAULT    latched: zero torque until ``reset`` (which returns to IDLE; enable re-arms)
 
@@ -10,6 +11,7 @@ Every transition is recorded as an event, so it can be logged and reported.
 
 from __future__ import annotations
 
+from collections import deque
 from enum import Enum
 from typing import NamedTuple
 
@@ -60,9 +62,9 @@ class Supervisor:
         return True, self.mode.value
 
     def start(self, t_ns: int) -> None:
-        """ARMED → RUNNING, on the first healthy sample after enable."""
+        """ARMED → RUNNING, on the first healthy sample after enable with the arm still."""
         if self.mode is Mode.ARMED:
-            self._go(t_ns, Mode.RUNNING, "first sample")
+            self._go(t_ns, Mode.RUNNING, "arm still")
 
     def fault(self, t_ns: int, reason: str) -> bool:
         """Latch a fault while ARMED or RUNNING; returns whether it latched now."""
@@ -71,3 +73,34 @@ class Supervisor:
             self._go(t_ns, Mode.FAULT, reason)
             return True
         return False
+
+
+class StillnessGate:
+    """The condition of ARMED → RUNNING: over the last ``samples`` encoder readings, no
+    joint moved more than ``max_counts``. With ``samples`` 0 the gate is always open."""
+
+    def __init__(self, samples: int, max_counts: float):
+        self.samples = samples
+        self.max_counts = max_counts
+        self._window: deque[tuple[int, int, int]] = deque(maxlen=max(samples, 1))
+
+    def clear(self) -> None:
+        self._window.clear()
+
+    @property
+    def filled(self) -> int:
+        return len(self._window) if self.samples else 0
+
+    def spans(self) -> tuple[int, int, int]:
+        """How far each joint moved over the window so far [counts]."""
+        w = self._window
+        if not w:
+            return (0, 0, 0)
+        return tuple(max(c[i] for c in w) - min(c[i] for c in w) for i in range(3))  # type: ignore[return-value]
+
+    def push(self, counts: tuple[int, int, int]) -> bool:
+        """Add a reading; True when the arm counts as still."""
+        if self.samples == 0:
+            return True
+        self._window.append(counts)
+        return len(self._window) == self.samples and max(self.spans()) <= self.max_counts

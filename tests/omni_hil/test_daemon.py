@@ -115,6 +115,36 @@ def _running(h, attempts: int = 3):
     raise AssertionError(f"could not run without a fault in {attempts} attempts: {st['faults']}")
 
 
+def _span(counts: list) -> int:
+    return max(max(c[i] for c in counts) - min(c[i] for c in counts) for i in range(3))
+
+
+def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
+    h = loop(**TOLERANT)
+    watcher = h.watch_states()
+    _running(h)
+    time.sleep(0.3)
+    t_off = time.monotonic()
+    assert h.ctl("disable")["ok"]              # zero torque: the arm falls
+    time.sleep(0.02)
+    res = h.ctl("enable")                      # at once, while it falls
+    assert res["ok"] and res["status"]["mode"] == "ARMED", res
+    assert res["status"]["arming"]["waiting_for"] == "the arm to be still"
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 5, timeout_s=10.0, what="running again")
+    cmds = [m for _, m in watcher.commands_since(t_off)]
+    i_off = next(i for i, m in enumerate(cmds) if not m.enable)
+    start = next(m for m in cmds[i_off:] if m.enable).answers_seq   # RUNNING began at this sample
+    by_seq = {m.seq: m.counts for _, m in watcher.since(t_off - 0.1)}
+    window_n = round(h.cfg.daemon.start_at_rest_window_s * h.cfg.loop.rate_hz)
+    tol = h.cfg.daemon.start_at_rest_motion_rad * h.cfg.device.counts_per_rev / (2 * 3.141592653589793)
+    window = [by_seq[q] for q in range(start - window_n + 1, start + 1) if q in by_seq]
+    assert len(window) >= window_n - 3                 # (the watcher's own session may miss one)
+    assert _span(window) <= tol, "RUNNING began on a moving arm"
+    # and the gate did hold it: between the disable and the start the arm moved well past that
+    fell = [c for q, c in by_seq.items() if q <= start]
+    assert _span(fell) > 3 * tol, _span(fell)
+
+
 def test_kill_9_of_the_emulator_faults_the_daemon_stale_within_three_periods(loop):
     h = loop()
     emu = _running(h)
