@@ -118,6 +118,7 @@ def analyze(path: Path, out_dir: Path, show_progress: bool = True) -> dict[str, 
     metrics.update({
         "source": str(path), "kind": info.kind, "software": info.software,
         "truncated": info.truncated, "end_note": info.end_note or None,
+        "config_defaults_filled": info.defaults_filled,
         "log_ends_at_s": None if info.last_log_time_ns is None or t0_log is None
         else (info.last_log_time_ns - t0_log) * 1e-9,
         "deadline_misses": len(misses) if info.kind != "sim" else 0,

@@ -217,6 +217,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     except LogError as exc:
         print(f"omni-hil replay: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if info.defaults_filled:
+        print(f"omni-hil replay: {info.defaults_note()}", file=sys.stderr)
     t0 = time.perf_counter()
     if what_if is None:
         r = replay(log)
@@ -243,7 +245,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     from .analyze import analyze
-    from .logs import LogError
+    from .logs import LogError, defaults_note
 
     log = Path(args.log)
     out = Path(args.out) if args.out else log.with_name(log.stem + "-analysis")
@@ -252,6 +254,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     except LogError as exc:
         print(f"omni-hil analyze: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if m["config_defaults_filled"]:
+        print(f"omni-hil analyze: {defaults_note(m['software'], m['config_defaults_filled'])}", file=sys.stderr)
     print(f"omni-hil analyze: {log}" + (f" — TRUNCATED: {m['end_note']}; the log ends at "
                                          f"{m['log_ends_at_s']:.3f} s after its first cycle" if m["truncated"] else ""))
     print(format_table(m))

@@ -484,6 +484,27 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     return config_from_dict(_read_yaml(p), overrides, source=str(p))
 
 
+def _missing_paths(base: dict[str, Any], data: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for k, v in base.items():
+        if k not in data:
+            out.append(prefix + k)
+        elif isinstance(v, dict) and isinstance(data[k], dict):
+            out += _missing_paths(v, data[k], f"{prefix}{k}.")
+    return out
+
+
+def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]:
+    """The config a log recorded. A log written before a field existed lacks it: such
+    fields take today's defaults (configs/default.yaml), and their dotted paths are
+    returned so the reader can say so. Anything else wrong is a ConfigError."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of sections")
+    defaults = _read_yaml(default_config_path())
+    filled = _missing_paths(defaults, data)
+    return config_from_dict(_merge(defaults, data) if filled else data, source=source), filled
+
+
 def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:
     """A validated copy of cfg with dotted-path overrides applied."""
     return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>")

@@ -26,7 +26,7 @@ from mcap.opcode import Opcode
 from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Chunk
 
-from .config import OmniConfig, config_from_dict
+from .config import OmniConfig, config_from_recorded
 
 
 class LogError(Exception):
@@ -44,6 +44,18 @@ class LogInfo:
     messages: int = 0
     last_log_time_ns: int | None = None
     topics: dict[str, int] = field(default_factory=dict)
+    defaults_filled: list[str] = field(default_factory=list)   # config fields the log predates
+
+    def defaults_note(self) -> str:
+        return defaults_note(self.software, self.defaults_filled)
+
+
+def defaults_note(software: dict[str, str], filled: list[str]) -> str:
+    """One line for a log older than some config fields, else empty."""
+    if not filled:
+        return ""
+    return (f"note: this log (omni-hil {software.get('omni_hil', '?')}) predates the config fields "
+            f"{', '.join(filled)}: they take today's defaults")
 
 
 def _metadata_from_records(path: Path) -> dict[str, dict[str, str]]:
@@ -71,10 +83,11 @@ def read_info(path: Path) -> LogInfo:
     if "omni_hil.config" not in meta:
         raise LogError(f"{path}: not an omni-hil log (no omni_hil.config metadata)")
     try:
-        cfg = config_from_dict(yaml.safe_load(meta["omni_hil.config"]["yaml"]), source=f"{path} metadata")
+        cfg, filled = config_from_recorded(yaml.safe_load(meta["omni_hil.config"]["yaml"]), source=f"{path} metadata")
     except Exception as exc:
         raise LogError(f"{path}: the recorded config does not load here: {exc}") from None
-    return LogInfo(path, cfg, meta.get("omni_hil.software", {}), meta.get("omni_hil.run", {}).get("kind", "?"))
+    return LogInfo(path, cfg, meta.get("omni_hil.software", {}), meta.get("omni_hil.run", {}).get("kind", "?"),
+                   defaults_filled=filled)
 
 
 _RECORD_HEAD = struct.Struct("<BQ")        # opcode, record length (MCAP spec)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
@@ -111,15 +112,14 @@ def test_replay_of_a_sim_log_is_identical(sim_log):
     assert "identical, 6000 cycles" in res.stdout
 
 
-def _alter_one_torque(src: Path, dst: Path, at_seq: int) -> float:
-    """Copy a log, changing one recorded command torque by one ulp."""
-    changed = None
+def _copy_log(src: Path, dst: Path, edit_metadata=lambda name, md: md, edit_message=lambda topic, data: data) -> None:
+    """Copy a log record by record with the mcap library, through the two editors."""
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
         w = Writer(g)
         w.start()
         for m in reader.iter_metadata():
-            w.add_metadata(m.name, m.metadata)
+            w.add_metadata(m.name, edit_metadata(m.name, dict(m.metadata)))
         ids: dict[int, int] = {}
         sids: dict[int, int] = {}
         for schema, channel, message in reader.iter_messages():
@@ -127,20 +127,63 @@ def _alter_one_torque(src: Path, dst: Path, at_seq: int) -> float:
                 sids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
             if channel.id not in ids:
                 ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sids[schema.id])
-            data = message.data
-            if channel.topic == schemas.TOPIC_IO:
-                rec = json.loads(data)
-                if rec["seq"] == at_seq:
-                    cmd = bytearray(base64.b64decode(rec["command"]))
-                    (t1,) = struct.unpack_from("<d", cmd, 48)
-                    changed = t1
-                    struct.pack_into("<d", cmd, 48, float.fromhex(t1.hex()) + abs(t1) * 2.0 ** -52 + 5e-324)
-                    rec["command"] = base64.b64encode(bytes(cmd)).decode()
-                    data = json.dumps(rec).encode()
-            w.add_message(ids[channel.id], message.log_time, data, message.publish_time)
+            w.add_message(ids[channel.id], message.log_time, edit_message(channel.topic, message.data),
+                          message.publish_time)
         w.finish()
-    assert changed is not None
-    return changed
+
+
+def _alter_one_torque(src: Path, dst: Path, at_seq: int) -> float:
+    """Copy a log, changing one recorded command torque by one ulp."""
+    changed = []
+
+    def edit(topic: str, data: bytes) -> bytes:
+        if topic != schemas.TOPIC_IO:
+            return data
+        rec = json.loads(data)
+        if rec["seq"] != at_seq:
+            return data
+        cmd = bytearray(base64.b64decode(rec["command"]))
+        (t1,) = struct.unpack_from("<d", cmd, 48)
+        changed.append(t1)
+        struct.pack_into("<d", cmd, 48, float.fromhex(t1.hex()) + abs(t1) * 2.0 ** -52 + 5e-324)
+        rec["command"] = base64.b64encode(bytes(cmd)).decode()
+        return json.dumps(rec).encode()
+
+    _copy_log(src, dst, edit_message=edit)
+    assert changed
+    return changed[0]
+
+
+def _edit_recorded_config(src: Path, dst: Path, edit) -> None:
+    def md(name: str, m: dict) -> dict:
+        if name == "omni_hil.config":
+            data = yaml.safe_load(m["yaml"])
+            edit(data)
+            m["yaml"] = yaml.safe_dump(data)
+        return m
+    _copy_log(src, dst, edit_metadata=md)
+
+
+def test_a_log_older_than_a_config_field_replays_with_its_default_and_says_so(sim_log, tmp_path):
+    path, _ = sim_log
+    old = tmp_path / "old.mcap"
+    _edit_recorded_config(path, old, lambda d: (d["daemon"].pop("start_at_rest_window_s"),
+                                                d["safety"].pop("device_time_tolerance_periods")))
+    res = run_cli("omni_hil.cli", "replay", str(old), "--check")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "identical, 6000 cycles" in res.stdout
+    note = res.stderr.partition("predates the config fields ")[2].partition(":")[0]
+    assert sorted(note.split(", ")) == ["daemon.start_at_rest_window_s", "safety.device_time_tolerance_periods"], res.stderr
+
+
+def test_a_log_whose_config_does_not_fit_is_a_clear_error(sim_log, tmp_path):
+    path, _ = sim_log
+    bad = tmp_path / "bad.mcap"
+    _edit_recorded_config(path, bad, lambda d: d["loop"].update(rate_hz="fast", from_the_future=1))
+    res = run_cli("omni_hil.cli", "replay", str(bad), "--check")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "the recorded config does not load here" in res.stderr and "loop.rate_hz" in res.stderr
+    assert "loop.from_the_future" in res.stderr
 
 
 def test_replay_catches_a_log_altered_in_one_torque(sim_log, tmp_path):
