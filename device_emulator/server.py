@@ -205,8 +205,17 @@ class Emulator:
             with self._arrived:
                 seq = self.seq
                 self._arrived.wait(timeout=resend_s)
-                if self.seq == seq and not self._stop.is_set() and not self._lockstep_done():
-                    self._publish(put, self._lockstep_data)   # no progress: say it again
+                if self.seq != seq or self._stop.is_set() or self._lockstep_done():
+                    continue
+                # No progress: no answer within resend_s, or an answer that says "disabled".
+                # The plant holds; say the state again, but no faster than once a period, as
+                # a device would (answering each "disabled" at once made the pair spin).
+                wait_ns = self._tx_ns.get(seq, 0) + self.period_ns - time.monotonic_ns()
+                if wait_ns > 0:
+                    self._arrived.wait(timeout=wait_ns * 1e-9)
+                    if self.seq != seq or self._stop.is_set():
+                        continue
+                self._publish(put, self._lockstep_data)
         with self._arrived:
             self._lockstep_put = None
 

@@ -33,6 +33,20 @@ def test_lockstep_over_zenoh_gives_the_sims_torques_bit_for_bit(loop, tmp_path):
     assert got == expected
 
 
+def test_an_idle_lockstep_device_repeats_its_state_at_the_loop_rate_not_faster(loop):
+    h = loop(daemon__stale_after_periods=1000.0)
+    h.start_daemon()
+    h.start_emulator("--mode", "lockstep")
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    c0, t0 = h.status()["cycles"], time.monotonic()
+    time.sleep(2.0)
+    st = h.status()
+    # disabled: the plant holds and the device says its state again about once a period
+    # (the pair once answered each other as fast as they could: ~7,000 states/s, two cores)
+    rate = (st["cycles"] - c0) / (time.monotonic() - t0)
+    assert st["mode"] == "IDLE" and 0.3 * h.cfg.loop.rate_hz < rate < 1.5 * h.cfg.loop.rate_hz, rate
+
+
 def test_daemon_started_first_waits_idle_not_ready_and_arms_only_on_enable(loop, tmp_path):
     h = loop(**TOLERANT)
     notify = NotifyListener(str(tmp_path / "notify.sock"))
