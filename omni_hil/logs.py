@@ -92,7 +92,7 @@ def read_info(path: Path) -> LogInfo:
 
 _RECORD_HEAD = struct.Struct("<BQ")        # opcode, record length (MCAP spec)
 _MESSAGE_HEAD = struct.Struct("<HIQQ")     # channel id, sequence, log time, publish time
-_DECOMPRESS = {"": bytes, "zstd": lambda c: zstandard.decompress(c.data, c.uncompressed_size),
+_DECOMPRESS = {"": lambda c: c.data, "zstd": lambda c: zstandard.decompress(c.data, c.uncompressed_size),
                "lz4": lambda c: lz4.frame.decompress(c.data)}
 
 
@@ -100,7 +100,7 @@ def _chunk_messages(chunk: Chunk, topic_of: dict[int, str]) -> Iterator[tuple[st
     """The messages of one chunk on the channels in ``topic_of``, in record order."""
     if chunk.compression not in _DECOMPRESS:
         raise McapError(f"unsupported chunk compression {chunk.compression!r}")
-    data = chunk.data if chunk.compression == "" else _DECOMPRESS[chunk.compression](chunk)
+    data = _DECOMPRESS[chunk.compression](chunk)
     pos, end = 0, len(data)
     head, msg_head = _RECORD_HEAD.size, _MESSAGE_HEAD.size
     while pos < end:
