@@ -333,6 +333,9 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
         rows.append((f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
                      f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
                      "≤ 1 per 10k, no fault" if name == "1 kHz" else ""))
+        by_kind = l.get("deadline_misses_by_kind") or {}
+        rows.append((f"b. loop {name}: misses by kind", ", ".join(f"{n} {k}" for k, n in by_kind.items() if n) or "none",
+                     "after_next_tick: the reply came after the device's next tick" if name == "1 kHz" else ""))
         ratio = (l["latency_us"]["p50"] or math.nan) / (e["p50"] or math.nan)
         ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
         derived[f"latency_ratio_p50_{name}"] = ratio

@@ -41,6 +41,13 @@ from .transport import Link
 # closes its session: a message put just before close may never leave.
 STOP_DRAIN_PERIODS = 3
 
+# How a cycle can miss its deadline, as counted in deadline_misses_by_kind:
+#   gap              its sample never arrived (a sequence gap)
+#   after_next_tick  the reply reached the device after its next tick: it applied an older one
+#   reply_latency    the reply reached the device later than reply_deadline_periods
+#   compute          the reply left the daemon later than that
+MISS_KINDS = ("gap", "after_next_tick", "reply_latency", "compute")
+
 
 class Daemon:
     def __init__(self, cfg: OmniConfig, out_dir: Path | None = None, notify: SdNotify | None = None,
@@ -87,6 +94,7 @@ class Daemon:
         self.period = LatencyStats()         # interval between samples while RUNNING
         self.cycles_total = 0
         self.deadline_misses = 0
+        self.misses_by_kind = {k: 0 for k in MISS_KINDS}
         self.seq_gaps = 0
         self.max_gap_ns = 0                  # largest interval between samples while RUNNING
         self.rejected: dict[str, int] = {}
@@ -136,12 +144,14 @@ class Daemon:
         if self.rec is not None and payload:
             self.rec.rejected(rx_ns, payload, reason)
 
-    def _miss(self, t_ns: int, seq: int, what: str) -> None:
-        """Cycle `seq` missed its deadline. A cycle is counted once, whichever checks saw it."""
+    def _miss(self, t_ns: int, seq: int, kind: str, what: str) -> None:
+        """Cycle `seq` missed its deadline. A cycle is counted once, whichever checks saw it,
+        under the kind that saw it first (MISS_KINDS)."""
         if seq == self._last_missed_seq:
             return
         self._last_missed_seq = seq
         self.deadline_misses += 1
+        self.misses_by_kind[kind] += 1
         self._consecutive_misses += 1
         self._event(t_ns, LOG_WARNING, f"deadline miss: {what}")
         if self._consecutive_misses >= self.cfg.daemon.max_consecutive_misses:
@@ -161,6 +171,7 @@ class Daemon:
             "cycles": self.cycles_total,
             "running_cycles": self._running_cycles,
             "deadline_misses": self.deadline_misses,
+            "deadline_misses_by_kind": dict(self.misses_by_kind),
             "seq_gaps": self.seq_gaps,
             "max_sample_gap_ms": self.max_gap_ns / 1e6,
             "rejected": dict(self.rejected),
@@ -221,7 +232,7 @@ class Daemon:
             # outside RUNNING a repeated or restarted sequence is just the device talking
         elif self._last_seq is not None and m.seq > self._last_seq + 1 and mode is Mode.RUNNING:
             self.seq_gaps += m.seq - self._last_seq - 1
-            self._miss(rx_ns, m.seq, f"{m.seq - self._last_seq - 1} samples missing before seq {m.seq}")
+            self._miss(rx_ns, m.seq, "gap", f"{m.seq - self._last_seq - 1} samples missing before seq {m.seq}")
         gap_ns = rx_ns - self._last_rx_ns
         first_sample_of_link = self._last_seq is None
         self._last_seq, self._last_rx_ns = m.seq, rx_ns
@@ -237,9 +248,9 @@ class Daemon:
             # how the previous reply fared, as the device saw it
             prev = self._last_reply_seq
             if m.applied_cmd_seq != prev:
-                self._miss(rx_ns, prev, f"the device applied the command for seq {m.applied_cmd_seq}, not {prev}")
+                self._miss(rx_ns, prev, "after_next_tick", f"the device applied the command for seq {m.applied_cmd_seq}, not {prev}")
             elif m.applied_cmd_latency_ns > self.deadline_ns:
-                self._miss(rx_ns, prev, f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us for seq {prev}")
+                self._miss(rx_ns, prev, "reply_latency", f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us for seq {prev}")
             else:
                 self._consecutive_misses = 0
             if m.applied_cmd_latency_ns >= 0 and m.applied_cmd_seq != self._last_applied_seq:
@@ -278,7 +289,7 @@ class Daemon:
         done_ns = time.monotonic_ns()
         self.compute.add_ns(done_ns - rx_ns)
         if self.sup.mode is Mode.RUNNING and done_ns - rx_ns > self.deadline_ns:
-            self._miss(done_ns, m.seq, f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {m.seq}")
+            self._miss(done_ns, m.seq, "compute", f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {m.seq}")
         if self.rec is not None:
             self.rec.cycle(m.seq, rx_ns, self._run_index if diag is not None else None, payload, out, diag,
                            ctrl, done_ns - rx_ns,
@@ -401,6 +412,7 @@ class Daemon:
         s.update({
             "samples_handled": self.cycles_total,   # every valid state, answered (zero torque outside RUNNING)
             "deadline_misses": self.deadline_misses,
+            "deadline_misses_by_kind": dict(self.misses_by_kind),
             "seq_gaps": self.seq_gaps,
             "max_sample_gap_ms": self.max_gap_ns / 1e6,
             "stale_after_ms": self.stale_ns / 1e6,

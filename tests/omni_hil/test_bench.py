@@ -19,7 +19,8 @@ def test_bench_quick_reports_every_section(tmp_path):
         assert 0 <= e["over_period"] <= e["count"]
         assert (e["over_period"] > 0) == (e["max"] > 1e6 / float(rate))   # counted against its own period
     for k in ("loop_100", "loop_1k", "loop_1k_norec"):
-        assert r[k]["cycles"] > 0 and r[k]["latency_us"]["count"] > 0 and "deadline_misses" in r[k]
+        assert r[k]["cycles"] > 0 and r[k]["latency_us"]["count"] > 0
+        assert sum(r[k]["deadline_misses_by_kind"].values()) == r[k]["deadline_misses"]
     assert r["loop_1k"]["rate_hz"] == 1000.0 and r["loop_1k"]["mcap_bytes"] > 0
     assert r["replay"]["identical"] is True and r["replay"]["cycles"] == r["loop_1k"]["cycles"]
     sc = r["scheduling"]
@@ -40,3 +41,5 @@ def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_
     assert len(s["faults"]) >= 2 and {f["reason"] for f in s["faults"]} == {"deadline_misses"}
     assert [t["to"] for t in s["transitions"]].count("RUNNING") >= 2
     assert bench._faults(s) == f"{len(s['faults'])} deadline_misses"
+    # a 10 µs deadline: every cycle's reply left the daemon too late, and is counted as that
+    assert s["deadline_misses_by_kind"]["compute"] == s["deadline_misses"] > 0
