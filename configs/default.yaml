@@ -108,6 +108,7 @@ daemon:
   max_out_of_order_samples: 2          # a stray duplicate or two a run are tolerated; a stream of them is a second publisher
   start_at_rest_window_s: 0.2          # enable waits (ARMED) until the arm is still: no start on a falling or swinging arm
   start_at_rest_motion_rad: 0.01       # ≈ 24 counts, 1.3 mm at the tip of a 0.13 m link; well above encoder noise
+  start_at_rest_timeout_s: 5.0         # not still within 5 s of enable: back to IDLE (enable again)
   status_rate_hz: 10.0
   ctl_timeout_s: 2.0
 

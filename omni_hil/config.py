@@ -185,8 +185,17 @@ class DaemonConfig(_Cfg):
     start_at_rest_window_s: NonNeg = Field(description=(
         "ARMED → RUNNING only once every joint has moved at most start_at_rest_motion_rad over this long; 0: at the first healthy sample [s]"))
     start_at_rest_motion_rad: Pos = Field(description="the most a joint may move over start_at_rest_window_s for the arm to count as still [rad]")
+    start_at_rest_timeout_s: Pos = Field(description=(
+        "an arm not still this long after enable goes back to IDLE: it never starts later, unattended [s]"))
     status_rate_hz: Annotated[float, Field(gt=0.0, le=10.0, description="rate of the status publication [Hz]")]
     ctl_timeout_s: Pos = Field(description="how long omni-hil ctl waits for the daemon's answer [s]")
+
+    @model_validator(mode="after")
+    def _arming(self) -> "DaemonConfig":
+        if self.start_at_rest_timeout_s <= self.start_at_rest_window_s:
+            raise ValueError(f"start_at_rest_timeout_s ({self.start_at_rest_timeout_s}) must exceed "
+                             f"start_at_rest_window_s ({self.start_at_rest_window_s}): the arm could never start")
+        return self
 
 
 # ------------------------------------------------------------------------- emulator

@@ -63,6 +63,7 @@ class Daemon:
         self._rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
         window = 0 if d.start_at_rest_window_s == 0 else max(1, round(d.start_at_rest_window_s * cfg.loop.rate_hz))
         self.still = StillnessGate(window, d.start_at_rest_motion_rad / self._rad_per_count)
+        self.arm_timeout_ns = round(d.start_at_rest_timeout_s * 1e9)
         self.period_ns = cfg.loop.period_ns
         self.stale_ns = round(cfg.daemon.stale_after_periods * self.period_ns)
         self.deadline_ns = round(cfg.daemon.reply_deadline_periods * self.period_ns)
@@ -190,7 +191,8 @@ class Daemon:
         return {"waiting_for": "the arm to be still",
                 "window_samples": [self.still.filled, self.still.samples],
                 "moved_rad": [round(c * self._rad_per_count, 6) for c in self.still.spans()],
-                "max_rad": self.cfg.daemon.start_at_rest_motion_rad}
+                "max_rad": self.cfg.daemon.start_at_rest_motion_rad,
+                "disarms_in_s": round(max(0.0, (self.sup.armed_ns + self.arm_timeout_ns - time.monotonic_ns()) * 1e-9), 3)}
 
     def _ctl(self, payload: bytes, now_ns: int) -> dict[str, Any]:
         try:
@@ -263,7 +265,12 @@ class Daemon:
 
         if self.sup.mode is not Mode.ARMED:
             self.still.clear()
-        elif self.still.push(m.counts):
+        elif not self.still.push(m.counts):
+            if rx_ns - self.sup.armed_ns > self.arm_timeout_ns:
+                n = len(self.sup.events)
+                self.sup.disable(rx_ns, reason=f"arm not still within {self.cfg.daemon.start_at_rest_timeout_s:g} s of enable")
+                self._transitions_logged(n)
+        else:
             n = len(self.sup.events)
             self.sup.start(rx_ns)
             self._transitions_logged(n)

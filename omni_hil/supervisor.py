@@ -2,7 +2,8 @@
 
   IDLE     link down or not enabled: zero torque (enable flag off)
   ARMED    enabled by the operator; the controller starts at the first healthy sample
-           once the arm is still (``StillnessGate``): never on a falling or swinging arm
+           once the arm is still (``StillnessGate``): never on a falling or swinging arm.
+           Not still within a timeout: back to IDLE, so it never starts later, unattended
   RUNNING  the controller's command goes out
   FAULT    latched: zero torque until ``reset`` (which returns to IDLE; enable re-arms)
 
@@ -35,6 +36,7 @@ class Supervisor:
         self.mode = Mode.IDLE
         self.fault_reason: str | None = None
         self.events: list[Event] = []
+        self.armed_ns = 0                    # when the operator last enabled
 
     def _go(self, t_ns: int, new: Mode, reason: str) -> None:
         self.events.append(Event(t_ns, self.mode, new, reason))
@@ -48,6 +50,7 @@ class Supervisor:
         if not link_up:
             return False, "no device: the link is down"
         self._go(t_ns, Mode.ARMED, "enable")
+        self.armed_ns = t_ns
         return True, "ARMED"
 
     def disable(self, t_ns: int, reason: str = "disable") -> tuple[bool, str]:

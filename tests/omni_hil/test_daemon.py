@@ -159,6 +159,30 @@ def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
     assert _span(fell) > 3 * tol, _span(fell)
 
 
+def test_an_arm_never_still_disarms_after_the_timeout_and_never_starts(loop, tmp_path):
+    # encoder noise of 1 count and a stillness bound below one count: never still
+    h = loop(**TOLERANT, emulator__noise__encoder_sigma_counts=1.0, daemon__start_at_rest_motion_rad=1e-6,
+             daemon__start_at_rest_timeout_s=0.5)
+    watcher = h.watch_states()
+    daemon = h.start_daemon()
+    h.start_emulator()
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    t_on = time.monotonic()
+    res = h.ctl("enable")
+    assert res["ok"] and res["status"]["mode"] == "ARMED" and 0 < res["status"]["arming"]["disarms_in_s"] <= 0.5
+    st = h.wait_status(lambda s: s["mode"] != "ARMED", timeout_s=5.0, what="disarmed")
+    assert st["mode"] == "IDLE" and st["fault"] is None and st["running_cycles"] == 0
+    assert 0.45 < time.monotonic() - t_on < 3.0
+    time.sleep(0.5)
+    assert h.status()["mode"] == "IDLE"
+    assert not any(m.enable for _, m in watcher.commands_since(t_on)), "an enabled command went out"
+    daemon.send_signal(signal.SIGTERM)
+    assert daemon.wait(timeout=15) == 0
+    summary = json.loads((h.tmp / "out" / "summary.json").read_text())
+    assert any(t["from"] == "ARMED" and t["to"] == "IDLE" and "not still within 0.5 s" in t["reason"]
+               for t in summary["transitions"]), summary["transitions"]
+
+
 def test_kill_9_of_the_emulator_faults_the_daemon_stale_within_three_periods(loop):
     h = loop()
     emu = _running(h)

@@ -26,6 +26,6 @@ def test_start_is_only_from_armed_and_says_why():
     s = Supervisor()
     s.start(1)
     assert s.mode is Mode.IDLE
-    assert s.enable(2, link_up=True) == (True, "ARMED")
+    assert s.enable(2, link_up=True) == (True, "ARMED") and s.armed_ns == 2
     s.start(3)
     assert s.mode is Mode.RUNNING and s.events[-1].reason == "arm still"
