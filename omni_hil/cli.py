@@ -268,8 +268,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
-    return bench.main_bench(args.quick, args.soak, Path(args.json) if args.json else None,
-                            parse_overrides(args.overrides))
+    try:
+        return bench.main_bench(args.quick, args.soak, Path(args.json) if args.json else None,
+                                parse_overrides(args.overrides))
+    except RuntimeError as exc:   # a loop that could not run: say why, in one line
+        print(f"omni-hil bench: {exc}", file=sys.stderr)
+        return EXIT_FAIL
 
 
 def format_timing(s: dict) -> str:

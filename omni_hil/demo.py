@@ -54,11 +54,20 @@ def _stop(proc: subprocess.Popen, timeout_s: float = 15.0) -> int:
     return proc.returncode
 
 
-def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float) -> dict[str, Any]:
+def _last_line(log: Path | None) -> str:
+    try:
+        lines = log.read_text(errors="replace").strip().splitlines() if log is not None else []
+    except OSError:
+        return ""
+    return f": {lines[-1]}" if lines else ""
+
+
+def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float, daemon_log: Path | None = None) -> dict[str, Any]:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if daemon.poll() is not None:
-            raise RuntimeError(f"the daemon exited with code {daemon.returncode} before the link came up")
+            raise RuntimeError(f"the daemon exited with code {daemon.returncode} before the link came up"
+                               + _last_line(daemon_log))
         try:
             st = ctl.request(cfg, "status", timeout_s=1.0)["status"]
             if st["link_up"]:
@@ -84,7 +93,7 @@ def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: 
     daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(cfg_path), "--out", str(out_dir)]
                               + (["--foxglove"] if foxglove else []), stdout=dmn_log, stderr=subprocess.STDOUT)
     try:
-        wait_link(cfg, daemon, 30.0)
+        wait_link(cfg, daemon, 30.0, out_dir / "daemon.log")
         reply = ctl.request(cfg, "enable")
         if not reply["ok"]:
             raise RuntimeError(f"enable refused: {reply['message']}")

@@ -307,3 +307,19 @@ def test_demo_command_runs_both_processes_and_reports_timing(tmp_path):
     s = json.loads((tmp_path / "d" / "summary.json").read_text())
     assert s["latency_us"]["count"] > 100 and s["compute_us"]["p50"] is not None
     assert "reply latency" in res.stdout and "deadline misses" in res.stdout
+
+
+def test_a_daemon_that_exits_before_the_link_is_reported_with_its_last_line(cfg, tmp_path):
+    """demo and bench start the daemon themselves: when it dies, say what it said."""
+    import subprocess
+    import sys
+
+    from omni_hil import demo
+
+    log = tmp_path / "daemon.log"
+    with open(log, "w") as f:
+        p = subprocess.Popen([sys.executable, "-c", "print('omni-hil run: daemon.x: bad'); raise SystemExit(2)"],
+                             stdout=f, stderr=subprocess.STDOUT)
+        p.wait(timeout=10)
+    with pytest.raises(RuntimeError, match=r"exited with code 2 before the link came up: omni-hil run: daemon.x: bad"):
+        demo.wait_link(demo.loopback_config(cfg), p, 5.0, log)
