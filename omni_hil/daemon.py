@@ -18,7 +18,6 @@ device fault bit, or the device's watchdog zeroing our torque, mean FAULT.
 from __future__ import annotations
 
 import json
-import math
 import signal
 import threading
 import time
@@ -60,9 +59,8 @@ class Daemon:
         self.step = ControlStep(cfg)
         self.sup = Supervisor()
         d = cfg.daemon
-        self._rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
         window = 0 if d.start_at_rest_window_s == 0 else max(1, round(d.start_at_rest_window_s * cfg.loop.rate_hz))
-        self.still = StillnessGate(window, d.start_at_rest_motion_rad / self._rad_per_count)
+        self.still = StillnessGate(window, d.start_at_rest_motion_rad / self.step.rad_per_count)
         self.arm_timeout_ns = round(d.start_at_rest_timeout_s * 1e9)
         self.period_ns = cfg.loop.period_ns
         self.stale_ns = round(cfg.daemon.stale_after_periods * self.period_ns)
@@ -190,7 +188,7 @@ class Daemon:
         """Why ARMED has not started yet: how far each joint moved over the window so far."""
         return {"waiting_for": "the arm to be still",
                 "window_samples": [self.still.filled, self.still.samples],
-                "moved_rad": [round(c * self._rad_per_count, 6) for c in self.still.spans()],
+                "moved_rad": [round(c * self.step.rad_per_count, 6) for c in self.still.spans()],
                 "max_rad": self.cfg.daemon.start_at_rest_motion_rad,
                 "disarms_in_s": round(max(0.0, (self.sup.armed_ns + self.arm_timeout_ns - time.monotonic_ns()) * 1e-9), 3)}
 
@@ -203,6 +201,8 @@ class Daemon:
         n = len(self.sup.events)
         if cmd == "enable":
             ok, msg = self.sup.enable(now_ns, self.link_up(now_ns))
+            if len(self.sup.events) > n:     # IDLE → ARMED: stillness counts from here on
+                self.still.clear()
         elif cmd == "disable":
             ok, msg = self.sup.disable(now_ns)
             self._ctrl = None
@@ -263,22 +263,18 @@ class Daemon:
         if m.faults and self.sup.mode in (Mode.ARMED, Mode.RUNNING):
             self._fault(rx_ns, f"device_fault_0x{m.faults:x}")
 
-        if self.sup.mode is not Mode.ARMED:
-            self.still.clear()
-        elif not self.still.push(m.counts):
-            if rx_ns - self.sup.armed_ns > self.arm_timeout_ns:
-                n = len(self.sup.events)
-                self.sup.disable(rx_ns, reason=f"arm not still within {self.cfg.daemon.start_at_rest_timeout_s:g} s of enable")
-                self._transitions_logged(n)
-        else:
+        if self.sup.mode is Mode.ARMED:
             n = len(self.sup.events)
-            self.sup.start(rx_ns)
+            if self.still.push(m.counts):     # the arm is still: the controller starts here
+                self.sup.start(rx_ns)
+                self._ctrl = None
+                self._running_cycles = 0
+                self._consecutive_misses = 0
+                self._out_of_order = 0
+                self._run_index += 1
+            elif rx_ns - self.sup.armed_ns > self.arm_timeout_ns:
+                self.sup.disable(rx_ns, reason=f"arm not still within {self.cfg.daemon.start_at_rest_timeout_s:g} s of enable")
             self._transitions_logged(n)
-            self._ctrl = None
-            self._running_cycles = 0
-            self._consecutive_misses = 0
-            self._out_of_order = 0
-            self._run_index += 1
 
         command = safety.ZERO
         diag = ctrl = None
