@@ -92,7 +92,6 @@ class Daemon:
         self.compute = LatencyStats()
         self.period = LatencyStats()         # interval between samples while RUNNING
         self.cycles_total = 0
-        self.deadline_misses = 0
         self.misses_by_kind = {k: 0 for k in MISS_KINDS}
         self.seq_gaps = 0
         self.max_gap_ns = 0                  # largest interval between samples while RUNNING
@@ -149,12 +148,15 @@ class Daemon:
         if seq == self._last_missed_seq:
             return
         self._last_missed_seq = seq
-        self.deadline_misses += 1
         self.misses_by_kind[kind] += 1
         self._consecutive_misses += 1
         self._event(t_ns, LOG_WARNING, f"deadline miss: {what}")
         if self._consecutive_misses >= self.cfg.daemon.max_consecutive_misses:
             self._fault(t_ns, "deadline_misses")
+
+    @property
+    def deadline_misses(self) -> int:
+        return sum(self.misses_by_kind.values())
 
     def status(self, now_ns: int | None = None) -> dict[str, Any]:
         now_ns = time.monotonic_ns() if now_ns is None else now_ns
