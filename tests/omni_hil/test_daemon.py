@@ -5,6 +5,7 @@ either side, restart, SIGTERM, sd_notify, bad config."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -150,7 +151,7 @@ def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
     start = next(m for m in cmds[i_off:] if m.enable).answers_seq   # RUNNING began at this sample
     by_seq = {m.seq: m.counts for _, m in watcher.since(t_off - 0.1)}
     window_n = round(h.cfg.daemon.start_at_rest_window_s * h.cfg.loop.rate_hz)
-    tol = h.cfg.daemon.start_at_rest_motion_rad * h.cfg.device.counts_per_rev / (2 * 3.141592653589793)
+    tol = h.cfg.daemon.start_at_rest_motion_rad * h.cfg.device.counts_per_rev / (2 * math.pi)
     window = [by_seq[q] for q in range(start - window_n + 1, start + 1) if q in by_seq]
     assert len(window) >= window_n - 3                 # (the watcher's own session may miss one)
     assert _span(window) <= tol, "RUNNING began on a moving arm"
