@@ -14,10 +14,10 @@ estimator:
 # Timeouts as wall time, not periods: 1.5 periods is 1.5 ms at 1 kHz, below the scheduling
 # noise of Python on a general-purpose kernel (README, "Timing on shared machines").
 # These keep the 100 Hz preset's 10-30 ms windows; the reply deadline stays half a period.
+device:
+  watchdog_periods: 10.0              # 10 ms without a fresh command: zero torque
+
 daemon:
   reply_deadline_periods: 1.0         # the device applies the newest command at its next tick
   stale_after_periods: 10.0           # 10 ms without a sample: FAULT
   max_consecutive_misses: 10          # 10 ms of missed deadlines in a row: FAULT
-
-emulator:
-  watchdog_periods: 10.0              # 10 ms without a fresh command: zero torque

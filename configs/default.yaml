@@ -25,6 +25,7 @@ device:
   # away from θ3 − θ2 = ±π/2, where J is singular.
   elbow_min_rad: -1.20
   elbow_max_rad: 0.90
+  watchdog_periods: 3.0                 # device side: zero torque unless the newest command answers a state this recent
 
 kinematics:
   l1_m: 0.133
@@ -131,7 +132,6 @@ recording:
 
 emulator:
   mode: realtime
-  watchdog_periods: 3.0
   spin_s: 0.0002
   lockstep_resend_s: 0.05
   docked_until_enabled: true

@@ -12,6 +12,7 @@ import math
 import random
 
 from omni_hil.config import OmniConfig
+from omni_hil.device_side import Reading
 
 from . import dynamics
 
@@ -80,6 +81,11 @@ class Plant:
             g = self._rng.gauss
             return tuple(math.floor(qi * k + g(0.0, sigma) + 0.5) for qi in self.q)  # type: ignore[return-value]
         return tuple(math.floor(qi * k + 0.5) for qi in self.q)  # type: ignore[return-value]
+
+    def read(self) -> Reading:
+        """The device side's reading (omni_hil.device_side.Hardware): an emulated arm has no
+        buttons and raises no faults."""
+        return Reading(self.t_ns, self.read_counts(), 0, 0)
 
     def energy(self) -> float:
         return dynamics.energy(self.body, self.q, self.qd)

@@ -32,7 +32,7 @@ class _Cfg(BaseModel):
 
 # --------------------------------------------------------------------------- device
 class DeviceConfig(_Cfg):
-    """Facts of the device that both the controller and the emulator rely on."""
+    """Facts of the device that the controller and every device side (emulator, bridge) rely on."""
 
     counts_per_rev: Annotated[int, Field(gt=0, description="encoder counts per joint revolution [counts/rev]")]
     torque_limit_nm: PosVec3 = Field(description="device-side torque clamp per joint, as OpenHaptics clamps [N·m]")
@@ -40,6 +40,8 @@ class DeviceConfig(_Cfg):
     joint_max_rad: Vec3 = Field(description="upper joint limit (hard stop) in the paper's frame [rad]")
     elbow_min_rad: float = Field(description="lower limit of θ3 − θ2, set by the parallel linkage [rad]")
     elbow_max_rad: float = Field(description="upper limit of θ3 − θ2, set by the parallel linkage [rad]")
+    watchdog_periods: Annotated[float, Field(gt=0.0, description=(
+        "device side (emulator and bridge): zero torque unless the newest command answers a state sent within this many periods [1]"))]
 
     @model_validator(mode="after")
     def _limits_ordered(self) -> "DeviceConfig":
@@ -245,7 +247,6 @@ class MismatchConfig(_Cfg):
 class EmulatorConfig(_Cfg):
     mode: Literal["realtime", "lockstep"] = Field(description=(
         "realtime: publish at the device rate on a monotonic clock; lockstep: advance a period only once its torque came"))
-    watchdog_periods: Annotated[float, Field(gt=0.0, description="zero torque unless the newest command answers a state sent within this many periods [1]")]
     spin_s: NonNeg = Field(description="realtime pacing: sleep until this long before a deadline, then spin [s]")
     lockstep_resend_s: Pos = Field(description="lockstep: resend the last state after this long without an answer [s]")
     docked_until_enabled: bool = Field(description=(
@@ -503,12 +504,37 @@ def _missing_paths(base: dict[str, Any], data: dict[str, Any], prefix: str = "")
     return out
 
 
+# Fields that moved, old dotted path -> new: a recorded config is read in today's shape.
+MOVED_FIELDS = {"emulator.watchdog_periods": "device.watchdog_periods"}
+
+
+def _moved(data: dict[str, Any]) -> dict[str, Any]:
+    data = copy.deepcopy(data)
+    for old, new in MOVED_FIELDS.items():
+        *osec, okey = old.split(".")
+        node = data
+        for k in osec:
+            node = node.get(k) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or okey not in node:
+            continue
+        value = node.pop(okey)
+        *nsec, nkey = new.split(".")
+        target = data
+        for k in nsec:
+            target = target.setdefault(k, {}) if isinstance(target, dict) else target
+        if isinstance(target, dict):
+            target.setdefault(nkey, value)
+    return data
+
+
 def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]:
-    """The config a log recorded. A log written before a field existed lacks it: such
-    fields take today's defaults (configs/default.yaml), and their dotted paths are
-    returned so the reader can say so. Anything else wrong is a ConfigError."""
+    """The config a log recorded. A field that moved since is read at its new place
+    (MOVED_FIELDS). A log written before a field existed lacks it: such fields take
+    today's defaults (configs/default.yaml), and their dotted paths are returned so the
+    reader can say so. Anything else wrong is a ConfigError."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of sections")
+    data = _moved(data)
     defaults = _read_yaml(default_config_path())
     filled = _missing_paths(defaults, data)
     return config_from_dict(_merge(defaults, data) if filled else data, source=source), filled

@@ -1,8 +1,9 @@
-"""The emulator's command handling, in process (the Zenoh side is in tests/omni_hil)."""
+"""The emulator keeps only its plant and pacer: the device side's decisions are the shared
+module's (tests/omni_hil/test_device_side.py); here, that the emulator uses them."""
 
 import time
 
-from device_emulator.server import ZERO, Emulator
+from device_emulator.server import Emulator
 from omni_hil import safety, wire
 
 
@@ -10,22 +11,21 @@ def _command(emu: Emulator, answers_seq: int) -> bytes:
     return emu.codec.encode_command(answers_seq, time.monotonic_ns(), safety.Command((0.1, 0.1, 0.1), True))
 
 
-def test_a_fresh_command_is_applied(cfg):
+def test_a_fresh_command_is_applied_through_the_plant(cfg):
     emu = Emulator(cfg, "realtime")
-    emu.seq = 10
-    emu._tx_ns[10] = time.monotonic_ns()
-    emu._on_command(_command(emu, 10))
-    assert emu._choose_torque(time.monotonic_ns()) == (0.1, 0.1, 0.1)
-    assert emu.flags & wire.FLAG_TORQUE_ON
+    emu._publish(lambda data: None)
+    emu._on_command(_command(emu, 0))
+    emu._apply_and_advance(emu.side.choose(time.monotonic_ns()), 1)
+    assert emu.plant.tau_nm == (0.1, 0.1, 0.1)
+    assert emu.side.flags & wire.FLAG_TORQUE_ON
+    assert not emu.docked          # an enabled torque takes the arm out of its inkwell
 
 
-def test_a_command_arriving_now_for_an_old_state_is_not_applied(cfg):
-    """Queued while this process or the link stalled: it arrives now, but it answers a
-    state sent longer ago than the watchdog, so the torque is zero."""
+def test_the_plant_clamp_shows_in_the_flags(cfg):
     emu = Emulator(cfg, "realtime")
-    emu.seq = 10
-    emu._tx_ns[5] = time.monotonic_ns() - round(1.5 * emu.watchdog_ns)
-    emu._on_command(_command(emu, 5))
-    assert emu._latest is not None                        # accepted: it answers a state of ours
-    assert emu._choose_torque(time.monotonic_ns()) == ZERO
-    assert emu.flags & wire.FLAG_WATCHDOG and not emu.flags & wire.FLAG_TORQUE_ON
+    emu._publish(lambda data: None)
+    big = emu.codec.encode_command(0, 0, safety.Command((0.0, 5.0, 0.0), True))
+    emu._on_command(big)
+    emu._apply_and_advance(emu.side.choose(time.monotonic_ns()), 1)
+    assert emu.plant.tau_nm[1] == cfg.device.torque_limit_nm[1]
+    assert emu.side.flags & wire.FLAG_CLAMPED

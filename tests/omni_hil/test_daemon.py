@@ -111,7 +111,7 @@ class NotifyListener:
 # on either side: the daemon's staleness and miss count, and the device's watchdog (a stall
 # makes the newest command answer a state older than watchdog_periods).
 TOLERANT = {"daemon__stale_after_periods": 20.0, "daemon__max_consecutive_misses": 1000,
-            "emulator__watchdog_periods": 20.0}
+            "device__watchdog_periods": 20.0}
 
 
 def _running(h, attempts: int = 3):
@@ -215,7 +215,7 @@ def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(loop):
     after = watcher.since(t_kill)
     zeroed = [ts for ts, m in after if m.flags & wire.FLAG_WATCHDOG and not m.flags & wire.FLAG_TORQUE_ON]
     assert zeroed, "the emulator never reported zero torque"
-    watchdog_s = h.cfg.emulator.watchdog_periods * h.period_s
+    watchdog_s = h.cfg.device.watchdog_periods * h.period_s
     assert zeroed[0] - t_kill <= watchdog_s + 2 * h.period_s + 0.05
     assert all(m.flags & wire.FLAG_WATCHDOG for ts, m in after if ts >= zeroed[0])
 

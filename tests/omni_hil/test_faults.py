@@ -95,7 +95,7 @@ def test_sigstop_of_the_daemon_zeroes_the_device_and_faults_on_sigcont(loop):
     t_stop = time.monotonic()
     daemon.send_signal(signal.SIGSTOP)
     time.sleep(1.0)
-    during = watcher.since(t_stop + h.cfg.emulator.watchdog_periods * h.period_s + 0.1)
+    during = watcher.since(t_stop + h.cfg.device.watchdog_periods * h.period_s + 0.1)
     assert during and all(m.flags & wire.FLAG_WATCHDOG and not _torque_on(m) for _, m in during)
     daemon.send_signal(signal.SIGCONT)
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT after SIGCONT")
