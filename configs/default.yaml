@@ -166,5 +166,19 @@ emulator:
   mismatch:
     payload_kg: 0.0
 
+bridge:                                 # omni-bridge: a real Omni through OpenHaptics (README "Running against a real Omni")
+  library: null                         # null: libHD.so (Linux) or HD.dll (Windows) on the loader's path
+  servo_rate_hz: 1000.0                 # the Omni's servo loop; a state every 1000 / loop.rate_hz ticks
+  calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose
+  check_pose_rate_hz: 5.0
+  stop_zero_ticks: 20                   # on stop: 20 ms of zero torque, then the scheduler stops
+  devices:
+    - device_id: null                   # null: transport.device_id
+      hd_device_name: null              # null: HD_DEFAULT_DEVICE
+      joint_map:                        # published conventions (ROS drivers); CHECK ON THE UNIT with --check-pose
+        sign: [-1, 1, 1]                # the ROS drivers negate the turret
+        offset_rad: [0.0, 0.0, 0.0]
+        hd_elbow: absolute              # OpenHaptics reports θ3 absolute, like the paper (ROS: j2 − j1 is relative)
+
 sim:
   error_window_s: 20.0

@@ -260,6 +260,41 @@ class EmulatorConfig(_Cfg):
     mismatch: MismatchConfig
 
 
+# --------------------------------------------------------------------------- bridge
+class JointMapConfig(_Cfg):
+    """HD joint angles q → the paper's θ: θ = S A q + offset, A adding the shoulder to a
+    relative elbow; torques by the dual map τ_hd = (S A)ᵀ τ (omni_bridge/joint_map.py).
+    Defaults follow the published conventions; check them on the unit (omni-bridge --check-pose)."""
+
+    sign: tuple[Literal[-1, 1], Literal[-1, 1], Literal[-1, 1]] = Field(description="per joint, +1 or −1: θ's direction against the HD angle's [1]")
+    offset_rad: Vec3 = Field(description="θ when the HD angles read zero (after the sign) [rad]")
+    hd_elbow: Literal["absolute", "relative"] = Field(description=(
+        "absolute: the HD elbow angle is measured like the paper's θ3; relative: it is measured from the upper arm (θ3 = q2 + q3)"))
+
+
+class BridgeDeviceConfig(_Cfg):
+    """One Omni served by omni-bridge."""
+
+    device_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,16}$")] | None = Field(description=(
+        "its device id on the wire and in the keys; null: transport.device_id"))
+    hd_device_name: str | None = Field(description=(
+        "the name hdInitDevice opens, as in the vendor's setup tool (e.g. 'Default Device'); null: HD_DEFAULT_DEVICE"))
+    joint_map: JointMapConfig
+
+
+class BridgeConfig(_Cfg):
+    """omni-bridge: the device side on a real Omni through the OpenHaptics HD library."""
+
+    library: str | None = Field(description="path of the HD library; null: found by name (libHD.so on Linux, HD.dll on Windows)")
+    servo_rate_hz: Annotated[float, Field(ge=100.0, le=2000.0, description=(
+        "HD scheduler rate, one servo callback per tick; a multiple of loop.rate_hz: a state every servo_rate/loop_rate ticks [Hz]"))]
+    calibration_styles: list[Literal["auto", "inkwell", "encoder_reset"]] = Field(min_length=1, description=(
+        "calibration styles in order of preference; the first the device supports is used for hdUpdateCalibration"))
+    check_pose_rate_hz: Annotated[float, Field(gt=0.0, le=100.0, description="lines per second printed by omni-bridge --check-pose [Hz]")]
+    stop_zero_ticks: Annotated[int, Field(ge=1, description="on stop, servo ticks of zero torque before the scheduler stops [ticks]")]
+    devices: list[BridgeDeviceConfig] = Field(min_length=1, description="every Omni this bridge serves (one HD scheduler for all)")
+
+
 # ------------------------------------------------------------------------- realtime
 class RealtimeConfig(_Cfg):
     """Operating-system measures for the daemon and emulator processes (omni_hil.realtime).
@@ -357,6 +392,7 @@ class OmniConfig(_Cfg):
     realtime: RealtimeConfig
     recording: RecordingConfig
     emulator: EmulatorConfig
+    bridge: BridgeConfig
     sim: SimConfig
 
     @model_validator(mode="after")
@@ -381,11 +417,22 @@ class OmniConfig(_Cfg):
                 plain = [e for e in eps if not e.startswith("tls/")]
                 if plain:
                     raise ValueError(f"security.tls needs tls/ endpoints everywhere, not {plain}")
+        ratio = self.bridge.servo_rate_hz / self.loop.rate_hz
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"bridge.servo_rate_hz ({self.bridge.servo_rate_hz}) must be a whole multiple of "
+                             f"loop.rate_hz ({self.loop.rate_hz}): the bridge publishes one state every that many ticks")
+        ids = [d.device_id or self.transport.device_id for d in self.bridge.devices]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"bridge.devices: device ids must be distinct, got {ids}")
         q0 = self.emulator.initial_q_rad
         inside = all(lo <= q <= hi for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, q0))
         if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:
             raise ValueError(f"emulator.initial_q_rad {q0} lies outside the joint limits")
         return self
+
+    @property
+    def servo_ticks_per_state(self) -> int:
+        return round(self.bridge.servo_rate_hz / self.loop.rate_hz)
 
     @property
     def physics_substeps(self) -> int:

@@ -14,12 +14,15 @@ The rules (README "Wire protocol", "What a device side does"):
   sent within the watchdog) and has ENABLE; zero otherwise. WATCHDOG says "no fresh
   command", TORQUE_ON "an enabled command is applied"; a fresh command with ENABLE off
   gives neither. CLAMPED says the hardware clamped the torque applied;
-- the state: seq, device time, counts, buttons, faults from the hardware's reading;
-  applied_cmd_seq and applied_cmd_latency_ns of the newest command (NO_SEQ and −1 before
+- faults: a fault bit the hardware reports is latched, and forces zero torque, until the
+  first command with ENABLE off after it (the controller has seen it and stopped); a
+  condition that persists (calibration needed) is reported again at each reading;
+- the state: seq, device time, counts, buttons from the hardware's reading, the latched
+  fault bits; applied_cmd_seq and applied_cmd_latency_ns of the newest command (NO_SEQ and −1 before
   one); the flags of the last tick; the two counters.
 
 ``Hardware`` is the seam to the device: the emulator's plant and the HD library each
-implement it. A device fault bit forces zero torque here, whatever the command.
+implement it.
 """
 
 from __future__ import annotations
@@ -81,6 +84,7 @@ class DeviceSide:
         self.rejected_commands = 0
         self.watchdog_ticks = 0
         self.clamped_ticks = 0
+        self.faults = 0                 # latched wire.FAULT_* bits
 
     # ---------------------------------------------------------------- intake
     def on_command(self, payload: bytes, rx_ns: int) -> wire.CommandMsg | None:
@@ -100,11 +104,20 @@ class DeviceSide:
         newest = self.newest
         if newest is not None and seq < newest.msg.answers_seq:
             return None                 # older than the command held: never replaces it
+        if not msg.enable:
+            # The controller has stopped: the latch clears. (A bit noted on the device's loop
+            # at this instant may be lost; a condition is noted again at the next reading.)
+            self.faults = 0
         self.newest = Newest(msg, tx_ns, rx_ns - tx_ns)
         return msg
 
     # ---------------------------------------------------------------- one tick
-    def choose(self, now_ns: int, faults: int = 0) -> Vec3:
+    def note_faults(self, bits: int) -> None:
+        """Fault bits the hardware reported (wire.FAULT_*): latched, and zero torque until cleared."""
+        if bits:
+            self.faults |= bits
+
+    def choose(self, now_ns: int) -> Vec3:
         """The torque to apply from now on, and the flags that say why."""
         newest = self.newest
         base = self._base_flags
@@ -115,16 +128,16 @@ class DeviceSide:
             self.flags = base | wire.FLAG_WATCHDOG
             self.watchdog_ticks += 1
             return ZERO3
-        if not newest.msg.enable or faults:
+        if not newest.msg.enable or self.faults:
             self.flags = base
             return ZERO3
         self.flags = base | wire.FLAG_TORQUE_ON
         return newest.msg.torque_nm
 
-    def tick(self, hw: Hardware, now_ns: int, faults: int = 0) -> Vec3:
+    def tick(self, hw: Hardware, now_ns: int) -> Vec3:
         """Choose the torque for this tick and apply it through the hardware; returns what
         the hardware applied."""
-        wanted = self.choose(now_ns, faults)
+        wanted = self.choose(now_ns)
         return self.applied(wanted, hw.apply_torque(wanted))
 
     def applied(self, wanted: Vec3, applied: Vec3) -> Vec3:
@@ -143,9 +156,10 @@ class DeviceSide:
     # ---------------------------------------------------------------- state out
     def state(self, seq: int, reading: Reading, tx_ns: int) -> bytes:
         """The state payload for `seq`, to be sent now (tx_ns); remembers the send time."""
+        self.note_faults(reading.faults)
         newest = self.newest
         data = self.codec.encode_state(wire.StateMsg(
-            seq, reading.device_time_ns, reading.counts, reading.buttons, self.flags, reading.faults,
+            seq, reading.device_time_ns, reading.counts, reading.buttons, self.flags, self.faults,
             newest.msg.answers_seq if newest else wire.NO_SEQ, newest.latency_ns if newest else -1,
             self.late_commands & 0xFFFF_FFFF, self.rejected_commands & 0xFFFF_FFFF))
         self._sent[seq % SENT_RING] = (seq, tx_ns)

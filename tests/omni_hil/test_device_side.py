@@ -112,5 +112,27 @@ def test_a_device_fault_forces_zero_and_the_clamp_shows(side):
     arm = Arm(clamp=0.2)
     assert side.tick(arm, 20) == (0.2, 0.0, 0.0)
     assert side.flags & wire.FLAG_CLAMPED and side.flags & wire.FLAG_TORQUE_ON
-    assert side.tick(arm, 30, faults=wire.FAULT_COMM) == (0.0, 0.0, 0.0)
+    side.note_faults(wire.FAULT_COMM)
+    assert side.tick(arm, 30) == (0.0, 0.0, 0.0)
     assert not side.flags & (wire.FLAG_TORQUE_ON | wire.FLAG_CLAMPED)
+
+
+def test_a_fault_is_latched_until_a_disabled_command(side):
+    publish(side, 0, 0)
+    side.on_command(cmd(side, 0), 10)
+    side.note_faults(wire.FAULT_MAX_FORCE)
+    assert publish(side, 1, PERIOD).faults == wire.FAULT_MAX_FORCE
+    side.on_command(cmd(side, 1), PERIOD + 10)                 # still enabled: still latched
+    assert side.tick(Arm(), PERIOD + 20) == (0.0, 0.0, 0.0)
+    assert publish(side, 2, 2 * PERIOD).faults == wire.FAULT_MAX_FORCE
+    side.on_command(cmd(side, 2, enable=False), 2 * PERIOD + 10)
+    assert publish(side, 3, 3 * PERIOD).faults == 0
+    side.on_command(cmd(side, 3), 3 * PERIOD + 10)
+    assert side.tick(Arm(), 3 * PERIOD + 20) == (0.1, -0.1, 0.05)
+
+
+def test_a_condition_the_reading_reports_stays_in_every_state(side):
+    publish(side, 0, 0)
+    side.on_command(cmd(side, 0, enable=False), 10)
+    calib = Reading(PERIOD, (0, 0, 0), 0, wire.FAULT_CALIBRATION)
+    assert side.codec.decode_state(side.state(1, calib, PERIOD)).faults == wire.FAULT_CALIBRATION

@@ -1,0 +1,110 @@
+"""The ``omni-bridge`` command. ``main(argv) -> exit code``; 2 for bad usage or config.
+
+  omni-bridge [--config FILE] [--set KEY=VALUE ...] [--duration S]
+      serve every device of bridge.devices on Zenoh until SIGTERM/SIGINT
+  omni-bridge --check-pose [--config FILE] [--count N]
+      without force output: print the HD angles, θ in the paper's frame, x = f(θ) and the
+      nominal gravity torque, live, to check the joint map on the unit before any torque
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+
+from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
+from omni_hil.kinematics import forward
+
+from . import hd
+
+
+def _positive(text: str) -> float:
+    v = float(text)
+    if not v > 0 or not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return v
+
+
+def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
+    """Force output stays off; the servo callback only reads. One line per device and
+    sample at bridge.check_pose_rate_hz."""
+    from .bridge import Bridge
+
+    bridge = Bridge(cfg, lib, force=False)
+    stop = []
+    old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGTERM, signal.SIGINT)}
+    k, g = cfg.kinematics, cfg.controller.pd_gravity.gravity_nm
+    print("force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
+          f"{list(cfg.emulator.initial_q_rad)} rad; fix bridge.devices[].joint_map until it does, "
+          "then check two or three known poses.", flush=True)
+    try:
+        bridge.start()
+    except Exception as exc:
+        print(f"omni-bridge: {exc}", file=sys.stderr)
+        bridge.stop()
+        return 1
+    n = 0
+    try:
+        while not stop and (count is None or n < count) and bridge.fatal is None:
+            time.sleep(1.0 / cfg.bridge.check_pose_rate_hz)
+            for s in bridge.served:
+                d = s.dev
+                q, th = d.q_hd, d.theta
+                x = forward(th, k.l1_m, k.l2_m, k.ly_m, k.lz_m)
+                grav = (0.0, g[0] * math.cos(th[1]), g[1] * math.sin(th[2]))
+                cal = "" if d.calibration == hd.HD_CALIBRATION_OK else "  CALIBRATION NEEDED: stylus into the inkwell"
+                print(f"{d.device_id}: hd_rad [{', '.join(f'{v:+.4f}' for v in q)}]  "
+                      f"theta_rad [{', '.join(f'{v:+.4f}' for v in th)}]  "
+                      f"x_mm [{', '.join(f'{v * 1e3:+.1f}' for v in x)}]  "
+                      f"gravity_mNm [{', '.join(f'{v * 1e3:+.1f}' for v in grav)}]{cal}", flush=True)
+            n += 1
+    finally:
+        bridge.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+    if bridge.fatal is not None:
+        print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="omni-bridge", description="the device side on a real Omni (OpenHaptics HD)")
+    parser.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
+    parser.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
+    parser.add_argument("--check-pose", action="store_true", help="print the pose live, force output off")
+    parser.add_argument("--count", type=int, metavar="N", help="with --check-pose: stop after N lines per device")
+    args = parser.parse_args(argv)
+    try:
+        cfg = load_config(args.config, parse_overrides(args.overrides))
+    except ConfigError as exc:
+        print(f"omni-bridge: config error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        lib = hd.load(cfg.bridge.library)
+    except hd.HDLibraryError as exc:
+        print(f"omni-bridge: {exc}", file=sys.stderr)
+        return 1
+    if args.check_pose:
+        return check_pose(cfg, lib, args.count)
+    from omni_hil.security import SecurityError
+    from omni_hil.transport import TransportError
+
+    from . import bridge
+
+    try:
+        return bridge.run(cfg, lib, args.duration)
+    except SecurityError as exc:
+        print(f"omni-bridge: {exc}", file=sys.stderr)
+        return 2
+    except TransportError as exc:
+        print(f"omni-bridge: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

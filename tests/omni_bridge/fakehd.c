@@ -1,0 +1,379 @@
+/* A fake OpenHaptics HD library for the tests: ABI-compatible with the subset omni-bridge
+ * uses (the real signatures and constant values of HD/hdDefines.h, hdDevice.h,
+ * hdScheduler.h), with a scheduler thread that calls the scheduled callbacks at the set
+ * rate, a simple arm per device, and test hooks in a shared control file.
+ *
+ * The control file (path in $FAKEHD_CONTROL) holds struct fake_control; the test process
+ * maps the same file (tests/omni_bridge/fakehd.py mirrors the layout) to set joint
+ * angles, calibration states and injected errors, and to read back every joint torque the
+ * bridge set. Built by a fixture with the system C compiler: cc -shared -fPIC -pthread.
+ *
+ * The arm: per HD joint, an inertia with viscous damping driven by the joint torque that
+ * was set in the last frame (when force output is enabled), no gravity, soft stops at
+ * +-2 rad; or, with hold set, the angles the test wrote. */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+typedef unsigned int HHD, HDuint, HDenum, HDerror, HDCallbackCode;
+typedef unsigned char HDboolean;
+typedef unsigned short HDushort;
+typedef unsigned long HDulong, HDSchedulerHandle;
+typedef long HDlong;
+typedef int HDint;
+typedef double HDdouble;
+typedef float HDfloat;
+typedef const char *HDstring;
+typedef HDCallbackCode (*HDSchedulerCallback)(void *);
+typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInfo;
+
+#define HD_SUCCESS 0x0000
+#define HD_INVALID_ENUM 0x0100
+#define HD_INVALID_VALUE 0x0101
+#define HD_INVALID_OPERATION 0x0102
+#define HD_BAD_HANDLE 0x0104
+#define HD_DEVICE_FAULT 0x0300
+#define HD_ILLEGAL_BEGIN 0x0400
+#define HD_ILLEGAL_END 0x0401
+#define HD_SCHEDULER_FULL 0x0501
+#define HD_INVALID_HANDLE 0xFFFFFFFFu
+#define HD_CALLBACK_DONE 0
+#define HD_CALLBACK_CONTINUE 1
+#define HD_CURRENT_BUTTONS 0x2000
+#define HD_CURRENT_JOINT_ANGLES 0x2100
+#define HD_CALIBRATION_STYLE 0x2555
+#define HD_DEVICE_MODEL_TYPE 0x2501
+#define HD_DEVICE_SERIAL_NUMBER 0x2504
+#define HD_CURRENT_JOINT_TORQUE 0x2703
+#define HD_FORCE_OUTPUT 0x4000
+#define HD_CALIBRATION_OK 0x5000
+#define HD_CALIBRATION_NEEDS_UPDATE 0x5001
+#define HD_CALIBRATION_NEEDS_MANUAL_INPUT 0x5002
+#define HD_CALIBRATION_ENCODER_RESET 1
+#define HD_CALIBRATION_AUTO 2
+#define HD_CALIBRATION_INKWELL 4
+
+#define FAKE_MAGIC 0x44484b46u /* "FKHD" */
+#define FAKE_MAX_DEV 2
+#define FAKE_LOG 8192
+
+struct fake_dev {               /* 8-byte fields first: no padding anywhere */
+    double angles_rad[3];       /* HD joint angles */
+    double velocity_rad_s[3];
+    double torque_mnm[3];       /* the last joint torque committed by hdEndFrame */
+    double max_abs_torque_mnm[3];
+    uint64_t torque_sets;       /* frames that set HD_CURRENT_JOINT_TORQUE */
+    uint64_t nonzero_while_disabled; /* nonzero torque set after hdDisableDevice or with force off */
+    int32_t hold;               /* 1: the test sets angles_rad, the arm does not move */
+    int32_t calibration;        /* HD_CALIBRATION_* */
+    int32_t inject_error;       /* raised at the next hdBeginFrame of this device, then cleared */
+    int32_t buttons;
+    int32_t initialized;
+    int32_t force_enabled;
+    int32_t disabled;           /* hdDisableDevice was called */
+    int32_t calibration_updates;
+    char name[32];
+};
+
+struct fake_log { uint64_t tick; int32_t dev; int32_t force_enabled; double torque_mnm[3]; };
+
+struct fake_control {
+    uint32_t magic;
+    int32_t ndev;
+    double rate_hz;
+    uint64_t ticks;
+    int32_t scheduler_running;
+    int32_t scheduled;          /* callbacks scheduled (asynchronous) */
+    int32_t unscheduled;
+    int32_t slow_next_ms;       /* make the next frame take this long (hdBeginFrame sleeps) */
+    int32_t fail_init;          /* hdInitDevice fails with HD_DEVICE_FAULT */
+    int32_t max_priority_seen;
+    int32_t stopped;            /* hdStopScheduler was called */
+    int32_t pad;
+    uint64_t log_n;
+    struct fake_dev dev[FAKE_MAX_DEV];
+    struct fake_log log[FAKE_LOG];
+};
+
+static struct fake_control *C;
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+static HHD current = HD_INVALID_HANDLE;
+static __thread int in_frame = -1;
+static double pending[FAKE_MAX_DEV][3];
+static int pending_set[FAKE_MAX_DEV];
+static HDErrorInfo errors[16];
+static int nerrors;
+static struct timespec tick_start;
+
+static void push_error(HDerror code, HHD h) {
+    pthread_mutex_lock(&lock);
+    if (nerrors < 16) errors[nerrors++] = (HDErrorInfo){code, (int)code, h};
+    pthread_mutex_unlock(&lock);
+}
+
+static void attach(void) {
+    if (C) return;
+    const char *path = getenv("FAKEHD_CONTROL");
+    if (!path) { fprintf(stderr, "fakehd: FAKEHD_CONTROL is not set\n"); abort(); }
+    int fd = open(path, O_RDWR | O_CREAT, 0600);
+    if (fd < 0) { perror("fakehd: open control"); abort(); }
+    struct stat st;
+    fstat(fd, &st);
+    int fresh = st.st_size < (off_t)sizeof(struct fake_control);
+    if (fresh && ftruncate(fd, sizeof(struct fake_control)) != 0) { perror("fakehd: ftruncate"); abort(); }
+    C = mmap(NULL, sizeof(struct fake_control), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+    close(fd);
+    if (C == MAP_FAILED) { perror("fakehd: mmap"); abort(); }
+    if (fresh || C->magic != FAKE_MAGIC) {
+        memset(C, 0, sizeof *C);
+        C->magic = FAKE_MAGIC;
+        C->ndev = 2;
+        C->rate_hz = 1000.0;
+        for (int i = 0; i < FAKE_MAX_DEV; i++) C->dev[i].calibration = HD_CALIBRATION_OK;
+        strcpy(C->dev[0].name, "Default Device");
+        strcpy(C->dev[1].name, "Omni2");
+    }
+}
+
+static int valid(HHD h) { return C && h < (HHD)C->ndev && C->dev[h].initialized; }
+
+/* ------------------------------------------------------------------ device */
+HHD hdInitDevice(HDstring name) {
+    attach();
+    if (C->fail_init) { push_error(HD_DEVICE_FAULT, HD_INVALID_HANDLE); return HD_INVALID_HANDLE; }
+    for (int i = 0; i < C->ndev; i++) {
+        if (name == NULL ? i == 0 : strcmp(name, C->dev[i].name) == 0) {
+            C->dev[i].initialized = 1;
+            C->dev[i].disabled = 0;
+            current = (HHD)i;
+            return (HHD)i;
+        }
+    }
+    push_error(HD_DEVICE_FAULT, HD_INVALID_HANDLE);
+    return HD_INVALID_HANDLE;
+}
+void hdDisableDevice(HHD h) {
+    if (!valid(h)) { push_error(HD_BAD_HANDLE, h); return; }
+    C->dev[h].force_enabled = 0;
+    C->dev[h].initialized = 0;
+    C->dev[h].disabled = 1;
+}
+void hdMakeCurrentDevice(HHD h) { if (!valid(h)) push_error(HD_BAD_HANDLE, h); else current = h; }
+HHD hdGetCurrentDevice(void) { return current; }
+
+void hdBeginFrame(HHD h) {
+    if (!valid(h)) { push_error(HD_BAD_HANDLE, h); return; }
+    if (in_frame >= 0) { push_error(HD_ILLEGAL_BEGIN, h); return; }
+    in_frame = (int)h;
+    current = h;
+    int slow = __atomic_exchange_n(&C->slow_next_ms, 0, __ATOMIC_SEQ_CST);
+    if (slow > 0) usleep((useconds_t)slow * 1000);
+    int err = __atomic_exchange_n(&C->dev[h].inject_error, 0, __ATOMIC_SEQ_CST);
+    if (err) push_error((HDerror)err, h);
+}
+void hdEndFrame(HHD h) {
+    if (in_frame != (int)h) { push_error(HD_ILLEGAL_END, h); return; }
+    in_frame = -1;
+    struct fake_dev *d = &C->dev[h];
+    if (!pending_set[h]) return;
+    pending_set[h] = 0;
+    int on = d->force_enabled && !d->disabled;
+    double *t = pending[h];
+    for (int i = 0; i < 3; i++) {
+        d->torque_mnm[i] = on ? t[i] : 0.0;
+        if (fabs(t[i]) > d->max_abs_torque_mnm[i]) d->max_abs_torque_mnm[i] = fabs(t[i]);
+    }
+    if (!on && (t[0] != 0.0 || t[1] != 0.0 || t[2] != 0.0)) d->nonzero_while_disabled++;
+    d->torque_sets++;
+    uint64_t n = __atomic_fetch_add(&C->log_n, 1, __ATOMIC_SEQ_CST);
+    struct fake_log *l = &C->log[n % FAKE_LOG];
+    l->tick = C->ticks; l->dev = (int32_t)h; l->force_enabled = on;
+    memcpy(l->torque_mnm, t, sizeof l->torque_mnm);
+}
+
+HDErrorInfo hdGetError(void) {
+    HDErrorInfo e = {HD_SUCCESS, 0, 0};
+    pthread_mutex_lock(&lock);
+    if (nerrors > 0) e = errors[--nerrors];   /* most recent first */
+    pthread_mutex_unlock(&lock);
+    return e;
+}
+HDstring hdGetErrorString(HDerror code) {
+    switch (code) {
+    case HD_SUCCESS: return "No error";
+    case 0x0200: return "Warm motors";
+    case 0x0201: return "Exceeded max force";
+    case 0x0203: return "Exceeded max velocity";
+    case 0x0300: return "Device fault";
+    case 0x0302: return "Communication error";
+    case 0x0304: return "Timer error";
+    default: return "Fake HD error";
+    }
+}
+
+void hdEnable(HDenum cap) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    if (cap == HD_FORCE_OUTPUT) C->dev[current].force_enabled = 1;
+}
+void hdDisable(HDenum cap) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    if (cap == HD_FORCE_OUTPUT) C->dev[current].force_enabled = 0;
+}
+HDboolean hdIsEnabled(HDenum cap) {
+    return valid(current) && cap == HD_FORCE_OUTPUT && C->dev[current].force_enabled;
+}
+
+void hdGetDoublev(HDenum what, HDdouble *out) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    if (what == HD_CURRENT_JOINT_ANGLES) memcpy(out, C->dev[current].angles_rad, 3 * sizeof(double));
+    else push_error(HD_INVALID_ENUM, current);
+}
+void hdGetIntegerv(HDenum what, HDint *out) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    if (what == HD_CURRENT_BUTTONS) *out = C->dev[current].buttons;
+    else if (what == HD_CALIBRATION_STYLE) *out = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET;
+    else push_error(HD_INVALID_ENUM, current);
+}
+void hdSetDoublev(HDenum what, const HDdouble *in) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    if (what != HD_CURRENT_JOINT_TORQUE) { push_error(HD_INVALID_ENUM, current); return; }
+    if (in_frame != (int)current) { push_error(HD_INVALID_OPERATION, current); return; }
+    memcpy(pending[current], in, 3 * sizeof(double));
+    pending_set[current] = 1;
+}
+HDstring hdGetString(HDenum what) {
+    if (what == HD_DEVICE_MODEL_TYPE) return "PHANTOM Omni (fake)";
+    if (what == HD_DEVICE_SERIAL_NUMBER) return "FAKE-0001";
+    push_error(HD_INVALID_ENUM, current);
+    return NULL;
+}
+
+HDenum hdCheckCalibration(void) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return HD_CALIBRATION_NEEDS_MANUAL_INPUT; }
+    return (HDenum)C->dev[current].calibration;
+}
+void hdUpdateCalibration(HDenum style) {
+    if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    if (!(style & (HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET))) { push_error(HD_INVALID_VALUE, current); return; }
+    C->dev[current].calibration_updates++;
+    if (C->dev[current].calibration == HD_CALIBRATION_NEEDS_UPDATE) C->dev[current].calibration = HD_CALIBRATION_OK;
+}
+
+/* --------------------------------------------------------------- scheduler */
+struct sched { HDSchedulerCallback cb; void *data; HDSchedulerHandle handle; int live; };
+static struct sched slots[8];
+static HDSchedulerHandle next_handle = 1;
+static pthread_t thread;
+static volatile int running;
+
+static void step_arm(double dt) {
+    for (int k = 0; k < C->ndev; k++) {
+        struct fake_dev *d = &C->dev[k];
+        if (!d->initialized || d->hold) continue;
+        for (int i = 0; i < 3; i++) {
+            const double inertia = 1e-3, damping = 5e-3, stop_k = 5.0, stop_b = 0.05;
+            double tau = d->force_enabled ? d->torque_mnm[i] * 1e-3 : 0.0;
+            double q = d->angles_rad[i], v = d->velocity_rad_s[i];
+            if (q > 2.0) tau -= stop_k * (q - 2.0) + stop_b * v;
+            if (q < -2.0) tau -= stop_k * (q + 2.0) + stop_b * v;
+            v += dt * (tau - damping * v) / inertia;
+            d->velocity_rad_s[i] = v;
+            d->angles_rad[i] = q + dt * v;
+        }
+    }
+}
+
+static void *scheduler_main(void *arg) {
+    (void)arg;
+    struct timespec next;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    while (running) {
+        long period_ns = (long)(1e9 / C->rate_hz);
+        next.tv_nsec += period_ns;
+        while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec++; }
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL) == EINTR) {}
+        struct timespec now;
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        if ((now.tv_sec - next.tv_sec) * 1000000000L + (now.tv_nsec - next.tv_nsec) > 5 * period_ns)
+            next = now;                    /* far behind: no burst of catch-up ticks */
+        tick_start = now;
+        for (int i = 0; i < 8; i++) {
+            pthread_mutex_lock(&lock);
+            struct sched s = slots[i];
+            pthread_mutex_unlock(&lock);
+            if (!s.live) continue;
+            if (s.cb(s.data) == HD_CALLBACK_DONE) {
+                pthread_mutex_lock(&lock);
+                if (slots[i].handle == s.handle) slots[i].live = 0;
+                pthread_mutex_unlock(&lock);
+            }
+        }
+        step_arm(1.0 / C->rate_hz);
+        C->ticks++;
+    }
+    return NULL;
+}
+
+void hdStartScheduler(void) {
+    attach();
+    if (running) return;
+    running = 1;
+    C->scheduler_running = 1;
+    C->stopped = 0;
+    pthread_create(&thread, NULL, scheduler_main, NULL);
+}
+void hdStopScheduler(void) {
+    if (!running) return;
+    running = 0;
+    pthread_join(thread, NULL);
+    C->scheduler_running = 0;
+    C->stopped = 1;
+}
+void hdSetSchedulerRate(HDulong rate) {
+    attach();
+    if (rate < 100 || rate > 2000) { push_error(HD_INVALID_VALUE, current); return; }
+    C->rate_hz = (double)rate;
+}
+HDSchedulerHandle hdScheduleAsynchronous(HDSchedulerCallback cb, void *data, HDushort priority) {
+    attach();
+    pthread_mutex_lock(&lock);
+    for (int i = 0; i < 8; i++) {
+        if (!slots[i].live) {
+            /* handles above 2^32: a caller that truncates HDSchedulerHandle to 32 bits loses them */
+            slots[i] = (struct sched){cb, data, (1ul << 33) + next_handle++, 1};
+            C->scheduled++;
+            if (priority > C->max_priority_seen) C->max_priority_seen = priority;
+            HDSchedulerHandle h = slots[i].handle;
+            pthread_mutex_unlock(&lock);
+            return h;
+        }
+    }
+    pthread_mutex_unlock(&lock);
+    push_error(HD_SCHEDULER_FULL, current);
+    return 0;
+}
+void hdUnschedule(HDSchedulerHandle h) {
+    pthread_mutex_lock(&lock);
+    for (int i = 0; i < 8; i++) {
+        if (slots[i].live && slots[i].handle == h) { slots[i].live = 0; C->unscheduled++; }
+    }
+    pthread_mutex_unlock(&lock);
+}
+HDdouble hdGetSchedulerTimeStamp(void) {
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    return (double)(now.tv_sec - tick_start.tv_sec) + 1e-9 * (double)(now.tv_nsec - tick_start.tv_nsec);
+}
+
+/* test hook: the size of the control structure, to check the Python mirror's layout */
+size_t fakehd_control_size(void) { return sizeof(struct fake_control); }

@@ -1,0 +1,107 @@
+"""The test side of the fake HD library (fakehd.c): building it, and its control file
+mapped as a ctypes structure (the same layout as struct fake_control)."""
+
+from __future__ import annotations
+
+import ctypes
+import mmap
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SOURCE = HERE / "fakehd.c"
+MAGIC = 0x44484B46
+MAX_DEV, LOG = 2, 8192
+
+HD_CALIBRATION_OK, HD_CALIBRATION_NEEDS_UPDATE, HD_CALIBRATION_NEEDS_MANUAL_INPUT = 0x5000, 0x5001, 0x5002
+HD_EXCEEDED_MAX_FORCE, HD_EXCEEDED_MAX_VELOCITY, HD_WARM_MOTORS = 0x201, 0x203, 0x200
+HD_COMM_ERROR, HD_TIMER_ERROR = 0x302, 0x304
+
+
+class FakeDev(ctypes.Structure):
+    _fields_ = [("angles_rad", ctypes.c_double * 3), ("velocity_rad_s", ctypes.c_double * 3),
+                ("torque_mnm", ctypes.c_double * 3), ("max_abs_torque_mnm", ctypes.c_double * 3),
+                ("torque_sets", ctypes.c_uint64), ("nonzero_while_disabled", ctypes.c_uint64),
+                ("hold", ctypes.c_int32), ("calibration", ctypes.c_int32), ("inject_error", ctypes.c_int32),
+                ("buttons", ctypes.c_int32), ("initialized", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
+                ("disabled", ctypes.c_int32), ("calibration_updates", ctypes.c_int32), ("name", ctypes.c_char * 32)]
+
+
+class FakeLog(ctypes.Structure):
+    _fields_ = [("tick", ctypes.c_uint64), ("dev", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
+                ("torque_mnm", ctypes.c_double * 3)]
+
+
+class FakeControl(ctypes.Structure):
+    _fields_ = [("magic", ctypes.c_uint32), ("ndev", ctypes.c_int32), ("rate_hz", ctypes.c_double),
+                ("ticks", ctypes.c_uint64), ("scheduler_running", ctypes.c_int32), ("scheduled", ctypes.c_int32),
+                ("unscheduled", ctypes.c_int32), ("slow_next_ms", ctypes.c_int32), ("fail_init", ctypes.c_int32),
+                ("max_priority_seen", ctypes.c_int32), ("stopped", ctypes.c_int32), ("pad", ctypes.c_int32),
+                ("log_n", ctypes.c_uint64), ("dev", FakeDev * MAX_DEV), ("log", FakeLog * LOG)]
+
+
+def build(out_dir: Path) -> Path | str:
+    """Compile fakehd.c into out_dir/libHD.so; returns the path, or the reason it cannot."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return "no C compiler (cc) on this machine"
+    out = out_dir / "libHD.so"
+    res = subprocess.run([cc, "-shared", "-fPIC", "-pthread", "-O2", "-Wall", "-Werror", "-o", str(out), str(SOURCE), "-lm"],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        return f"cc failed: {res.stderr.strip()[:500]}"
+    return out
+
+
+class Control:
+    """The control file, created with the library's defaults (two devices, calibrated,
+    'Default Device' and 'Omni2'), mapped for reading and writing."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        size = ctypes.sizeof(FakeControl)
+        with open(path, "wb") as f:
+            f.truncate(size)
+        self._f = open(path, "r+b")
+        self._mm = mmap.mmap(self._f.fileno(), size)
+        self.c = FakeControl.from_buffer(self._mm)
+        self.c.magic, self.c.ndev, self.c.rate_hz = MAGIC, 2, 1000.0
+        for i, name in enumerate((b"Default Device", b"Omni2")):
+            self.c.dev[i].calibration = HD_CALIBRATION_OK
+            self.c.dev[i].name = name
+
+    def dev(self, i: int = 0) -> FakeDev:
+        return self.c.dev[i]
+
+    def set_angles(self, q, i: int = 0, hold: bool = True) -> None:
+        d = self.c.dev[i]
+        d.hold = 1 if hold else 0
+        for k in range(3):
+            d.angles_rad[k] = q[k]
+            d.velocity_rad_s[k] = 0.0
+
+    def torques(self, since: int = 0, dev: int | None = None) -> list[tuple[int, int, bool, tuple[float, float, float]]]:
+        """(log index, device, force enabled, torque [mN·m]) of every frame that set a joint
+        torque since log index `since` (the newest LOG of them)."""
+        n = self.c.log_n
+        out = []
+        for k in range(max(since, n - LOG), n):
+            e = self.c.log[k % LOG]
+            if dev is None or e.dev == dev:
+                out.append((k, e.dev, bool(e.force_enabled), tuple(e.torque_mnm)))
+        return out
+
+    def wait(self, pred, timeout_s: float = 10.0, what: str = "") -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if pred():
+                return
+            time.sleep(0.01)
+        raise AssertionError(f"fake HD: timed out waiting for {what or pred}")
+
+    def close(self) -> None:
+        del self.c
+        self._mm.close()
+        self._f.close()

@@ -1,0 +1,200 @@
+"""omni-bridge on the fake OpenHaptics library (fakehd.c), with a real daemon over Zenoh on
+loopback: the whole loop on a "real" device side, its faults and its shutdown."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from omni_bridge.bridge import joint_map
+from omni_hil import wire
+from tests.conftest import REPO
+from tests.omni_hil.test_daemon import TOLERANT
+
+from . import fakehd
+
+# the fake arm's start pose: HD angles whose paper-frame image is the paper's θ(0)
+Q0_HD = (0.0, -0.26, -0.5)
+
+
+def _mapped(h, tau_nm):
+    """The HD joint torque [mN·m] a paper-frame command torque must become (before the clamp)."""
+    jm = joint_map(h.cfg.bridge.devices[0].joint_map)
+    return tuple(1000.0 * v for v in jm.torque_to_hd(tau_nm))
+
+
+def _start(h, *bridge_args):
+    h.fake.set_angles(Q0_HD, hold=False)
+    h.start_daemon()
+    return h.start_bridge(*bridge_args)
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the_clamp(bridge_loop, rate):
+    overrides = dict(TOLERANT)
+    if rate == 1000.0:
+        overrides.update({"loop__rate_hz": 1000.0, "estimator__stages": 2, "device__watchdog_periods": 50.0,
+                          "daemon__stale_after_periods": 100.0})
+    h = bridge_loop(**overrides)
+    bridge = _start(h)
+    watcher = h.watch_states()
+    h.running()
+    time.sleep(3.0)
+    st = h.status()
+    assert st["mode"] == "RUNNING", st
+    assert st["running_cycles"] >= 0.5 * 2.5 * rate, st
+    sent = {m.torque_nm for _, m in watcher.commands if m.enable}
+    expected = {_mapped(h, t) for t in sent}
+    logged = [t for _, dev, on, t in h.fake.torques() if on and any(t)]
+    assert len(logged) > 100
+    limit = [1000.0 * v for v in h.cfg.device.torque_limit_nm]
+    assert all(abs(t[i]) <= limit[i] for t in logged for i in range(3))
+    # the non-zero joint torques the device got are the daemon's commands, mapped (the
+    # turret's sign flipped) and in mN·m, bit for bit. (At 1 kHz this test's own watcher,
+    # Python on a loaded machine, may miss a few commands: hence the 95 %.)
+    unmatched = set(logged) - expected
+    assert len(unmatched) <= 0.05 * len(set(logged)), sorted(unmatched)[:3]
+    states = [m for _, m in watcher.samples]
+    assert all(b.seq == a.seq + 1 and b.device_time_ns - a.device_time_ns == h.cfg.loop.period_ns
+               for a, b in zip(states, states[1:]) if b.seq == a.seq + 1)
+    assert any(m.flags & wire.FLAG_TORQUE_ON for m in states)
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    rep = h.bridge_report()
+    assert rep["callbacks"] > 2.5 * h.cfg.bridge.servo_rate_hz
+    assert rep["callback_us"]["count"] == rep["callbacks"] and rep["callback_us"]["p99"] > 0
+
+
+def test_sigterm_of_the_bridge_zeroes_stops_the_scheduler_and_disables_the_device(bridge_loop):
+    h = bridge_loop(**TOLERANT)
+    bridge = _start(h)
+    h.running()
+    h.fake.wait(lambda: any(h.fake.dev(0).torque_mnm), what="a torque")
+    n = h.fake.c.log_n
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    c, d = h.fake.c, h.fake.dev(0)
+    assert c.stopped == 1 and c.scheduler_running == 0 and c.unscheduled == 1
+    assert d.disabled == 1 and d.force_enabled == 0
+    last = h.fake.torques(since=n)
+    tail = last[-h.cfg.bridge.stop_zero_ticks:]
+    assert len(tail) == h.cfg.bridge.stop_zero_ticks and all(t == (0.0, 0.0, 0.0) for *_, t in tail), tail
+    assert tuple(d.torque_mnm) == (0.0, 0.0, 0.0)
+    assert c.max_priority_seen == 0xFFFF
+
+
+def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(bridge_loop):
+    h = bridge_loop(**TOLERANT)
+    _start(h)
+    daemon = h.procs[0]
+    h.running()
+    h.fake.wait(lambda: any(h.fake.dev(0).torque_mnm), what="a torque")
+    daemon.kill()
+    t_kill = time.monotonic()
+    daemon.wait(10)
+    watchdog_s = h.cfg.device.watchdog_periods * h.period_s
+    h.fake.wait(lambda: h.fake.dev(0).torque_mnm[:] == [0.0, 0.0, 0.0], timeout_s=5.0, what="zero torque")
+    zero_after_s = time.monotonic() - t_kill
+    # within the watchdog, plus the 10 ms poll of this test and a stall's margin
+    assert zero_after_s <= watchdog_s + 0.15, zero_after_s
+    n = h.fake.c.log_n
+    time.sleep(0.3)
+    assert all(t == (0.0, 0.0, 0.0) for *_, t in h.fake.torques(since=n))
+
+
+@pytest.mark.parametrize("code, bit", [(fakehd.HD_EXCEEDED_MAX_FORCE, wire.FAULT_MAX_FORCE),
+                                       (fakehd.HD_COMM_ERROR, wire.FAULT_COMM)])
+def test_an_hd_error_sets_its_fault_bit_faults_the_daemon_and_zeroes(bridge_loop, code, bit):
+    h = bridge_loop(**TOLERANT)
+    bridge = _start(h)
+    watcher = h.watch_states()
+    h.running()
+    h.fake.wait(lambda: any(h.fake.dev(0).torque_mnm), what="a torque")
+    h.fake.dev(0).inject_error = code
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", 5.0, "FAULT")
+    assert st["fault"] == f"device_fault_0x{bit:x}", st
+    assert any(m.faults & bit for _, m in watcher.samples)
+    n = h.fake.c.log_n
+    time.sleep(0.3)
+    assert all(t == (0.0, 0.0, 0.0) for *_, t in h.fake.torques(since=n))
+    assert bridge.poll() is None          # a device fault is the daemon's to act on: the bridge serves on
+
+
+def test_calibration_needed_means_no_torque_ever(bridge_loop):
+    h = bridge_loop(**TOLERANT)
+    h.fake.dev(0).calibration = fakehd.HD_CALIBRATION_NEEDS_MANUAL_INPUT
+    _start(h)
+    watcher = h.watch_states()
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    h.ctl("enable")
+    st = h.wait_status(lambda s: s["mode"] != "ARMED", 5.0, "the daemon leaves ARMED")
+    assert st["mode"] == "FAULT" and st["fault"] == f"device_fault_0x{wire.FAULT_CALIBRATION:x}", st
+    time.sleep(0.3)
+    assert all(m.faults & wire.FAULT_CALIBRATION for _, m in watcher.samples)
+    assert h.fake.dev(0).torque_sets > 100
+    assert not any(any(t) for *_, t in h.fake.torques())
+
+
+def test_needs_update_is_calibrated_with_a_supported_style(bridge_loop):
+    h = bridge_loop(**TOLERANT)
+    h.fake.dev(0).calibration = fakehd.HD_CALIBRATION_NEEDS_UPDATE
+    _start(h)
+    h.running()
+    assert h.fake.dev(0).calibration == fakehd.HD_CALIBRATION_OK and h.fake.dev(0).calibration_updates >= 1
+
+
+def test_a_scheduler_error_zeroes_publishes_the_fault_and_exits_non_zero(bridge_loop):
+    h = bridge_loop(**TOLERANT)
+    bridge = _start(h)
+    watcher = h.watch_states()
+    h.running()
+    h.fake.wait(lambda: any(h.fake.dev(0).torque_mnm), what="a torque")
+    h.fake.dev(0).inject_error = fakehd.HD_TIMER_ERROR
+    assert bridge.wait(10) == 1
+    assert any(m.faults & wire.FAULT_COMM for _, m in watcher.samples)
+    assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0) and h.fake.dev(0).disabled == 1
+    assert "HD error 0x0304" in h.bridge_log.read_text()
+    assert h.bridge_report()["fatal"].startswith("HD error 0x0304")
+
+
+def test_a_5_ms_callback_shows_in_the_callback_timing(bridge_loop):
+    h = bridge_loop(**TOLERANT)
+    bridge = _start(h, "--duration", "2")
+    h.fake.wait(lambda: h.fake.c.ticks > 300, what="the scheduler")
+    h.fake.c.slow_next_ms = 5
+    assert bridge.wait(15) == 0
+    assert h.bridge_report()["callback_us"]["max"] >= 5000
+
+
+def test_a_device_that_does_not_open_is_one_clear_line_and_exit_1(bridge_loop):
+    h = bridge_loop(**{"bridge.devices": [{"device_id": None, "hd_device_name": "Default PHANToM",
+                                            "joint_map": {"sign": [-1, 1, 1], "offset_rad": [0, 0, 0],
+                                                          "hd_elbow": "absolute"}}]})
+    bridge = h.start_bridge("--duration", "5")
+    assert bridge.wait(15) == 1
+    text = h.bridge_log.read_text()
+    assert "hdInitDevice('Default PHANToM') failed" in text and "Traceback" not in text, text
+
+
+def test_a_library_that_is_not_there_is_one_clear_line(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "omni_bridge.cli", "--set", f"bridge.library={tmp_path}/libHD.so",
+                          "--duration", "1"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 1 and "cannot load the OpenHaptics HD library" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_check_pose_prints_the_pose_and_never_enables_force(bridge_loop):
+    h = bridge_loop()
+    h.fake.set_angles((0.1, 0.2, 0.3))
+    p = h.start_bridge("--check-pose", "--count", "2")
+    assert p.wait(20) == 0
+    text = h.bridge_log.read_text()
+    jm = joint_map(h.cfg.bridge.devices[0].joint_map)
+    theta = jm.to_paper((0.1, 0.2, 0.3))
+    assert f"theta_rad [{', '.join(f'{v:+.4f}' for v in theta)}]" in text, text
+    assert "hd_rad [+0.1000, +0.2000, +0.3000]" in text and "x_mm [" in text and "gravity_mNm [" in text
+    assert h.fake.dev(0).force_enabled == 0 and h.fake.dev(0).torque_sets == 0
