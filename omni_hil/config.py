@@ -466,13 +466,23 @@ def default_config_path() -> Path:
 
 
 def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set a dotted path; a number indexes a list (bridge.devices.0.hd_device_name)."""
     keys = dotted.split(".")
-    node = data
+    node: Any = data
     for k in keys[:-1]:
-        if not isinstance(node.get(k), dict):
+        if isinstance(node, list) and k.isdigit() and int(k) < len(node) and isinstance(node[int(k)], dict):
+            node = node[int(k)]
+        elif isinstance(node, dict) and isinstance(node.get(k), (dict, list)):
+            node = node[k]
+        else:
             raise ConfigError(f"override {dotted}: {k} is not a section")
-        node = node[k]
-    node[keys[-1]] = value
+    last = keys[-1]
+    if isinstance(node, list):
+        if not (last.isdigit() and int(last) < len(node)):
+            raise ConfigError(f"override {dotted}: {last} is not an index of that list")
+        node[int(last)] = value
+    else:
+        node[last] = value
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:

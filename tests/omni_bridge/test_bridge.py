@@ -198,3 +198,47 @@ def test_check_pose_prints_the_pose_and_never_enables_force(bridge_loop):
     assert f"theta_rad [{', '.join(f'{v:+.4f}' for v in theta)}]" in text, text
     assert "hd_rad [+0.1000, +0.2000, +0.3000]" in text and "x_mm [" in text and "gravity_mNm [" in text
     assert h.fake.dev(0).force_enabled == 0 and h.fake.dev(0).torque_sets == 0
+
+
+def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_path):
+    """Two Omnis on one host (teleoperation, bimanual): one HD scheduler, each device
+    opened by name, under its own device id, driven by its own daemon."""
+    from omni_hil import ctl
+    from omni_hil.config import with_overrides
+    from omni_hil.demo import free_port, write_config
+
+    dmap = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute"}
+    h = bridge_loop(**TOLERANT, **{"bridge.devices": [
+        {"device_id": "omni0", "hd_device_name": None, "joint_map": dmap},
+        {"device_id": "omni1", "hd_device_name": "Omni2", "joint_map": dmap}]})
+    cfg1 = with_overrides(h.cfg, {"transport.device_id": "omni1",
+                                  "transport.daemon.listen": [f"tcp/127.0.0.1:{free_port()}"]})
+    path1 = write_config(cfg1, tmp_path / "omni1.yaml")
+    for i in (0, 1):
+        h.fake.set_angles(Q0_HD, i, hold=False)
+    h.start_daemon()
+    log1 = open(tmp_path / "daemon1.log", "a")
+    h.procs.append(subprocess.Popen([sys.executable, "-m", "omni_hil.cli", "run", "--config", str(path1),
+                                     "--out", str(tmp_path / "out1")], env=h._env(), stdout=log1,
+                                    stderr=subprocess.STDOUT))
+    bridge = h.start_bridge()
+    h.running()
+    h.wait_status(lambda s: True)
+    end = time.monotonic() + 20
+    while time.monotonic() < end and not ctl.request(cfg1, "status", 2.0)["status"]["link_up"]:
+        time.sleep(0.05)
+    assert ctl.request(cfg1, "enable", 2.0)["ok"]
+    while time.monotonic() < end and ctl.request(cfg1, "status", 2.0)["status"]["mode"] != "RUNNING":
+        time.sleep(0.05)
+    time.sleep(1.0)
+    st0, st1 = h.status(), ctl.request(cfg1, "status", 2.0)["status"]
+    assert st0["mode"] == st1["mode"] == "RUNNING", (st0, st1)
+    assert st0["device_id"] == "omni0" and st1["device_id"] == "omni1"
+    for i in (0, 1):
+        assert any(any(t) for *_, t in h.fake.torques(dev=i)), i
+        assert h.fake.dev(i).initialized == 1 and h.fake.dev(i).force_enabled == 1
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    rep = h.bridge_report()
+    assert set(rep["devices"]) == {"omni0", "omni1"}
+    assert all(h.fake.dev(i).disabled == 1 and tuple(h.fake.dev(i).torque_mnm) == (0.0, 0.0, 0.0) for i in (0, 1))

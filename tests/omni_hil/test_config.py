@@ -171,8 +171,9 @@ def _leaf_fields(model=None, prefix=""):
         sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
         if sub is None:   # Optional[Model]
             sub = next((a for a in typing.get_args(ann) if isinstance(a, type) and issubclass(a, BaseModel)), None)
-        if sub is not None:
-            yield from _leaf_fields(sub, f"{prefix}{name}.")
+        if sub is not None:   # a list of models (bridge.devices) is addressed by index
+            index = "0." if typing.get_origin(ann) is list else ""
+            yield from _leaf_fields(sub, f"{prefix}{name}.{index}")
         else:
             yield f"{prefix}{name}", info
 
@@ -183,9 +184,12 @@ LEAVES = list(_leaf_fields())
 def _present(cfg, dotted):
     node = cfg.model_dump(mode="json")
     for k in dotted.split("."):
-        if not isinstance(node, dict) or k not in node:
+        if isinstance(node, list) and k.isdigit() and int(k) < len(node):
+            node = node[int(k)]
+        elif not isinstance(node, dict) or k not in node:
             return False
-        node = node[k]
+        else:
+            node = node[k]
     return True
 
 

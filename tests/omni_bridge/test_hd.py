@@ -1,0 +1,54 @@
+"""The ctypes declarations of the HD library, checked against the fake (the real headers'
+signatures and constants)."""
+
+import ctypes
+import ctypes.util
+
+import pytest
+
+from omni_bridge import hd
+
+from .fakehd import Control
+
+
+def test_every_symbol_is_declared_with_its_types(fake_hd_lib):
+    lib = hd.load(str(fake_hd_lib))
+    for name, (restype, argtypes) in hd.SIGNATURES.items():
+        fn = getattr(lib, name)
+        assert fn.restype is restype and fn.argtypes == argtypes, name
+    assert hd.SIGNATURES["hdScheduleAsynchronous"][0] is ctypes.c_ulong       # not a truncated int
+    assert hd.SIGNATURES["hdGetError"][0] is hd.HDErrorInfo                   # by value
+    assert ctypes.sizeof(hd.HDErrorInfo) == 12
+
+
+def test_a_scheduler_handle_above_32_bits_survives(fake_hd_lib, tmp_path, monkeypatch):
+    """The fake hands out handles above 2^32, as a 64-bit unsigned long may be: a restype
+    of int would truncate them and hdUnschedule would miss."""
+    monkeypatch.setenv("FAKEHD_CONTROL", str(tmp_path / "c"))
+    ctl = Control(tmp_path / "c")
+    lib = hd.load(str(fake_hd_lib))
+    calls = []
+    cb = hd.CALLBACK(lambda _u: calls.append(1) or hd.HD_CALLBACK_CONTINUE)
+    h = lib.hdScheduleAsynchronous(cb, None, hd.HD_MAX_SCHEDULER_PRIORITY)
+    assert h > 2**32
+    lib.hdUnschedule(h)
+    assert ctl.c.unscheduled == 1
+    assert hd.drain_errors(lib) == []
+    ctl.close()
+
+
+def test_errors_drain_most_recent_first(fake_hd_lib, tmp_path, monkeypatch):
+    monkeypatch.setenv("FAKEHD_CONTROL", str(tmp_path / "c"))
+    ctl = Control(tmp_path / "c")
+    lib = hd.load(str(fake_hd_lib))
+    lib.hdInitDevice(b"no such device")
+    lib.hdBeginFrame(7)
+    errs = hd.drain_errors(lib)
+    assert [e.errorCode for e in errs] == [hd.HD_BAD_HANDLE, hd.HD_DEVICE_FAULT]
+    assert "0x0300" in hd.error_text(lib, errs[1])
+    ctl.close()
+
+
+def test_a_library_without_hd_symbols_is_refused(tmp_path):
+    with pytest.raises(hd.HDLibraryError, match="not an OpenHaptics HD library"):
+        hd.load(ctypes.util.find_library("m") or "libm.so.6")
