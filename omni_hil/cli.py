@@ -95,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
     _add_config_args(p)
+
+    p = sub.add_parser("conformance", help=(
+        "play the controller against a running device side (emulator or bridge, no daemon): one row per clause of the contract"))
+    _add_config_args(p)
     return parser
 
 
@@ -164,6 +168,23 @@ def cmd_router(args: argparse.Namespace) -> int:
         print(router.zenohd_config_text(cfg))
         return EXIT_OK
     return router.run(cfg, audit=args.audit)
+
+
+def cmd_conformance(args: argparse.Namespace) -> int:
+    from . import conformance
+    from .transport import TransportError
+
+    cfg = _load(args)
+    print(f"conformance of the device side {cfg.transport.device_id} at {cfg.loop.rate_hz:g} Hz "
+          f"(zero torques only; no daemon may serve this device meanwhile)", flush=True)
+    try:
+        rows = conformance.run(cfg, lambda c: print(f"{'PASS' if c.ok else 'FAIL'}  {c.name} — {c.detail}", flush=True))
+    except TransportError as exc:
+        print(f"omni-hil conformance: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    failed = sum(not c.ok for c in rows)
+    print(f"{len(rows) - failed} of {len(rows)} clauses pass" + (f"; {failed} FAIL" if failed else ""))
+    return EXIT_OK if failed == 0 else EXIT_FAIL
 
 
 def cmd_ctl(args: argparse.Namespace) -> int:
@@ -290,7 +311,7 @@ def format_timing(s: dict) -> str:
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
             "analyze": cmd_analyze, "bench": cmd_bench, "router": cmd_router,
-            "check-config": cmd_check_config}
+            "check-config": cmd_check_config, "conformance": cmd_conformance}
 
 
 def main(argv: list[str] | None = None) -> int:

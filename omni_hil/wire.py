@@ -12,9 +12,11 @@ Key expressions, under ``<key_prefix>/<device_id>/``:
   alive/controller  liveliness token of the daemon
 
 All binary messages are little-endian, fixed length, and start with the same header.
-A payload with the wrong magic, version, kind, length or device id, with NaN/Inf, or with
-encoder counts beyond one revolution, raises WireError with a short reason; nothing else
-is ever raised, whatever the bytes.
+A payload with the wrong magic, version, kind, length or device id, with NaN/Inf, with
+encoder counts beyond one revolution, a negative time, status or command flag bits this
+version does not define, or a reserved word that is not zero, raises WireError with a
+short reason (REJECT_REASONS); nothing else is ever raised, whatever the bytes. Unknown
+fault bits are accepted: any fault bit is a device fault to the daemon.
 """
 
 from __future__ import annotations
@@ -55,8 +57,14 @@ FAULT_MOTOR_TEMP = 1 << 2
 FAULT_COMM = 1 << 3
 FAULT_CALIBRATION = 1 << 4
 
+STATE_FLAGS = FLAG_WATCHDOG | FLAG_TORQUE_ON | FLAG_LOCKSTEP | FLAG_CLAMPED
+
 # command flags
 CMD_ENABLE = 1 << 0           # 0: the device must apply zero torque
+
+# Every reason a receiver rejects a payload for (the keys of the daemon's `rejected` count).
+REJECT_REASONS = ("length", "magic", "version", "kind", "device_id", "counts_range", "time", "flags",
+                  "reserved", "non_finite")
 
 
 class WireError(ValueError):
@@ -119,13 +127,17 @@ class Codec:
 
     def decode_state(self, data: bytes) -> StateMsg:
         self._check(data, STATE_SIZE, KIND_STATE)
-        (_, _, _, _, seq, t_ns, c1, c2, c3, buttons, flags, faults, _r1, _r2,
+        (_, _, _, _, seq, t_ns, c1, c2, c3, buttons, flags, faults, r1, r2,
          acs, lat, late, rej) = _STATE.unpack(data)
         m = self.max_abs_counts
         if not (-m <= c1 <= m and -m <= c2 <= m and -m <= c3 <= m):
             raise WireError("counts_range")
         if t_ns < 0:
             raise WireError("time")
+        if flags & ~STATE_FLAGS:
+            raise WireError("flags")
+        if r1 or r2:
+            raise WireError("reserved")
         return StateMsg(seq, t_ns, (c1, c2, c3), buttons, flags, faults, acs, lat, late, rej)
 
     # ---------------------------------------------------------------------- command
@@ -137,11 +149,13 @@ class Codec:
 
     def decode_command(self, data: bytes) -> CommandMsg:
         self._check(data, COMMAND_SIZE, KIND_COMMAND)
-        _, _, _, _, seq, t_ns, t1, t2, t3, flags, _res = _COMMAND.unpack(data)
+        _, _, _, _, seq, t_ns, t1, t2, t3, flags, res = _COMMAND.unpack(data)
         if not (math.isfinite(t1) and math.isfinite(t2) and math.isfinite(t3)):
             raise WireError("non_finite")
         if flags & ~CMD_ENABLE:
             raise WireError("flags")
+        if res:
+            raise WireError("reserved")
         return CommandMsg(seq, t_ns, (t1, t2, t3), bool(flags & CMD_ENABLE))
 
 

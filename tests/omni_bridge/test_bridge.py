@@ -242,3 +242,15 @@ def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_pa
     rep = h.bridge_report()
     assert set(rep["devices"]) == {"omni0", "omni1"}
     assert all(h.fake.dev(i).disabled == 1 and tuple(h.fake.dev(i).torque_mnm) == (0.0, 0.0, 0.0) for i in (0, 1))
+
+
+def test_conformance_passes_against_the_bridge(bridge_loop):
+    from tests.omni_hil.test_conformance import conformance, rows
+
+    h = bridge_loop()
+    h.fake.set_angles(Q0_HD, hold=True)     # nobody drives it: zero torques only
+    h.start_bridge()
+    res = conformance(h)
+    r = rows(res)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert len(r) >= 15 and all(r.values()), res.stdout

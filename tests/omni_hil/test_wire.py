@@ -58,10 +58,27 @@ def _cfg():
     (lambda b: b[:8] + b"omni1".ljust(16, b"\0") + b[24:], "device_id"),
     (lambda b: b[:40] + struct.pack("<i", 15001) + b[44:], "counts_range"),
     (lambda b: b[:32] + struct.pack("<q", -1) + b[40:], "time"),
+    (lambda b: b[:56] + struct.pack("<I", 1 << 4) + b[60:], "flags"),
+    (lambda b: b[:64] + struct.pack("<I", 1) + b[68:], "reserved"),
+    (lambda b: b[:68] + struct.pack("<I", 1) + b[72:], "reserved"),
 ])
 def test_bad_state_is_rejected_with_a_reason(mutate, reason):
     with pytest.raises(wire.WireError, match=reason):
         CODEC.decode_state(mutate(CODEC.encode_state(state())))
+
+
+def test_unknown_fault_bits_are_accepted_as_faults():
+    b = bytearray(CODEC.encode_state(state()))
+    struct.pack_into("<I", b, 60, 1 << 20)
+    assert CODEC.decode_state(bytes(b)).faults == 1 << 20
+
+
+@pytest.mark.parametrize("offset, value, reason", [(64, 2, "flags"), (68, 1, "reserved")])
+def test_bad_command_flags_and_reserved_are_rejected(offset, value, reason):
+    b = bytearray(CODEC.encode_command(1, 2, safety.ZERO))
+    struct.pack_into("<I", b, offset, value)
+    with pytest.raises(wire.WireError, match=reason):
+        CODEC.decode_command(bytes(b))
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])

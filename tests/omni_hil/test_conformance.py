@@ -1,0 +1,49 @@
+"""omni-hil conformance against real device-side processes: the emulator passes every
+clause, and a device side that breaks one fails that clause and exits 1. (The bridge on
+the fake HD library: tests/omni_bridge/test_bridge.py.)"""
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import REPO
+
+
+def conformance(h) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "omni_hil.cli", "conformance", "--config", str(h.cfg_path)],
+                          cwd=REPO, env=h._env(), capture_output=True, text=True, timeout=120)
+
+
+def rows(res) -> dict[str, bool]:
+    out = {}
+    for line in res.stdout.splitlines():
+        verdict, _, rest = line.partition("  ")
+        if verdict in ("PASS", "FAIL"):
+            out[rest.partition(" — ")[0]] = verdict == "PASS"
+    return out
+
+
+def test_the_emulator_passes_every_clause(loop):
+    h = loop(device__watchdog_periods=3.0)
+    h.start_emulator()
+    res = conformance(h)
+    r = rows(res)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert len(r) >= 15 and all(r.values()), res.stdout
+
+
+@pytest.mark.parametrize("flaw, clause", [
+    ("no_watchdog", "watchdog, ENABLE on: no command for watchdog_periods -> WATCHDOG, no TORQUE_ON"),
+    ("uncounted_rejects", "malformed commands and one answering an unsent state are rejected and counted"),
+])
+def test_a_broken_device_side_fails_its_clause(loop, flaw, clause):
+    h = loop()
+    log = open(h.tmp / "broken.log", "w")
+    h.procs.append(subprocess.Popen([sys.executable, "-m", "tests.omni_hil.broken_device", flaw, "--config",
+                                     str(h.cfg_path)], cwd=REPO, env=h._env(), stdout=log, stderr=subprocess.STDOUT))
+    res = conformance(h)
+    r = rows(res)
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert r[clause] is False, res.stdout
+    assert sum(not ok for ok in r.values()) <= 2, res.stdout     # the flaw, not everything
