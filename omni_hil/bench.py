@@ -7,7 +7,9 @@ Sections, all measured in one run:
   d. compute: the control step, and lock-step simulation in process and over Zenoh;
   e. recording cost: the 1 kHz loop with recording off, and bytes per cycle;
   f. replay: cycles per second on the 1 kHz log;
-  g. tracking: the same law at 100 Hz and at 1 kHz, in simulation.
+  g. tracking: the same law at 100 Hz and at 1 kHz, in simulation;
+  h. omni-bridge on the tests' fake HD library (never a real device) with the daemon, at
+     100 Hz and 1 kHz: the servo callback's duration and the loop's misses.
 ``--soak MINUTES`` runs the 100 Hz loop that long and adds the daemon's memory growth.
 The figures are printed as a table (and written with ``--json``); the issue's targets
 are listed with each figure. This is a benchmark, not a test: it asserts nothing.
@@ -45,6 +47,7 @@ class Durations:
         self.lockstep_sim_s = 20.0 if quick else 100.0
         self.lockstep_zenoh_s = 2.0 if quick else 10.0
         self.tracking_s = 30.0 if quick else 100.0
+        self.bridge_s = 3.0 if quick else 20.0
 
 
 # ----------------------------------------------------------------------- a. echo
@@ -130,7 +133,8 @@ def _rss_kb(pid: int) -> int | None:
 REARM_AFTER_S = 2.0   # the bench's operator waits this long after a fault before reset and enable
 
 
-def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None) -> dict[str, Any]:
+def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None,
+              device: tuple[str, dict[str, str]] | None = None) -> dict[str, Any]:
     """The demo's two processes for duration_s. A fault (a stall of a shared machine) is
     reset and re-armed, as an operator would, so the figures cover the whole duration:
     the summary's misses and latencies are over every RUNNING cycle, its faults list each."""
@@ -160,7 +164,7 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
             ctl.request(run_cfg, "enable")
 
     try:
-        s = demo.run(cfg, duration_s, out, log=log, monitor=monitor)
+        s = demo.run(cfg, duration_s, out, log=log, monitor=monitor, device=device)
     finally:
         for link in watch:
             link.close()
@@ -168,6 +172,23 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
     s["mcap_bytes"] = sum(p.stat().st_size for p in logs)
     s["mcap"] = str(logs[0]) if logs else None
     s["rss_kb"] = rss
+    return s
+
+
+# ------------------------------------------------------------ h. the real device side
+def bridge_on_fake(cfg: OmniConfig, duration_s: float, tmp: Path) -> dict[str, Any]:
+    """omni-bridge on the tests' fake HD library (1 kHz servo loop) with the daemon: the
+    servo callback's duration from the bridge's exit report, and the loop's misses."""
+    from omni_bridge import fakelib
+
+    lib = fakelib.build(tmp)
+    if isinstance(lib, str):
+        return {"skipped": lib}
+    out = tmp / f"bridge-{cfg.loop.rate_hz:g}"
+    s = full_loop(with_overrides(cfg, {"bridge.library": str(lib)}), duration_s, out,
+                  device=("omni_bridge.cli", {"FAKEHD_CONTROL": str(tmp / f"fakehd-{cfg.loop.rate_hz:g}.ctl")}))
+    lines = [ln for ln in (out / "emulator.log").read_text().splitlines() if ln.startswith("{")]
+    s["bridge"] = json.loads(lines[-1]) if lines else {}
     return s
 
 
@@ -263,6 +284,8 @@ def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | No
         log("e. full loop, recording off: 1 kHz")
         r["loop_1k_norec"] = full_loop(with_overrides(one_khz, {"recording.enabled": False}), d.loop1k_norec_s,
                                        tmp / "loop1k-norec")
+        log("h. omni-bridge on the fake HD library, with the daemon: 100 Hz and 1 kHz")
+        r["bridge"] = {f"{c.loop.rate_hz:g}": bridge_on_fake(c, d.bridge_s, tmp) for c in (base, one_khz)}
         log("f. replay of the 1 kHz log")
         if r["loop_1k"]["mcap"]:
             from .replay import replay
@@ -287,6 +310,8 @@ def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | No
         for k in ("loop_100", "loop_1k", "loop_1k_norec", "soak"):
             if k in r:
                 r[k].pop("mcap", None)
+        for b in r["bridge"].values():
+            b.pop("mcap", None)
     return r
 
 
@@ -363,6 +388,18 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
     tr = r["tracking"]
     rows.append(("g. tracking rms, 100 Hz / 1 kHz (sim) mm", f"{tr['100'] * 1e3:.4f} / {tr['1000'] * 1e3:.4f}",
                  "1 kHz lower"))
+    for hz, b in r.get("bridge", {}).items():
+        if "skipped" in b:
+            rows.append((f"h. bridge (fake HD) {hz} Hz", f"not run: {b['skipped']}", ""))
+            continue
+        br = b.get("bridge", {})
+        cb = br.get("callback_us", {})
+        per10k = 1e4 * b["deadline_misses"] / max(1, b["cycles"])
+        rows.append((f"h. bridge {hz} Hz: servo callback p50/p99/max µs, overruns",
+                     f"{_lat(cb)}, {br.get('callback_overruns', '?')} of {br.get('callbacks', '?')}",
+                     "p99 well under 1000"))
+        rows.append((f"h. bridge {hz} Hz: loop cycles, misses (per 10k), gaps, faults re-armed",
+                     f"{b['cycles']}, {b['deadline_misses']} ({per10k:.1f}), {b['seq_gaps']}, {_faults(b)}", ""))
     if "soak" in r:
         s = r["soak"]
         g = _growth_mb(s["rss_kb"])

@@ -7,6 +7,7 @@ returns the daemon's summary."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -79,17 +80,22 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float, daemo
 
 
 def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False,
-        monitor=None) -> dict[str, Any]:
+        monitor=None, device: tuple[str, dict[str, str]] | None = None) -> dict[str, Any]:
     """monitor(daemon, emulator, cfg), if given, is called about once a second while
-    running, with the loopback config the two processes run with."""
+    running, with the loopback config the two processes run with. ``device`` = (module,
+    extra environment) of another device side than the emulator (the bench runs
+    omni_bridge.cli on a fake HD library); its output goes to emulator.log all the same."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = loopback_config(cfg)
     cfg_path = write_config(cfg, out_dir / "config.yaml")
     py = sys.executable
     emu_log = open(out_dir / "emulator.log", "w")
     dmn_log = open(out_dir / "daemon.log", "w")
-    emulator = subprocess.Popen([py, "-m", "device_emulator.cli", "--config", str(cfg_path), "--mode", "realtime"],
-                                stdout=emu_log, stderr=subprocess.STDOUT)
+    if device is None:
+        device_argv, device_env = ["-m", "device_emulator.cli", "--config", str(cfg_path), "--mode", "realtime"], None
+    else:
+        device_argv, device_env = ["-m", device[0], "--config", str(cfg_path)], {**os.environ, **device[1]}
+    emulator = subprocess.Popen([py, *device_argv], stdout=emu_log, stderr=subprocess.STDOUT, env=device_env)
     daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(cfg_path), "--out", str(out_dir)]
                               + (["--foxglove"] if foxglove else []), stdout=dmn_log, stderr=subprocess.STDOUT)
     try:

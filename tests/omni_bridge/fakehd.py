@@ -1,17 +1,15 @@
-"""The test side of the fake HD library (fakehd.c): building it, and its control file
-mapped as a ctypes structure (the same layout as struct fake_control)."""
+"""The test side of the fake HD library (fakehd.c): its control file mapped as a ctypes
+structure (the same layout as struct fake_control). omni_bridge.fakelib builds it."""
 
 from __future__ import annotations
 
 import ctypes
 import mmap
-import shutil
-import subprocess
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-SOURCE = HERE / "fakehd.c"
+from omni_bridge.fakelib import build  # noqa: F401  (the fixtures build it with this)
+
 MAGIC = 0x44484B46
 MAX_DEV, LOG = 2, 8192
 
@@ -40,19 +38,6 @@ class FakeControl(ctypes.Structure):
                 ("unscheduled", ctypes.c_int32), ("slow_next_ms", ctypes.c_int32), ("fail_init", ctypes.c_int32),
                 ("max_priority_seen", ctypes.c_int32), ("stopped", ctypes.c_int32), ("pad", ctypes.c_int32),
                 ("log_n", ctypes.c_uint64), ("dev", FakeDev * MAX_DEV), ("log", FakeLog * LOG)]
-
-
-def build(out_dir: Path) -> Path | str:
-    """Compile fakehd.c into out_dir/libHD.so; returns the path, or the reason it cannot."""
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        return "no C compiler (cc) on this machine"
-    out = out_dir / "libHD.so"
-    res = subprocess.run([cc, "-shared", "-fPIC", "-pthread", "-O2", "-Wall", "-Werror", "-o", str(out), str(SOURCE), "-lm"],
-                         capture_output=True, text=True)
-    if res.returncode != 0:
-        return f"cc failed: {res.stderr.strip()[:500]}"
-    return out
 
 
 class Control:
