@@ -268,6 +268,10 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
         bridge.notify.stopping()
         try:
             bridge.stop()
+            if code == 0:
+                why = "on a signal" if stop.is_set() else "at the end of --duration"
+                print(f"omni-bridge: stopped {why}: zero torque, scheduler stopped, devices disabled",
+                      file=sys.stderr, flush=True)
         finally:
             link.close()
             for s, h in old.items():

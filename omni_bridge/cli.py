@@ -71,14 +71,18 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="omni-bridge", description="the device side on a real Omni (OpenHaptics HD)")
     parser.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
     parser.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
     parser.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
     parser.add_argument("--check-pose", action="store_true", help="print the pose live, force output off")
     parser.add_argument("--count", type=int, metavar="N", help="with --check-pose: stop after N lines per device")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         cfg = load_config(args.config, parse_overrides(args.overrides))
     except ConfigError as exc:
@@ -103,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except TransportError as exc:
         print(f"omni-bridge: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:   # the bridge has zeroed and closed the devices on its way out
+        print(f"omni-bridge: {exc.__class__.__name__}: {exc}", file=sys.stderr)
         return 1
 
 

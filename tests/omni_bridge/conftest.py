@@ -30,10 +30,11 @@ class BridgeHarness(LoopHarness):
         self.fake = Control(tmp_path / "fakehd.ctl")
         self.bridge_log = tmp_path / "bridge.log"
 
-    def start_bridge(self, *args: str) -> subprocess.Popen:
+    def start_bridge(self, *args: str, env: dict | None = None) -> subprocess.Popen:
         log = open(self.bridge_log, "a")
         p = subprocess.Popen([sys.executable, "-m", "omni_bridge.cli", "--config", str(self.cfg_path), *args],
-                             env=self._env({"FAKEHD_CONTROL": str(self.fake.path)}), stdout=log, stderr=subprocess.STDOUT)
+                             env=self._env({"FAKEHD_CONTROL": str(self.fake.path), **(env or {})}), stdout=log,
+                             stderr=subprocess.STDOUT)
         self.procs.append(p)
         return p
 

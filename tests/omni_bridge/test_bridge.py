@@ -254,3 +254,21 @@ def test_conformance_passes_against_the_bridge(bridge_loop):
     r = rows(res)
     assert res.returncode == 0, res.stdout + res.stderr
     assert len(r) >= 15 and all(r.values()), res.stdout
+
+
+def test_the_bridge_tells_systemd_ready_once_the_servo_loop_runs_and_pings_the_watchdog(bridge_loop, tmp_path):
+    from tests.omni_hil.test_daemon import NotifyListener
+
+    h = bridge_loop()
+    h.fake.c.fail_init = 1            # first: a device that does not open is never READY
+    notify = NotifyListener(str(tmp_path / "notify.sock"))
+    try:
+        env = {"NOTIFY_SOCKET": notify.path, "WATCHDOG_USEC": "400000"}
+        assert h.start_bridge("--duration", "2", env=env).wait(15) == 1
+        assert "READY=1" not in notify.text()
+        h.fake.c.fail_init = 0
+        assert h.start_bridge("--duration", "2", env=env).wait(15) == 0
+        msgs = notify.text()
+        assert "READY=1" in msgs and "WATCHDOG=1" in msgs and "STOPPING=1" in msgs
+    finally:
+        notify.close()

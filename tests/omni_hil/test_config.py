@@ -258,5 +258,11 @@ def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
         args = cli.build_parser().parse_args(argv[1:])
         assert args.command in cli.COMMANDS and args.config == "/etc/omni-hil/omni0.yaml"
         assert "Type=notify" in text and "WatchdogSec=" in text   # both send READY and ping the watchdog
+    elif argv[0].endswith("/omni-bridge"):
+        from omni_bridge import cli as bridge_cli
+
+        args = bridge_cli.build_parser().parse_args(argv[1:])
+        assert args.config == "/etc/omni-hil/omni0.yaml" and not args.check_pose
+        assert "Type=notify" in text and "WatchdogSec=" in text   # READY once the servo loop runs, pinged
     else:
         assert argv[0].endswith("/omni-emulator") and "--config" in argv
