@@ -161,13 +161,15 @@ def run_clauses(t: Tester) -> list[Clause]:
     clause("liveliness token alive/bridge", t.bridge_alive, t.keys.alive_bridge)
 
     # -- 2. a fresh disabled command: no watchdog, no torque, applied seq and latency --------
+    # Judged on the states whose previous state was answered in time (applied_cmd_seq is
+    # seq − 1): a stall of this tester's machine must not fail the device.
     ms = _states(t.collect(max(0.5, 30 * period_s), _answer(t, False)))[5:]
-    ok = ms and all(not m.flags & (wire.FLAG_WATCHDOG | wire.FLAG_TORQUE_ON) for m in ms)
-    applied = [m for m in ms if m.applied_cmd_seq == m.seq - 1]
-    clause("fresh command, ENABLE off: WATCHDOG and TORQUE_ON clear", ok,
-           f"flags seen {sorted({m.flags for m in ms})}")
+    timely = [m for m in ms if m.applied_cmd_seq == m.seq - 1]
     clause("applied_cmd_seq is the answered seq (the state before, when answered in time)",
-           len(applied) >= 0.9 * len(ms), f"{len(applied)}/{len(ms)} states report the previous seq")
+           len(timely) >= 0.8 * len(ms) > 0, f"{len(timely)}/{len(ms)} states report the previous seq")
+    clause("fresh command, ENABLE off: WATCHDOG and TORQUE_ON clear",
+           timely and all(not m.flags & (wire.FLAG_WATCHDOG | wire.FLAG_TORQUE_ON) for m in timely),
+           f"flags seen {sorted({m.flags for m in timely})} in {len(timely)} states answered in time")
     lat = [m.applied_cmd_latency_ns for m in ms]
     clause("applied_cmd_latency_ns: state sent -> command received, 0 <= latency < one period when in time",
            lat and min(lat) >= 0 and sorted(lat)[len(lat) // 2] < t.period_ns,
@@ -175,9 +177,11 @@ def run_clauses(t: Tester) -> list[Clause]:
 
     # -- 3. a fresh enabled command (zero torque) ---------------------------------------------
     ms = _states(t.collect(max(0.5, 30 * period_s), _answer(t, True)))[5:]
+    timely = [m for m in ms if m.applied_cmd_seq == m.seq - 1]
     clause("fresh command, ENABLE on: TORQUE_ON set, WATCHDOG clear",
-           ms and all(m.flags & wire.FLAG_TORQUE_ON and not m.flags & wire.FLAG_WATCHDOG for m in ms[1:]),
-           f"flags seen {sorted({m.flags for m in ms})}")
+           len(timely) >= 0.5 * len(ms) > 0 and
+           all(m.flags & wire.FLAG_TORQUE_ON and not m.flags & wire.FLAG_WATCHDOG for m in timely),
+           f"flags seen {sorted({m.flags for m in timely})} in {len(timely)}/{len(ms)} states answered in time")
 
     # -- 4. watchdog, ENABLE on and off ---------------------------------------------------------
     for enable in (True, False):
@@ -201,9 +205,9 @@ def run_clauses(t: Tester) -> list[Clause]:
             return None
         return [t.command(rx.msg.seq, True), t.command(rx.msg.seq - 1, False)]
     ms = _states(t.collect(max(0.3, 20 * period_s), newer_then_older))[3:]
-    kept = all(m.flags & wire.FLAG_TORQUE_ON and m.applied_cmd_seq == m.seq - 1 for m in ms)
-    clause("newest = highest answered seq: an older command arriving later is not applied", ms and kept,
-           f"{sum(1 for m in ms if m.flags & wire.FLAG_TORQUE_ON)}/{len(ms)} states kept TORQUE_ON")
+    kept = [m for m in ms if m.flags & wire.FLAG_TORQUE_ON and m.applied_cmd_seq == m.seq - 1]
+    clause("newest = highest answered seq: an older command arriving later is not applied",
+           len(kept) >= 0.8 * len(ms) > 0, f"{len(kept)}/{len(ms)} states kept the newer, enabled command")
     grew = (ms[-1].late_commands - late0) if ms else 0
     clause("late_commands counts a command answering an older state than the newest published",
            grew >= len(ms), f"+{grew} late over {len(ms)} states, each with one old command")

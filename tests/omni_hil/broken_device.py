@@ -9,6 +9,8 @@ from omni_hil import device_side
 FLAWS = {
     # applies the newest command however old the state it answers: no watchdog
     "no_watchdog": lambda: setattr(device_side.DeviceSide, "choose", _no_watchdog),
+    # the last command to arrive wins, even one answering an older state
+    "last_arrival_wins": lambda: setattr(device_side.DeviceSide, "on_command", _last_wins(device_side.DeviceSide.on_command)),
     # never counts a rejected command
     "uncounted_rejects": lambda: setattr(device_side.DeviceSide, "on_command", _uncounted(device_side.DeviceSide.on_command)),
 }
@@ -21,6 +23,13 @@ def _no_watchdog(self, now_ns):
         return device_side.ZERO3
     self.flags = self._base_flags | device_side.wire.FLAG_TORQUE_ON
     return n.msg.torque_nm
+
+
+def _last_wins(original):
+    def on_command(self, payload, rx_ns):
+        self.newest = None          # so that nothing is ever "older than the newest"
+        return original(self, payload, rx_ns)
+    return on_command
 
 
 def _uncounted(original):
