@@ -226,7 +226,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from .logs import LogError, read_info
-    from .replay import replay
+    from .replay import replay, replay_decisions
 
     log = Path(args.log)
     try:
@@ -249,7 +249,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if r.divergence is not None:
             print(f"omni-hil replay: {log}: {r.divergence}")
             return EXIT_FAIL
+        d = replay_decisions(log, info)
+        if d.divergence is not None:
+            print(f"omni-hil replay: {log}: torques identical, {r.cycles} cycles; {d.divergence}")
+            return EXIT_FAIL
         print(f"omni-hil replay: {log}: identical, {r.cycles} cycles, {rate:,.0f} cycles/s{trunc}")
+        if d.skipped:
+            print(f"omni-hil replay: {log}: the daemon's decisions not replayed: {d.skipped}")
+        else:
+            print(f"omni-hil replay: {log}: decisions identical, {d.inputs} inputs, {d.decisions} decisions")
         return EXIT_OK
     from .recorder import Recorder
 

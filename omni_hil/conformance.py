@@ -136,7 +136,7 @@ def run_clauses(t: Tester) -> list[Clause]:
         out.append(Clause(name, bool(ok), detail))
 
     # -- 1. states at the rate, all valid ------------------------------------------------
-    warm = t.collect(max(0.5, 20 * period_s), _answer(t, False))
+    t.collect(max(0.5, 20 * period_s), _answer(t, False))      # warm up: answered, not judged
     rxs = t.collect(max(1.0, 200 * period_s))
     bad = [r.error for r in rxs if r.msg is None]
     clause("states decode (layout, magic, version, kind, device id, counts, time, flags, reserved)",

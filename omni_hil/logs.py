@@ -45,6 +45,7 @@ class LogInfo:
     last_log_time_ns: int | None = None
     topics: dict[str, int] = field(default_factory=dict)
     defaults_filled: list[str] = field(default_factory=list)   # config fields the log predates
+    file_index: int = 0          # 0: the run's first file; more: a rotation's continuation
 
     def defaults_note(self) -> str:
         return defaults_note(self.software, self.defaults_filled)
@@ -86,8 +87,10 @@ def read_info(path: Path) -> LogInfo:
         cfg, filled = config_from_recorded(yaml.safe_load(meta["omni_hil.config"]["yaml"]), source=f"{path} metadata")
     except Exception as exc:
         raise LogError(f"{path}: the recorded config does not load here: {exc}") from None
-    return LogInfo(path, cfg, meta.get("omni_hil.software", {}), meta.get("omni_hil.run", {}).get("kind", "?"),
-                   defaults_filled=filled)
+    run = meta.get("omni_hil.run", {})
+    index = run.get("file_index", "0")
+    return LogInfo(path, cfg, meta.get("omni_hil.software", {}), run.get("kind", "?"), defaults_filled=filled,
+                   file_index=int(index) if index.isdigit() else 0)
 
 
 _RECORD_HEAD = struct.Struct("<BQ")        # opcode, record length (MCAP spec)

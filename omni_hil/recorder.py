@@ -36,10 +36,10 @@ from .step import CycleState, Diagnostics
 _COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 
 # record kinds in the queue
-_CYCLE, _REJECTED, _EVENT, _STATUS = 0, 1, 2, 3
+_CYCLE, _REJECTED, _EVENT, _STATUS, _INPUT = 0, 1, 2, 3, 4
 
 
-def metadata(cfg: OmniConfig, kind: str) -> dict[str, dict[str, str]]:
+def metadata(cfg: OmniConfig, kind: str, file_index: int = 0) -> dict[str, dict[str, str]]:
     import mcap
     import numpy
 
@@ -48,7 +48,7 @@ def metadata(cfg: OmniConfig, kind: str) -> dict[str, dict[str, str]]:
         "omni_hil.software": {"omni_hil": __version__, "python": platform.python_version(),
                               "numpy": numpy.__version__, "mcap": getattr(mcap, "__version__", "?"),
                               "platform": platform.platform()},
-        "omni_hil.run": {"kind": kind},
+        "omni_hil.run": {"kind": kind, "file_index": str(file_index)},   # 0: the run's first file
     }
 
 
@@ -98,11 +98,15 @@ class Recorder:
 
     def cycle(self, seq: int, rx_ns: int, run: int | None, state: bytes, command: bytes,
               diag: Diagnostics | None, ctrl: CycleState | None, compute_ns: int | None,
-              latency_ns: int | None) -> None:
-        self._put((_CYCLE, seq, rx_ns, run, state, command, diag, ctrl, compute_ns, latency_ns))
+              latency_ns: int | None, decisions: list[str] | None = None) -> None:
+        self._put((_CYCLE, seq, rx_ns, run, state, command, diag, ctrl, compute_ns, latency_ns, decisions))
 
-    def rejected(self, rx_ns: int, payload: bytes, reason: str) -> None:
-        self._put((_REJECTED, rx_ns, payload, reason))
+    def rejected(self, rx_ns: int, payload: bytes, reason: str, decisions: list[str] | None = None) -> None:
+        self._put((_REJECTED, rx_ns, payload, reason, decisions))
+
+    def input(self, kind: str, t_ns: int, request: bytes, decisions: list[str]) -> None:
+        """A daemon input other than a state (an operator request, the stale timer, the stop)."""
+        self._put((_INPUT, kind, t_ns, request, decisions))
 
     def event(self, t_ns: int, level: int, message: str) -> None:
         self._put((_EVENT, t_ns, level, message))
@@ -126,7 +130,7 @@ class Recorder:
         options = MCAPWriteOptions(compression=_COMPRESSION[self.rcfg.compression],
                                    profile="omni-hil", compression_threads=0)
         w = foxglove.open_mcap(str(path), allow_overwrite=True, context=self._ctx, writer_options=options)
-        for name, data in metadata(self.cfg, self.kind).items():
+        for name, data in metadata(self.cfg, self.kind, len(self.files)).items():
             w.write_metadata(name, data)
         self._writer = w
         self.files.append(path)
@@ -144,9 +148,10 @@ class Recorder:
     def _write(self, item: tuple) -> None:
         kind = item[0]
         if kind == _CYCLE:
-            _, seq, rx_ns, run, state, command, diag, ctrl, compute_ns, latency_ns = item
+            _, seq, rx_ns, run, state, command, diag, ctrl, compute_ns, latency_ns, decisions = item
             t = rx_ns + self.offset_ns
-            self._emit(schemas.TOPIC_IO, t, schemas.encode_io(seq, rx_ns, run, state, command))
+            self._emit(schemas.TOPIC_IO, t, schemas.encode_io(seq, rx_ns, run, state, command, None, decisions,
+                                                              compute_ns if decisions is not None else None))
             if diag is not None:
                 self._emit(schemas.TOPIC_CYCLE, t, schemas.encode_cycle(seq, run, diag, ctrl, rx_ns, compute_ns, latency_ns))
                 if t >= self._next_viz_ns:
@@ -154,8 +159,13 @@ class Recorder:
                     self._emit(schemas.TOPIC_JOINTS, t, schemas.encode_joints(t, diag))
                     self._emit(schemas.TOPIC_TF, t, schemas.encode_tf(t, self._geo, diag))
         elif kind == _REJECTED:
-            _, rx_ns, payload, reason = item
-            self._emit(schemas.TOPIC_IO, rx_ns + self.offset_ns, schemas.encode_io(-1, rx_ns, None, payload, None, reason))
+            _, rx_ns, payload, reason, decisions = item
+            self._emit(schemas.TOPIC_IO, rx_ns + self.offset_ns,
+                       schemas.encode_io(-1, rx_ns, None, payload, None, reason, decisions))
+        elif kind == _INPUT:
+            _, what, t_ns, request, decisions = item
+            self._emit(schemas.TOPIC_IO, t_ns + self.offset_ns,
+                       schemas.encode_io(-1, t_ns, None, b"", None, None, decisions, None, what, request))
         elif kind == _EVENT:
             _, t_ns, level, message = item
             t = t_ns + self.offset_ns

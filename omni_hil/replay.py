@@ -23,6 +23,9 @@ from .config import OmniConfig
 from .logs import LogInfo, iter_messages, read_info
 from .step import ControlStep, CycleState, Sample
 
+# The daemon time field of a command (bytes 32-40): when it was sent, not a decision.
+_CMD_TIME = slice(32, 40)
+
 
 @dataclass
 class Divergence:
@@ -104,3 +107,79 @@ def replay(path: Path, config: OmniConfig | None = None, recorder=None,
             continue
         run_cycle(seq, rx_ns, run, state_bytes, command_bytes)
     return ReplayResult(info, cycles, divergence, seeded)
+
+
+# ------------------------------------------------------------------ the daemon's decisions
+@dataclass
+class DecisionDivergence:
+    record: int          # index of the /omni/io record
+    seq: int
+    input: str
+    field: str           # "decisions" or "command"
+    recorded: object
+    replayed: object
+
+    def __str__(self) -> str:
+        return (f"first decision divergence at /omni/io record {self.record} ({self.input}, seq {self.seq}): "
+                f"{self.field} recorded {self.recorded} replayed {self.replayed}")
+
+
+@dataclass
+class DecisionResult:
+    inputs: int
+    decisions: int
+    divergence: DecisionDivergence | None
+    skipped: str | None           # why the decisions were not replayed, if they were not
+
+
+def replay_decisions(path: Path, info: LogInfo | None = None) -> DecisionResult:
+    """Re-run the daemon's decisions (daemon_core.DaemonCore) on every input the log
+    recorded on /omni/io, with its receive time and compute time, and compare the decisions
+    and the commands (all but their send time) with what the daemon logged."""
+    from .daemon_core import DaemonCore
+
+    info = info or read_info(path)
+    if info.kind != "daemon":
+        return DecisionResult(0, 0, None, f"a {info.kind} log: no daemon decisions in it")
+    if info.file_index != 0:
+        return DecisionResult(0, 0, None, f"file {info.file_index} of a rotation: the daemon's state at its start "
+                                          "is in the files before it")
+    core = DaemonCore(info.config)
+    inputs = decided = 0
+    for k, (_topic, _t, data) in enumerate(iter_messages(info, [schemas.TOPIC_IO])):
+        rec = orjson.loads(data)
+        if rec.get("decisions") is None:
+            return DecisionResult(inputs, decided, None, "the log predates recorded decisions (omni-hil < 0.2)")
+        kind, t = rec.get("input", "sample"), rec["rx_ns"]
+        inputs += 1
+        cmd = sent = b""
+        if kind == "sample":
+            o = core.on_state(schemas.base64.b64decode(rec["state"]), t)
+            got = o.decisions
+            if o.msg is not None:
+                cmd = core.codec.encode_command(o.msg.seq, 0, o.command)
+                sent = schemas.base64.b64decode(rec["command"]) if rec["command"] else b""
+                got = got + core.replied(o.msg.seq, t, t + (rec["compute_ns"] or 0))
+        elif kind == "ctl":
+            got = core.on_ctl((rec["request"] or "").encode(), t)[1]
+        elif kind == "timer":
+            got = core.on_timer(t)
+        else:
+            got = core.stop(t)
+        texts = [d.text() for d in got]
+        decided += len(texts)
+        if texts != rec["decisions"]:     # the decisions first: they say why a command differs
+            return DecisionResult(inputs, decided, DecisionDivergence(k, rec["seq"], kind, "decisions",
+                                                                      rec["decisions"], texts), None)
+        if cmd[:_CMD_TIME.start] + cmd[_CMD_TIME.stop:] != sent[:_CMD_TIME.start] + sent[_CMD_TIME.stop:]:
+            return DecisionResult(inputs, decided, DecisionDivergence(
+                k, rec["seq"], kind, "command", _describe(sent, core), _describe(cmd, core)), None)
+    return DecisionResult(inputs, decided, None, None)
+
+
+def _describe(cmd: bytes, core) -> str:
+    try:
+        m = core.codec.decode_command(cmd)
+    except wire.WireError as exc:
+        return f"<{exc}>"
+    return f"(answers {m.answers_seq}, torque {m.torque_nm}, enable {m.enable})"

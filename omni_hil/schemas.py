@@ -35,7 +35,8 @@ _xyzw = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}
 
 IO_SCHEMA = {
     "title": "omni_hil.CycleIO",
-    "description": "One device sample exactly as received, and the command sent for it (base64 of the wire bytes)",
+    "description": ("One input of the daemon and what it decided: a device sample exactly as received and the "
+                    "command sent for it (base64 of the wire bytes), or an operator request, the stale timer, the stop"),
     "type": "object",
     "properties": {
         "seq": {"type": "integer"},
@@ -44,6 +45,13 @@ IO_SCHEMA = {
         "state": {"type": "string", "contentEncoding": "base64"},
         "command": {"type": ["string", "null"], "contentEncoding": "base64"},
         "rejected": {"type": ["string", "null"], "description": "why the sample was refused"},
+        "input": {"enum": ["sample", "ctl", "timer", "stop"],
+                  "description": "what this record is (absent in logs before 0.2: sample)"},
+        "request": {"type": ["string", "null"], "description": "ctl: the request as received"},
+        "compute_ns": {"type": ["integer", "null"], "description": "state received -> command sent [ns]"},
+        "decisions": {"type": ["array", "null"], "items": {"type": "string"}, "description": (
+            "the daemon's decisions on this input, in order: reject:REASON, miss:KIND:seq S: what, "
+            "mode:OLD->NEW:reason (null: not recorded, as in sim logs and logs before 0.2)")},
     },
     "required": ["seq", "rx_ns", "run", "state", "command", "rejected"],
 }
@@ -128,9 +136,14 @@ def _stamp(t_ns: int) -> dict[str, int]:
 
 
 def encode_io(seq: int, rx_ns: int, run: int | None, state: bytes, command: bytes | None,
-              rejected: str | None = None) -> bytes:
-    return orjson.dumps({"seq": seq, "rx_ns": rx_ns, "run": run, "state": _b64(state), "command": _b64(command),
-                         "rejected": rejected})
+              rejected: str | None = None, decisions: list[str] | None = None, compute_ns: int | None = None,
+              input_kind: str = "sample", request: bytes | None = None) -> bytes:
+    rec = {"seq": seq, "rx_ns": rx_ns, "run": run, "state": _b64(state), "command": _b64(command),
+           "rejected": rejected}
+    if decisions is not None:      # the daemon's records; sim's stay as they were
+        rec.update({"input": input_kind, "decisions": decisions, "compute_ns": compute_ns,
+                    "request": None if request is None else request.decode("utf-8", "replace")})
+    return orjson.dumps(rec)
 
 
 def decode_io(data: bytes) -> tuple[int, int, int | None, bytes, bytes | None, str | None]:

@@ -7,7 +7,8 @@
   RUNNING  the controller's command goes out
   FAULT    latched: zero torque until ``reset`` (which returns to IDLE; enable re-arms)
 
-Every transition is recorded as an event, so it can be logged and reported.
+Every transition is recorded as an event, so it can be logged and reported, and each
+call returns the transition it made (None if it made none).
 """
 
 from __future__ import annotations
@@ -31,6 +32,14 @@ class Event(NamedTuple):
     reason: str
 
 
+class Reply(NamedTuple):
+    """An operator request's answer, and the transition it made."""
+
+    ok: bool
+    message: str
+    event: Event | None
+
+
 class Supervisor:
     def __init__(self) -> None:
         self.mode = Mode.IDLE
@@ -38,44 +47,43 @@ class Supervisor:
         self.events: list[Event] = []
         self.armed_ns = 0                    # when the operator last enabled
 
-    def _go(self, t_ns: int, new: Mode, reason: str) -> None:
-        self.events.append(Event(t_ns, self.mode, new, reason))
+    def _go(self, t_ns: int, new: Mode, reason: str) -> Event:
+        e = Event(t_ns, self.mode, new, reason)
+        self.events.append(e)
         self.mode = new
+        return e
 
-    def enable(self, t_ns: int, link_up: bool) -> tuple[bool, str]:
+    def enable(self, t_ns: int, link_up: bool) -> Reply:
         if self.mode is Mode.FAULT:
-            return False, f"in FAULT ({self.fault_reason}): reset first"
+            return Reply(False, f"in FAULT ({self.fault_reason}): reset first", None)
         if self.mode in (Mode.ARMED, Mode.RUNNING):
-            return True, f"already {self.mode.value}"
+            return Reply(True, f"already {self.mode.value}", None)
         if not link_up:
-            return False, "no device: the link is down"
-        self._go(t_ns, Mode.ARMED, "enable")
+            return Reply(False, "no device: the link is down", None)
         self.armed_ns = t_ns
-        return True, "ARMED"
+        return Reply(True, "ARMED", self._go(t_ns, Mode.ARMED, "enable"))
 
-    def disable(self, t_ns: int, reason: str = "disable") -> tuple[bool, str]:
-        if self.mode in (Mode.ARMED, Mode.RUNNING):
-            self._go(t_ns, Mode.IDLE, reason)
-        return True, self.mode.value
+    def disable(self, t_ns: int, reason: str = "disable") -> Reply:
+        e = self._go(t_ns, Mode.IDLE, reason) if self.mode in (Mode.ARMED, Mode.RUNNING) else None
+        return Reply(True, self.mode.value, e)
 
-    def reset(self, t_ns: int) -> tuple[bool, str]:
+    def reset(self, t_ns: int) -> Reply:
+        e = None
         if self.mode is Mode.FAULT:
             self.fault_reason = None
-            self._go(t_ns, Mode.IDLE, "reset")
-        return True, self.mode.value
+            e = self._go(t_ns, Mode.IDLE, "reset")
+        return Reply(True, self.mode.value, e)
 
-    def start(self, t_ns: int) -> None:
+    def start(self, t_ns: int) -> Event | None:
         """ARMED → RUNNING, on the first healthy sample after enable with the arm still."""
-        if self.mode is Mode.ARMED:
-            self._go(t_ns, Mode.RUNNING, "arm still")
+        return self._go(t_ns, Mode.RUNNING, "arm still") if self.mode is Mode.ARMED else None
 
-    def fault(self, t_ns: int, reason: str) -> bool:
-        """Latch a fault while ARMED or RUNNING; returns whether it latched now."""
+    def fault(self, t_ns: int, reason: str) -> Event | None:
+        """Latch a fault while ARMED or RUNNING; returns the transition, None if none was made."""
         if self.mode in (Mode.ARMED, Mode.RUNNING):
             self.fault_reason = reason
-            self._go(t_ns, Mode.FAULT, reason)
-            return True
-        return False
+            return self._go(t_ns, Mode.FAULT, reason)
+        return None
 
 
 class StillnessGate:

@@ -13,6 +13,7 @@ endpoints of the side that opens them; ``close`` undeclares everything.
 from __future__ import annotations
 
 import json
+import time
 from typing import Any, Callable
 
 import zenoh
@@ -136,6 +137,41 @@ class Link:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class DaemonPort:
+    """What the daemon needs of a transport (its seam; ``memory_port.MemoryPort`` is the
+    in-process twin for tests): states in, with their receive time read here, on
+    arrival; commands and status out; operator requests polled; the device side's
+    liveliness. This one is Zenoh."""
+
+    def __init__(self, tcfg: TransportConfig, keys, login: Login | None = None):
+        self._link = Link(tcfg, "daemon", login=login)
+        self._keys = keys
+        self.put_command: Callable[[bytes], None] = lambda data: None
+        self.put_status: Callable[[bytes], None] = lambda data: None
+        self.poll_ctl: Callable[[], tuple[bytes, Callable[[bytes], None]] | None] = lambda: None
+
+    def open(self, on_bridge: Callable[[bool], None]) -> "DaemonPort":
+        link, k = self._link.open(), self._keys
+        try:
+            self.put_command = link.publisher(k.command)
+            self.put_status = link.publisher(k.status, realtime=False)
+            self.poll_ctl = link.queryable(k.ctl)
+            link.watch_liveliness(k.alive_bridge, on_bridge)
+            link.token(k.alive_controller)
+        except Exception:
+            link.close()
+            raise
+        return self
+
+    def receive_states(self, on_state: Callable[[bytes, int], None]) -> None:
+        """From here on on_state(payload, rx_ns) runs for each state, on Zenoh's thread."""
+        clock = time.monotonic_ns
+        self._link.subscribe(self._keys.state, lambda payload: on_state(payload, clock()))
+
+    def close(self) -> None:
+        self._link.close()
 
 
 def _as_operator(tcfg: TransportConfig) -> tuple[TransportConfig, EndpointsConfig]:

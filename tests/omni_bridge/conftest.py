@@ -11,7 +11,9 @@ import pytest
 
 from tests.conftest import LoopHarness
 
-from .fakehd import Control, build
+from omni_bridge.fakelib import build
+
+from .fakehd import Control
 
 
 @pytest.fixture(scope="session")

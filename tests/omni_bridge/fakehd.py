@@ -8,7 +8,6 @@ import mmap
 import time
 from pathlib import Path
 
-from omni_bridge.fakelib import build  # noqa: F401  (the fixtures build it with this)
 
 MAGIC = 0x44484B46
 MAX_DEV, LOG = 2, 8192

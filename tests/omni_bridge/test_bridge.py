@@ -46,7 +46,7 @@ def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the
     time.sleep(3.0)
     st = h.status()
     assert st["mode"] == "RUNNING", st
-    assert st["running_cycles"] >= 0.5 * 2.5 * rate, st
+    assert st["cycles_this_run"] >= 0.5 * 2.5 * rate, st
     sent = {m.torque_nm for _, m in watcher.commands if m.enable}
     expected = {_mapped(h, t) for t in sent}
     logged = [t for _, dev, on, t in h.fake.torques() if on and any(t)]

@@ -39,12 +39,12 @@ def test_an_idle_lockstep_device_repeats_its_state_at_the_loop_rate_not_faster(l
     h.start_daemon()
     h.start_emulator("--mode", "lockstep")
     h.wait_status(lambda s: s["link_up"], what="link up")
-    c0, t0 = h.status()["cycles"], time.monotonic()
+    c0, t0 = h.status()["samples_handled"], time.monotonic()
     time.sleep(2.0)
     st = h.status()
     # disabled: the plant holds and the device says its state again about once a period
     # (the pair once answered each other as fast as they could: ~7,000 states/s, two cores)
-    rate = (st["cycles"] - c0) / (time.monotonic() - t0)
+    rate = (st["samples_handled"] - c0) / (time.monotonic() - t0)
     assert st["mode"] == "IDLE" and 0.3 * h.cfg.loop.rate_hz < rate < 1.5 * h.cfg.loop.rate_hz, rate
 
 
@@ -122,7 +122,7 @@ def _running(h, attempts: int = 3):
     h.wait_status(lambda s: s["link_up"], what="link up")
     for _ in range(attempts):
         assert h.ctl("enable")["ok"]
-        st = h.wait_status(lambda s: s["mode"] == "FAULT" or (s["mode"] == "RUNNING" and s["running_cycles"] > 50),
+        st = h.wait_status(lambda s: s["mode"] == "FAULT" or (s["mode"] == "RUNNING" and s["cycles_this_run"] > 50),
                            what="running")
         if st["mode"] == "RUNNING":
             return emu
@@ -145,7 +145,7 @@ def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
     res = h.ctl("enable")                      # at once, while it falls
     assert res["ok"] and res["status"]["mode"] == "ARMED", res
     assert res["status"]["arming"]["waiting_for"] == "the arm to be still"
-    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 5, timeout_s=10.0, what="running again")
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["cycles_this_run"] > 5, timeout_s=10.0, what="running again")
     cmds = [m for _, m in watcher.commands_since(t_off)]
     i_off = next(i for i, m in enumerate(cmds) if not m.enable)
     start = next(m for m in cmds[i_off:] if m.enable).answers_seq   # RUNNING began at this sample
@@ -158,30 +158,6 @@ def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
     # and the gate did hold it: between the disable and the start the arm moved well past that
     fell = [c for q, c in by_seq.items() if q <= start]
     assert _span(fell) > 3 * tol, _span(fell)
-
-
-def test_an_arm_never_still_disarms_after_the_timeout_and_never_starts(loop, tmp_path):
-    # encoder noise of 1 count and a stillness bound below one count: never still
-    h = loop(**TOLERANT, emulator__noise__encoder_sigma_counts=1.0, daemon__start_at_rest_motion_rad=1e-6,
-             daemon__start_at_rest_timeout_s=0.5)
-    watcher = h.watch_states()
-    daemon = h.start_daemon()
-    h.start_emulator()
-    h.wait_status(lambda s: s["link_up"], what="link up")
-    t_on = time.monotonic()
-    res = h.ctl("enable")
-    assert res["ok"] and res["status"]["mode"] == "ARMED" and 0 < res["status"]["arming"]["disarms_in_s"] <= 0.5
-    st = h.wait_status(lambda s: s["mode"] != "ARMED", timeout_s=5.0, what="disarmed")
-    assert st["mode"] == "IDLE" and st["fault"] is None and st["running_cycles"] == 0
-    assert 0.45 < time.monotonic() - t_on < 3.0
-    time.sleep(0.5)
-    assert h.status()["mode"] == "IDLE"
-    assert not any(m.enable for _, m in watcher.commands_since(t_on)), "an enabled command went out"
-    daemon.send_signal(signal.SIGTERM)
-    assert daemon.wait(timeout=15) == 0
-    summary = json.loads((h.tmp / "out" / "summary.json").read_text())
-    assert any(t["from"] == "ARMED" and t["to"] == "IDLE" and "not still within 0.5 s" in t["reason"]
-               for t in summary["transitions"]), summary["transitions"]
 
 
 def test_kill_9_of_the_emulator_faults_the_daemon_stale_within_three_periods(loop):

@@ -53,7 +53,7 @@ def assert_rearm_without_a_step(h, watcher) -> None:
     assert h.ctl("reset")["ok"]
     t_arm = time.monotonic()
     assert h.ctl("enable")["ok"]
-    h.wait_status(lambda s: s["mode"] in ("RUNNING", "FAULT") and s["running_cycles"] > 20, what="re-armed")
+    h.wait_status(lambda s: s["mode"] in ("RUNNING", "FAULT") and s["cycles_this_run"] > 20, what="re-armed")
     enabled = [m for ts, m in watcher.commands_since(t_arm) if m.enable]
     assert len(enabled) > 10
     assert enabled[0].torque_nm == (0.0, 0.0, 0.0), "re-arming gave a torque step"
@@ -77,9 +77,9 @@ def stop_and_read_log(h, fault_reason: str, daemon=None) -> dict:
         if topic == schemas.TOPIC_LOG:
             events.append(json.loads(data)["message"])
         else:
-            seq, _, _, _, _, rejected = schemas.decode_io(data)
-            if rejected is None:
-                io_seqs.append(seq)
+            rec = json.loads(data)
+            if rec["input"] == "sample" and rec["rejected"] is None:    # not a ctl request, the timer, the stop
+                io_seqs.append(rec["seq"])
     assert not info.truncated, info.end_note
     assert summary["recording"]["records_dropped"] == 0
     assert any("-> FAULT" in e and fault_reason in e for e in events), events
@@ -161,21 +161,6 @@ def test_a_burst_of_duplicated_and_reordered_states_is_never_answered_and_faults
     assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, "out_of_order_samples")
-
-
-def test_a_jump_of_the_device_clock_faults_with_zero_torque(loop):
-    h = loop(**STALE)
-    watcher, put, codec = _running_with_a_second_state_publisher(h)
-    last = watcher.samples[-1][1]
-    # the device's next samples, its clock 10 s ahead: ahead in sequence, so the daemon takes them
-    jumped = last._replace(seq=last.seq + 5, device_time_ns=last.device_time_ns + 5 * h.cfg.loop.period_ns + 10**10)
-    put(codec.encode_state(jumped))
-    st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
-    assert st["fault"] == "device_time_jump", st["faults"]
-    time.sleep(0.5)
-    assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
-    assert_rearm_without_a_step(h, watcher)
-    stop_and_read_log(h, "device_time_jump")
 
 
 def _limit_file_size(limit: int):

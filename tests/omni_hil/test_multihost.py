@@ -120,7 +120,7 @@ def test_device_host_and_control_host_in_two_namespaces_through_a_secured_router
         daemon = t.start("daemon", hosts["ctl"], "omni_hil.cli", "run", "--out", str(tmp_path / "out"))
         t.wait(lambda s: s["link_up"] and s["bridge_alive"], "the link across the hosts")
         assert t.ctl("enable")["ok"]
-        t.wait(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 200, "running across the hosts")
+        t.wait(lambda s: s["mode"] == "RUNNING" and s["cycles_this_run"] > 200, "running across the hosts")
 
         # the cable between the hosts is pulled for 1.5 s, then plugged back
         assert _ip("-n", hosts["dev"], "link", "set", hosts["veth_dev"], "down").returncode == 0
@@ -130,7 +130,7 @@ def test_device_host_and_control_host_in_two_namespaces_through_a_secured_router
         assert st["fault"] == "stale_input", st["faults"]
         assert t.ctl("enable")["ok"] is False               # latched until reset
         assert t.ctl("reset")["ok"] and t.ctl("enable")["ok"]
-        t.wait(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 100, "re-armed across the hosts")
+        t.wait(lambda s: s["mode"] == "RUNNING" and s["cycles_this_run"] > 100, "re-armed across the hosts")
 
         daemon.send_signal(signal.SIGTERM)
         assert daemon.wait(timeout=20) == 0

@@ -263,6 +263,29 @@ def test_demo_log_replays_identical_and_reads_back(tmp_path):
     assert counts[schemas.TOPIC_CYCLE] > 400 and counts[schemas.TOPIC_STATUS] > 10
     res = run_cli("omni_hil.cli", "replay", str(logs[0]), "--check")
     assert res.returncode == 0 and "identical" in res.stdout, res.stdout
+    # the daemon's decisions too: every input, the transitions and the stop among them
+    assert "decisions identical" in res.stdout, res.stdout
+    n_decisions = int(res.stdout.split("decisions identical, ")[1].split(" inputs, ")[1].split(" ")[0])
+    assert n_decisions >= 3, res.stdout           # enable, arm still, stop at least
+    # a receive time moved past the stale threshold while RUNNING would have faulted the
+    # daemon: replay catches it, naming the record and the decision
+    moved = tmp_path / "moved.mcap"
+    stale_ns = round(20 * 1e9 / 100.0)          # the demo's --set daemon.stale_after_periods=20
+    hit = []
+
+    def move(topic: str, data: bytes) -> bytes:
+        rec = json.loads(data)
+        if topic != schemas.TOPIC_IO or rec.get("run") is None or hit or rec["seq"] < 200:
+            return data
+        hit.append(rec["seq"])
+        rec["rx_ns"] += stale_ns + 1
+        return json.dumps(rec).encode()
+
+    _copy_log(logs[0], moved, edit_message=move)
+    res = run_cli("omni_hil.cli", "replay", str(moved), "--check")
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "first decision divergence at /omni/io record" in res.stdout and "stale_input" in res.stdout, res.stdout
+    assert f"seq {hit[0]}" in res.stdout
     summary = json.loads((tmp_path / "d" / "summary.json").read_text())
     assert summary["recording"]["records_dropped"] == 0
     res = run_cli("omni_hil.cli", "analyze", str(logs[0]), "--out", str(tmp_path / "a"), "--no-progress")
@@ -282,7 +305,7 @@ def test_kill_9_of_the_daemon_leaves_a_log_analyze_reads_to_its_end(loop, tmp_pa
     t_kill = time.monotonic()
     daemon.send_signal(signal.SIGKILL)
     daemon.wait()
-    running_s = st["running_cycles"] / h.cfg.loop.rate_hz + (time.monotonic() - t_kill) * 0
+    running_s = st["cycles_this_run"] / h.cfg.loop.rate_hz + (time.monotonic() - t_kill) * 0
     logs = sorted((tmp_path / "out").glob("*.mcap"))
     assert len(logs) == 1
     res = run_cli("omni_hil.cli", "analyze", str(logs[0]), "--out", str(tmp_path / "a"), "--no-progress")

@@ -208,7 +208,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
     h.start_emulator("--trace", str(trace))
     h.wait_status(lambda s: s["link_up"], what="link up through the router")
     assert h.ctl("enable")["ok"]
-    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 50, what="running")
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["cycles_this_run"] > 50, what="running")
 
     # 1. no credentials, a wrong password, an unknown user: no session at all
     for user, pw in ((None, None), ("omni-operator", "guess"), ("mallory", "x")):
@@ -300,7 +300,7 @@ def _running_behind(h) -> None:
     h.start_emulator()
     h.wait_status(lambda s: s["link_up"], what="link up")
     assert h.ctl("enable")["ok"]
-    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["running_cycles"] > 50, what="running")
+    h.wait_status(lambda s: s["mode"] == "RUNNING" and s["cycles_this_run"] > 50, what="running")
 
 
 def _status_eventually(h, pred, what: str, after_router) -> dict:

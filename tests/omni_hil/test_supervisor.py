@@ -24,8 +24,19 @@ def test_a_zero_window_starts_at_the_first_sample():
 
 def test_start_is_only_from_armed_and_says_why():
     s = Supervisor()
-    s.start(1)
-    assert s.mode is Mode.IDLE
-    assert s.enable(2, link_up=True) == (True, "ARMED") and s.armed_ns == 2
-    s.start(3)
-    assert s.mode is Mode.RUNNING and s.events[-1].reason == "arm still"
+    assert s.start(1) is None and s.mode is Mode.IDLE
+    r = s.enable(2, link_up=True)
+    assert (r.ok, r.message) == (True, "ARMED") and s.armed_ns == 2 and r.event.new is Mode.ARMED
+    e = s.start(3)
+    assert s.mode is Mode.RUNNING and e.reason == "arm still" and s.events[-1] == e
+
+
+def test_each_call_returns_the_transition_it_made():
+    s = Supervisor()
+    assert s.fault(1, "x") is None                      # nothing to fault from IDLE
+    assert s.enable(2, link_up=False).event is None
+    s.enable(3, link_up=True)
+    assert s.enable(4, link_up=True).event is None      # already ARMED
+    e = s.fault(5, "stale_input")
+    assert (e.old, e.new, e.reason) == (Mode.ARMED, Mode.FAULT, "stale_input")
+    assert s.disable(6).event is None and s.reset(7).event.new is Mode.IDLE

@@ -1,0 +1,296 @@
+"""Every decision of the daemon, in process: the runner on the in-memory transport
+(omni_hil.memory_port) with a clock the test sets, scripted state payloads, no sleeps,
+no Zenoh. The real-process tests (test_daemon.py, test_faults.py) keep what only
+processes show: signals, kill -9, SIGSTOP, Zenoh, routers, systemd."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from omni_hil import safety, wire
+from omni_hil.daemon import Daemon
+from omni_hil.memory_port import MemoryPort
+
+MS = 1_000_000
+STILL = (0, -620, -1194)          # the paper's θ(0) in counts
+
+
+class Rig:
+    """A daemon on a MemoryPort, a clock in the test's hand, and a scripted device."""
+
+    def __init__(self, cfg, port: MemoryPort | None = None):
+        self.cfg = cfg
+        self.now = 1_000 * MS
+        self.period = cfg.loop.period_ns
+        self.d = Daemon(cfg, clock=lambda: self.now)
+        self.port = port or MemoryPort()
+        self.d.attach(self.port, prepare=lambda: None)
+        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.seq = -1
+        self.answered = wire.NO_SEQ
+
+    def state(self, counts=STILL, *, seq=None, t_ns=None, flags=0, faults=0, applied=None, latency_ns=200_000,
+              after_ns=None) -> wire.CommandMsg | None:
+        """The next state (one period later unless said), received now + after_ns; returns
+        the command it got, or None if it got none."""
+        self.seq = self.seq + 1 if seq is None else seq
+        self.now += self.period if after_ns is None else after_ns
+        t = self.seq * self.period if t_ns is None else t_ns
+        ap = self.answered if applied is None else applied
+        m = wire.StateMsg(self.seq, t, counts, 0, flags, faults, ap, latency_ns if ap != wire.NO_SEQ else -1, 0, 0)
+        n = len(self.port.commands)
+        self.port.state(self.codec.encode_state(m), self.now)
+        if len(self.port.commands) == n:
+            return None
+        c = self.codec.decode_command(self.port.commands[-1])
+        self.answered = c.answers_seq
+        return c
+
+    def ctl(self, cmd: str) -> dict:
+        replies = self.port.request(cmd)
+        self.d.serve_ctl(self.now)
+        return replies[0]
+
+    def timer(self, after_ns: int) -> None:
+        self.now += after_ns
+        self.d.on_timer(self.now)
+
+    @property
+    def mode(self) -> str:
+        return self.d.core.modes.mode.value
+
+    def running(self) -> wire.CommandMsg:
+        """Link up, enable, a still window: RUNNING, and the first command."""
+        self.state()
+        assert self.ctl("enable")["ok"]
+        for _ in range(self.d.core.modes.still.samples + 1):
+            c = self.state()
+            if self.mode == "RUNNING":
+                return c
+        raise AssertionError(f"not RUNNING: {self.mode}")
+
+    def transitions(self) -> list[tuple[str, str, str]]:
+        return [(e.old.value, e.new.value, e.reason) for e in self.d.core.modes.events]
+
+
+@pytest.fixture
+def rig(cfg):
+    return Rig(cfg)
+
+
+# ------------------------------------------------------------------ modes and the gate
+def test_enable_is_refused_without_a_link_and_nothing_moves_before_it(rig):
+    assert not rig.ctl("enable")["ok"]
+    c = rig.state()
+    assert c is not None and not c.enable and c.torque_nm == (0.0, 0.0, 0.0) and rig.mode == "IDLE"
+
+
+def test_the_run_starts_only_after_a_still_window_and_then_sends_enabled_torque(rig):
+    rig.state()
+    assert rig.ctl("enable")["message"] == "ARMED"
+    window = rig.d.core.modes.still.samples
+    for _ in range(window - 1):
+        assert not rig.state().enable and rig.mode == "ARMED"
+    c = rig.state()
+    assert rig.mode == "RUNNING" and c.enable
+    assert rig.transitions()[-1] == ("ARMED", "RUNNING", "arm still")
+    assert rig.d.core.modes.run_index == 0 and rig.d.status(rig.now)["cycles_this_run"] == 1
+
+
+def test_a_moving_arm_stays_armed_and_disarms_at_the_timeout(rig, cfg):
+    rig.state()
+    rig.ctl("enable")
+    step = round(3 * cfg.daemon.start_at_rest_motion_rad / rig.d.core.step.rad_per_count)
+    n = round(cfg.daemon.start_at_rest_timeout_s * cfg.loop.rate_hz)
+    for k in range(n):
+        rig.state((0, -620 + (k % 2) * step, -1194))
+        assert rig.mode == "ARMED", k
+        assert 0 <= rig.d.status(rig.now)["arming"]["disarms_in_s"] <= cfg.daemon.start_at_rest_timeout_s
+    rig.state()
+    assert rig.mode == "IDLE" and rig.transitions()[-1][2].startswith("arm not still within")
+    assert not any(rig.codec.decode_command(c).enable for c in rig.port.commands)   # never started
+
+
+def test_disable_reset_and_enable_in_fault(rig):
+    rig.running()
+    assert rig.ctl("disable")["ok"] and rig.mode == "IDLE"
+    rig.running()
+    rig.state(faults=wire.FAULT_COMM)
+    assert rig.mode == "FAULT"
+    r = rig.ctl("enable")
+    assert not r["ok"] and "reset first" in r["message"]
+    assert rig.ctl("reset")["ok"] and rig.mode == "IDLE"
+    c = rig.running()
+    assert c.enable and rig.d.core.modes.run_index == 2
+    # the new run starts from zero torque, within the slew limit: no step
+    dt = rig.period * 1e-9
+    assert all(abs(t) <= s * dt + 1e-12 for t, s in zip(c.torque_nm, rig.cfg.safety.slew_limit_nm_per_s))
+
+
+def test_unknown_ctl_requests_are_refused_with_the_status(rig):
+    replies = rig.port.request("launch")
+    rig.port._requests[-1] = (b"{not json", rig.port._requests[-1][1])
+    rig.d.serve_ctl(rig.now)
+    assert replies[0]["ok"] is False and "unknown request" in replies[0]["message"]
+
+
+# ------------------------------------------------------------------ deadlines
+def test_a_sequence_gap_is_a_miss_of_its_kind(rig):
+    rig.running()
+    rig.state(seq=rig.seq + 3, after_ns=3 * rig.period)     # two samples never came (within stale: 1.5 periods? no)
+    by_kind = rig.d.core.timing.misses_by_kind
+    assert rig.d.core.timing.seq_gaps == 2 and by_kind["gap"] == 1
+
+
+def test_a_reply_after_the_next_tick_and_a_late_reply_are_misses(rig):
+    rig.running()
+    rig.state(applied=rig.answered - 1)                     # the device applied an older command
+    assert rig.d.core.timing.misses_by_kind["after_next_tick"] == 1
+    late = round(rig.cfg.daemon.reply_deadline_periods * rig.period) + 1
+    rig.state(latency_ns=late)
+    assert rig.d.core.timing.misses_by_kind["reply_latency"] == 1
+    rig.state()                                             # a good one: the run of misses ends
+    assert rig.d.core.timing.consecutive == 0 and rig.mode == "RUNNING"
+
+
+def test_max_consecutive_misses_fault(rig, cfg):
+    rig.running()
+    for _ in range(cfg.daemon.max_consecutive_misses):
+        rig.state(applied=rig.answered - 1)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "deadline_misses"
+    assert rig.d.deadline_misses == cfg.daemon.max_consecutive_misses
+
+
+def test_compute_time_is_measured_around_the_put(cfg):
+    slow_ns = round(cfg.daemon.reply_deadline_periods * cfg.loop.period_ns) + 1
+
+    class SlowPort(MemoryPort):
+        def put_command(self, data):
+            super().put_command(data)
+            r.now += slow_ns               # the put took that long
+
+    r = Rig(cfg, SlowPort())
+    r.running()
+    r.state()
+    assert r.d.core.timing.misses_by_kind["compute"] >= 1
+
+
+def test_stale_input_while_running_faults_from_the_sample_and_from_the_timer(cfg):
+    stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
+    a = Rig(cfg)
+    a.running()
+    a.state(after_ns=stale + 1)
+    assert a.mode == "FAULT" and a.d.core.modes.fault_reason == "stale_input"
+    b = Rig(cfg)
+    b.running()
+    b.timer(stale)
+    assert b.mode == "RUNNING"
+    b.timer(1)
+    assert b.mode == "FAULT" and b.d.core.modes.fault_reason == "stale_input"
+    assert b.d.core.timing.max_gap_ns == stale + 1
+
+
+def test_a_link_lost_while_armed_faults_and_an_idle_daemon_never_does(cfg):
+    stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
+    r = Rig(cfg)
+    r.state()
+    r.timer(10 * stale)
+    assert r.mode == "IDLE"
+    r.state()
+    r.ctl("enable")
+    r.timer(stale + 1)
+    assert r.mode == "FAULT" and r.d.core.modes.fault_reason == "stale_input"
+
+
+# ------------------------------------------------------------------ input
+def test_malformed_states_are_rejected_by_reason_and_never_answered(rig):
+    rig.running()
+    n = len(rig.port.commands)
+    good = rig.codec.encode_state(wire.StateMsg(rig.seq + 1, 0, STILL, 0, 0, 0, 0, 0, 0, 0))
+    for bad in (good[:-1], b"XMNI" + good[4:], good[:56] + b"\x10\0\0\0" + good[60:]):
+        rig.port.state(bad, rig.now)
+    assert len(rig.port.commands) == n
+    assert rig.d.core.rejected == {"length": 1, "magic": 1, "flags": 1} and rig.mode == "RUNNING"
+
+
+def test_old_states_are_never_answered_and_too_many_fault(rig, cfg):
+    rig.running()
+    last = rig.seq
+    n = len(rig.port.commands)
+    for _ in range(cfg.daemon.max_out_of_order_samples):
+        assert rig.state(seq=last, after_ns=0) is None
+    assert rig.mode == "RUNNING" and len(rig.port.commands) == n
+    rig.state(seq=last - 1, after_ns=0)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "out_of_order_samples"
+    assert rig.d.core.rejected["old_seq"] == cfg.daemon.max_out_of_order_samples + 1
+
+
+def test_outside_running_a_restarted_sequence_is_just_the_device(rig):
+    rig.state(seq=500)
+    assert rig.state(seq=0) is not None and rig.d.core.rejected == {}
+
+
+def test_a_device_fault_bit_faults_armed_or_running_but_not_idle(rig):
+    rig.state(faults=wire.FAULT_MAX_FORCE)
+    assert rig.mode == "IDLE"
+    rig.running()
+    c = rig.state(faults=wire.FAULT_MAX_FORCE)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "device_fault_0x1"
+    assert c == wire.CommandMsg(c.answers_seq, c.daemon_time_ns, (0.0, 0.0, 0.0), False)
+
+
+def test_the_device_watchdog_while_running_faults(rig):
+    rig.running()
+    rig.state(flags=wire.FLAG_WATCHDOG)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "device_watchdog"
+
+
+def test_a_device_clock_jump_faults_in_the_step_with_zero_torque(rig):
+    rig.running()
+    for _ in range(20):
+        rig.state()
+    c = rig.state(t_ns=(rig.seq + 1) * rig.period + 10**10)     # the clock 10 s ahead
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "device_time_jump"
+    assert c.torque_nm == (0.0, 0.0, 0.0) and not c.enable
+    assert all(not m.enable for m in (rig.state(), rig.state()))
+
+
+# ------------------------------------------------------------------ recording policy, stop, status
+@pytest.mark.parametrize("policy, fault", [("stop", "recording_failed"), ("continue", None)])
+def test_recording_failure_policy(cfg_with, policy, fault):
+    r = Rig(cfg_with(recording__on_write_error=policy))
+    r.running()
+
+    class Failed:
+        error = "writing run.mcap stopped at 0 bytes: No space left on device"
+
+        def cycle(self, *a):
+            pass
+
+        def event(self, *a):
+            pass
+
+    r.d.rec = Failed()
+    r.state()
+    assert r.d.core.modes.fault_reason == fault
+    assert r.mode == ("FAULT" if fault else "RUNNING")
+
+
+def test_stop_disables_and_status_is_strict_json_before_any_measurement(rig):
+    st = rig.d.status(rig.now)
+    text = json.dumps(__import__("omni_hil.summary", fromlist=["json_safe"]).json_safe(st), allow_nan=False)
+    assert json.loads(text)["latency_us"]["p50"] is None
+    rig.running()
+    rig.d.core.stop(rig.now)
+    assert rig.mode == "IDLE" and rig.transitions()[-1][2] == "stop"
+    assert rig.state().enable is False
+
+
+def test_commands_only_leave_through_safety(rig):
+    rig.running()
+    with pytest.raises(TypeError):
+        rig.codec.encode_command(1, 2, ((0.1, 0.1, 0.1), True))     # a bare tuple is refused
+    assert all(rig.codec.decode_command(c).torque_nm == safety.ZERO.torque_nm or rig.codec.decode_command(c).enable
+               for c in rig.port.commands)
