@@ -23,11 +23,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from . import __version__, realtime, safety, security, wire
+from . import realtime, report, safety, security, wire
 from .config import OmniConfig
-from .daemon_core import DaemonCore, Decision
-from .recorder import Recorder
-from .schemas import LOG_ERROR, LOG_INFO, LOG_WARNING
+from .daemon_core import DaemonCore
+from .journal import Journal
 from .sdnotify import SdNotify
 from .summary import json_safe
 from .supervisor import Mode
@@ -58,7 +57,7 @@ class Daemon:
         self._t_start_ns = clock()
         self._mode_at_stop: Mode | None = None
         self._recording_error_seen = False
-        self.rec: Recorder | None = None
+        self.journal = Journal()
         self.recording: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ inputs
@@ -78,45 +77,21 @@ class Daemon:
 
     # ------------------------------------------------------------------ one state
     def _cycle(self, payload: bytes, rx_ns: int) -> None:
-        core, rec = self.core, self.rec
+        core = self.core
         o = core.on_state(payload, rx_ns)
         if o.msg is None:
-            self._log(o.decisions)
-            if rec is not None:
-                rec.rejected(rx_ns, payload, o.decisions[0].what, [d.text() for d in o.decisions])
+            self.journal.rejected(rx_ns, payload, o.decisions)
             return
         self.notify.ready(status="link up, IDLE")
         out = self.codec.encode_command(o.msg.seq, self.clock(), o.command)
         self._port.put_command(out)
         done_ns = self.clock()
-        decisions = o.decisions + core.replied(o.msg.seq, rx_ns, done_ns)
-        self._log(decisions)
-        if rec is not None:
-            lat = o.msg.applied_cmd_latency_ns
-            rec.cycle(o.msg.seq, rx_ns, o.run, payload, out, o.diag, o.ctrl, done_ns - rx_ns,
-                      lat if lat >= 0 else None, [d.text() for d in decisions])
-            if rec.error is not None and not self._recording_error_seen:
-                self._recording_error_seen = True
-                print(f"omni-hil run: recording failed: {rec.error}", file=sys.stderr)
-                self._log(core.recording_failed(done_ns))
-
-    def _log(self, decisions: list[Decision], t_ns: int | None = None) -> None:
-        """Transitions and misses on /omni/log."""
-        if self.rec is None or not decisions:
-            return
-        t = self.clock() if t_ns is None else t_ns
-        for d in decisions:
-            if d.kind == "mode":
-                self.rec.event(t, LOG_ERROR if d.what.endswith("->FAULT") else LOG_INFO,
-                               f"{d.what.replace('->', ' -> ')}: {d.detail}")
-            elif d.kind == "miss":
-                self.rec.event(t, LOG_WARNING, f"deadline miss: {d.detail.partition(': ')[2]}")
-
-    def _input(self, kind: str, t_ns: int, request: bytes, decisions: list[Decision]) -> None:
-        """An input other than a state (ctl, timer, stop), recorded when it decided something."""
-        self._log(decisions, t_ns)
-        if self.rec is not None and (decisions or kind == "ctl"):
-            self.rec.input(kind, t_ns, request, [d.text() for d in decisions])
+        self.journal.cycle(o, rx_ns, payload, out, done_ns, o.decisions + core.replied(o.msg.seq, rx_ns, done_ns))
+        rec = self.journal.rec
+        if rec is not None and rec.error is not None and not self._recording_error_seen:
+            self._recording_error_seen = True
+            print(f"omni-hil run: recording failed: {rec.error}", file=sys.stderr)
+            self.journal.log(core.recording_failed(done_ns), done_ns)
 
     # ------------------------------------------------------------------ the main thread's pass
     def serve_ctl(self, now_ns: int) -> None:
@@ -124,18 +99,15 @@ class Daemon:
         while (req := self._port.poll_ctl()) is not None:
             payload, reply = req
             answer, decisions = self.core.on_ctl(payload, now_ns)
-            self._input("ctl", now_ns, payload, decisions)
+            self.journal.input("ctl", now_ns, payload, decisions)
             answer["status"] = self.status(now_ns)
             reply(json.dumps(json_safe(answer), allow_nan=False).encode())
 
     def on_timer(self, now_ns: int) -> None:
         """Stale input between samples. Holds the lock."""
-        self._input("timer", now_ns, b"", self.core.on_timer(now_ns))
+        self.journal.input("timer", now_ns, b"", self.core.on_timer(now_ns))
 
     # ------------------------------------------------------------------ status and summary
-    def _now_s(self, t_ns: int) -> float:
-        return (t_ns - self._t_start_ns) * 1e-9
-
     def link_up(self, now_ns: int) -> bool:
         return self.core.link_up(now_ns)
 
@@ -146,78 +118,23 @@ class Daemon:
     def status(self, now_ns: int | None = None) -> dict[str, Any]:
         """A snapshot; strict JSON once through json_safe (no NaN before the first measurement)."""
         now_ns = self.clock() if now_ns is None else now_ns
-        c, t, m = self.core, self.core.timing, self.core.modes
-        return {
-            "version": 1,
-            "software": __version__,
-            "device_id": self.cfg.transport.device_id,
-            "mode": m.mode.value,
-            "fault": m.fault_reason,
-            "link_up": c.link_up(now_ns),
-            "bridge_alive": self._bridge_alive,
-            "rate_hz": self.cfg.loop.rate_hz,
-            "samples_handled": c.samples_handled,
-            "cycles": c.acc.cycles,
-            "cycles_this_run": m.running_cycles,
-            "deadline_misses": t.deadline_misses,
-            "deadline_misses_by_kind": dict(t.misses_by_kind),
-            "seq_gaps": t.seq_gaps,
-            "max_sample_gap_ms": t.max_gap_ns / 1e6,
-            "rejected": dict(c.rejected),
-            "latency_us": t.latency.summary(),
-            "compute_us": t.compute.summary(),
-            "recording": None if self.rec is None else {
-                "files": [p.name for p in self.rec.files], "dropped": self.rec.dropped, "error": self.rec.error},
-            "uptime_s": round(self._now_s(now_ns), 3),
-            "last_sample_mono_s": c.gate.last_rx_ns * 1e-9 if c.gate.last_seq is not None else None,
-            "faults": self._faults()[-10:],
-            "arming": m.arming(now_ns),
-        }
-
-    def _faults(self) -> list[dict[str, Any]]:
-        return [{"t_s": round(self._now_s(t), 6), "t_mono_s": t * 1e-9, "reason": r} for t, r in self.core.faults]
+        return report.status(self.core, self.cfg, now_ns, self._t_start_ns, self._bridge_alive, self.rec)
 
     def summary(self) -> dict[str, Any]:
-        c, t = self.core, self.core.timing
-        s = c.acc.result()
-        s["faults"] = self._faults()    # every latched fault, the control step's included (t_s: daemon uptime)
-        s.update({
-            "samples_handled": c.samples_handled,   # every valid state, answered (zero torque outside RUNNING)
-            "deadline_misses": t.deadline_misses,
-            "deadline_misses_by_kind": dict(t.misses_by_kind),
-            "seq_gaps": t.seq_gaps,
-            "max_sample_gap_ms": t.max_gap_ns / 1e6,
-            "stale_after_ms": t.stale_ns / 1e6,
-            "rejected": dict(c.rejected),
-            "latency_us": t.latency.summary(),
-            "compute_us": t.compute.summary(),
-            "period_us": t.period.summary(),
-            "mode_at_stop": (self._mode_at_stop or c.modes.mode).value,
-            "recording": self.rec.counters() if self.rec is not None else None,
-            "transitions": [{"t_s": round(self._now_s(e.t_ns), 6), "from": e.old.value, "to": e.new.value,
-                             "reason": e.reason} for e in c.modes.events],
-        })
-        return s
+        return report.summary(self.core, self._t_start_ns, self._mode_at_stop, self.rec)
 
     def write_summary(self) -> Path | None:
-        if self.out_dir is None:
-            return None
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        path = self.out_dir / "summary.json"
-        path.write_text(json.dumps(json_safe(self.summary()), indent=2, sort_keys=True, allow_nan=False) + "\n",
-                        encoding="utf-8")
-        return path
+        return None if self.out_dir is None else report.write_summary(self.summary(), self.out_dir)
 
     # ------------------------------------------------------------------ lifecycle
-    def _open_recorder(self) -> None:
-        if not self.cfg.recording.enabled:
-            return
-        if self.out_dir is None:
-            print("omni-hil run: no --out directory: not recording", file=sys.stderr)
-            return
-        stem = "run-" + time.strftime("%Y%m%d-%H%M%S")
-        offset = time.time_ns() - time.monotonic_ns()   # MCAP log times are wall-clock ns
-        self.rec = Recorder(self.cfg, self.out_dir, stem, "daemon", log_time_offset_ns=offset, live=self.live)
+    @property
+    def rec(self):
+        """The flight recorder (the journal's), None when not recording."""
+        return self.journal.rec
+
+    @rec.setter
+    def rec(self, rec) -> None:
+        self.journal.rec = rec
 
     def attach(self, port: Any, prepare: Callable[[], None] = realtime.prepare_loop) -> None:
         """Wire to a transport (DaemonPort, MemoryPort): from here on states run cycles.
@@ -232,7 +149,8 @@ class Daemon:
         old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         # a file-size limit (RLIMIT_FSIZE) must fail the write, not kill the controller
         old[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        self._open_recorder()       # before the link: an unwritable log path fails here, with nothing open
+        # before the link: an unwritable log path fails here, with nothing open
+        self.journal.open(cfg, self.out_dir, self.live)
         self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
         port = DaemonPort(cfg.transport, self.keys, login)
         try:
@@ -279,7 +197,7 @@ class Daemon:
                     # Stop: disable now, and keep answering every state with zero torque for a
                     # few periods, so the device has our "disabled" before the session goes.
                     self._mode_at_stop = self.core.modes.mode
-                    self._input("stop", now_ns, b"", self.core.stop(now_ns))
+                    self.journal.input("stop", now_ns, b"", self.core.stop(now_ns))
                     drain_until_ns = now_ns + STOP_DRAIN_PERIODS * self.period_ns
                 if drain_until_ns is not None and now_ns >= drain_until_ns:
                     self._closing = True

@@ -294,3 +294,26 @@ def test_commands_only_leave_through_safety(rig):
         rig.codec.encode_command(1, 2, ((0.1, 0.1, 0.1), True))     # a bare tuple is refused
     assert all(rig.codec.decode_command(c).torque_nm == safety.ZERO.torque_nm or rig.codec.decode_command(c).enable
                for c in rig.port.commands)
+
+
+def test_the_main_loop_serves_ctl_publishes_strict_status_and_stops_with_a_drain(rig, cfg):
+    """serve() with the test's clock: the sleep advances it, and a state arrives on each wake."""
+    rig.running()
+
+    last = [rig.now]
+
+    def sleep(s):          # the device goes on at its rate meanwhile
+        end = rig.now + max(1, round(s * 1e9))
+        while last[0] + rig.period <= end:
+            rig.state(after_ns=last[0] + rig.period - rig.now)
+            last[0] = rig.now
+        rig.now = end
+
+    replies = rig.port.request("status")
+    rig.d.serve(duration_s=0.5, sleep=sleep)
+    assert replies and replies[0]["status"]["mode"] == "RUNNING"
+    assert len(rig.port.statuses) >= 0.5 * cfg.daemon.status_rate_hz
+    assert all(s["mode"] in ("RUNNING", "IDLE") for s in rig.port.statuses)
+    assert rig.mode == "IDLE" and rig.transitions()[-1] == ("RUNNING", "IDLE", "stop")
+    last = rig.codec.decode_command(rig.port.commands[-1])
+    assert not last.enable and last.torque_nm == (0.0, 0.0, 0.0)
