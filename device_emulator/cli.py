@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from omni_hil.cli import positive_seconds
+from omni_hil.cli_args import add_config_args, positive_seconds
 from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
 from omni_hil.kinematics import forward
 
@@ -37,8 +37,7 @@ def print_model(cfg: OmniConfig, q: tuple[float, float, float] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="omni-emulator", description="the emulated PHANToM Omni, on Zenoh")
-    parser.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
-    parser.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
+    add_config_args(parser)
     parser.add_argument("--mode", choices=["realtime", "lockstep"], help="override emulator.mode")
     parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds of device time")
     parser.add_argument("--trace", metavar="FILE", type=Path,
@@ -48,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         cfg = load_config(args.config, parse_overrides(args.overrides))
+        cfg.require("emulator")
     except ConfigError as exc:
         print(f"omni-emulator: config error: {exc}", file=sys.stderr)
         return 2

@@ -15,17 +15,11 @@ import signal
 import sys
 import time
 
+from omni_hil.cli_args import add_config_args, positive_seconds
 from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
 from omni_hil.kinematics import forward
 
 from . import hd
-
-
-def _positive(text: str) -> float:
-    v = float(text)
-    if not v > 0 or not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return v
 
 
 def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
@@ -38,7 +32,7 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGTERM, signal.SIGINT)}
     k, g = cfg.kinematics, cfg.controller.pd_gravity.gravity_nm
     print("force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
-          f"{list(cfg.emulator.initial_q_rad)} rad; fix bridge.devices[].joint_map until it does, "
+          f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does, "
           "then check two or three known poses.", flush=True)
     try:
         bridge.start()
@@ -73,9 +67,8 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="omni-bridge", description="the device side on a real Omni (OpenHaptics HD)")
-    parser.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
-    parser.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field")
-    parser.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
+    add_config_args(parser)
+    parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds")
     parser.add_argument("--check-pose", action="store_true", help="print the pose live, force output off")
     parser.add_argument("--count", type=int, metavar="N", help="with --check-pose: stop after N lines per device")
     return parser
@@ -85,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = load_config(args.config, parse_overrides(args.overrides))
+        cfg.require("bridge")
     except ConfigError as exc:
         print(f"omni-bridge: config error: {exc}", file=sys.stderr)
         return 2

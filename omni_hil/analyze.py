@@ -190,14 +190,18 @@ def plot_all(cfg, a: dict[str, np.ndarray], misses: list[float], latency: Latenc
 
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     fig.suptitle("Estimates of the uncertain parameters φ̂ (paper Fig. 6)" + note)
-    ra = cfg.controller.robust_adaptive
-    true = (cfg.emulator.plant.l1_m, cfg.emulator.plant.l2_m)
+    from . import laws
+
+    bounds = laws.make(cfg).estimate_bounds()
+    true = (cfg.emulator.plant.l1_m, cfg.emulator.plant.l2_m) if cfg.emulator is not None else None
     for i, ax in enumerate(axs):
         if not empty:
             ax.plot(t, a["phi"][:, i] * 1e3, lw=1.0, label="φ̂")
-        ax.axhline(true[i] * 1e3, color="k", ls="--", lw=0.8, label="emulator value")
-        ax.axhline(ra.phi_min_m[i] * 1e3, color="r", ls=":", lw=0.8)
-        ax.axhline(ra.phi_max_m[i] * 1e3, color="r", ls=":", lw=0.8, label="projection bounds")
+        if true is not None:
+            ax.axhline(true[i] * 1e3, color="k", ls="--", lw=0.8, label="emulator value")
+        if bounds is not None:
+            ax.axhline(bounds[0][i] * 1e3, color="r", ls=":", lw=0.8)
+            ax.axhline(bounds[1][i] * 1e3, color="r", ls=":", lw=0.8, label="projection bounds")
         ax.set_ylabel(f"φ̂{i + 1} = l{i + 1} [mm]")
         ax.grid(alpha=0.3)
     axs[0].legend(loc="best", fontsize=8)

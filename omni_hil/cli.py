@@ -4,35 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from datetime import datetime
 from pathlib import Path
 
 from . import __version__
+from .cli_args import add_config_args, positive_seconds
 from .summary import format_table
 from .config import ConfigError, OmniConfig, load_config, parse_overrides, with_overrides
 from .security import SecurityError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
-
-
-def positive_seconds(text: str) -> float:
-    """argparse type: a finite number > 0 (seconds, or a rate)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return v
-
-
-def _add_config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
-    p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides",
-                   help="override one config field, e.g. --set loop.rate_hz=1000 (repeatable)")
 
 
 def _load(args: argparse.Namespace) -> OmniConfig:
@@ -45,25 +28,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("sim", help="lock-step simulation of the paper's experiment in simulated time")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=130.0, metavar="S",
                    help="simulated seconds (default 130, the paper's run)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/sim-<time>)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
 
     p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
     p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
 
     p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset")
     p.add_argument("request", choices=["status", "enable", "disable", "reset"])
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--timeout", type=positive_seconds, metavar="S", help="wait at most S seconds for the answer")
 
     p = sub.add_parser("demo", help="emulator and daemon as two real processes on loopback, in real time")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
     p.add_argument("--rate", type=positive_seconds, metavar="HZ", help="loop rate (default: loop.rate_hz)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/demo-<time>)")
@@ -88,17 +71,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field (both rates)")
 
     p = sub.add_parser("router", help="the Zenoh router with users, passwords and access control (security.enabled)")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--print-config", action="store_true", help="print the router's Zenoh config (JSON, for zenohd -c) and exit")
     p.add_argument("--audit", action="store_true",
                    help="log every access-control decision, denied ones with the user (verbose: every message)")
 
     p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
-    _add_config_args(p)
+    add_config_args(p)
 
     p = sub.add_parser("conformance", help=(
         "play the controller against a running device side (emulator or bridge, no daemon): one row per clause of the contract"))
-    _add_config_args(p)
+    add_config_args(p)
     return parser
 
 
@@ -207,6 +190,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.rate is not None:
         overrides["loop.rate_hz"] = args.rate
     cfg = load_config(args.config, overrides)
+    cfg.require("emulator")
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("demo-%Y%m%d-%H%M%S")
     try:
         s = demo.run(cfg, args.duration, out, foxglove=args.foxglove)

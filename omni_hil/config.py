@@ -128,10 +128,22 @@ class PdGravityConfig(_Cfg):
     gravity_nm: tuple[float, float] = Field(description="nominal gravity coefficients (g2, g3) [N·m]")
 
 
+LawName = Literal["robust_adaptive", "pd_gravity"]   # the keys of omni_hil.laws.LAWS
+
+
 class ControllerConfig(_Cfg):
-    law: Literal["robust_adaptive", "pd_gravity"] = Field(description="which control law runs")
-    robust_adaptive: RobustAdaptiveConfig
-    pd_gravity: PdGravityConfig
+    """Which law runs, and its section (named like the law). A config needs only the
+    section of the law it names; a preset may carry others (unused)."""
+
+    law: LawName = Field(description="which control law runs (omni_hil/laws/)")
+    robust_adaptive: RobustAdaptiveConfig | None = Field(default=None, description="the paper's law (Eq. 9, 19-22)")
+    pd_gravity: PdGravityConfig | None = Field(default=None, description="operational-space PD with gravity compensation")
+
+    @model_validator(mode="after")
+    def _law_has_its_section(self) -> "ControllerConfig":
+        if getattr(self, self.law) is None:
+            raise ValueError(f"controller.law is {self.law}: it needs the section controller.{self.law}")
+        return self
 
 
 class SafetyConfig(_Cfg):
@@ -291,6 +303,8 @@ class BridgeConfig(_Cfg):
     calibration_styles: list[Literal["auto", "inkwell", "encoder_reset"]] = Field(min_length=1, description=(
         "calibration styles in order of preference; the first the device supports is used for hdUpdateCalibration"))
     check_pose_rate_hz: Annotated[float, Field(gt=0.0, le=100.0, description="lines per second printed by omni-bridge --check-pose [Hz]")]
+    inkwell_theta_rad: Vec3 = Field(description=(
+        "θ in the paper's frame with the stylus in its inkwell, what --check-pose compares against (the paper's θ(0)) [rad]"))
     stop_zero_ticks: Annotated[int, Field(ge=1, description="on stop, servo ticks of zero torque before the scheduler stops [ticks]")]
     devices: list[BridgeDeviceConfig] = Field(min_length=1, description="every Omni this bridge serves (one HD scheduler for all)")
 
@@ -377,7 +391,11 @@ class SimConfig(_Cfg):
 
 
 class OmniConfig(_Cfg):
-    """The root of the tree: one file configures controller, device facts and emulator."""
+    """The root of the tree: one file configures the controller, the device facts, and the
+    device side it runs with. ``emulator`` and ``bridge`` belong to their consumers
+    (omni-emulator and sim; omni-bridge): a config for a real device needs no emulator
+    section (configs/real-omni.yaml), and one for the emulator no bridge section. A
+    consumer asks for its section with ``require``."""
 
     loop: LoopConfig
     device: DeviceConfig
@@ -391,17 +409,26 @@ class OmniConfig(_Cfg):
     daemon: DaemonConfig
     realtime: RealtimeConfig
     recording: RecordingConfig
-    emulator: EmulatorConfig
-    bridge: BridgeConfig
+    emulator: EmulatorConfig | None = Field(default=None, description="the emulated device (omni-emulator, omni-hil sim, demo)")
+    bridge: BridgeConfig | None = Field(default=None, description="the real device's bridge (omni-bridge)")
     sim: SimConfig
+
+    def require(self, section: str):
+        """The section a consumer needs (emulator, bridge); a ConfigError naming it if absent."""
+        value = getattr(self, section)
+        if value is None:
+            raise ConfigError(f"this config has no {section} section, and this command needs one "
+                              f"(configs/default.yaml has one to extend)")
+        return value
 
     @model_validator(mode="after")
     def _consistent(self) -> "OmniConfig":
         period_s = 1.0 / self.loop.rate_hz
-        ratio = period_s / self.emulator.physics_dt_s
-        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(
-                f"emulator.physics_dt_s ({self.emulator.physics_dt_s}) must divide the control period ({period_s} s)")
+        if self.emulator is not None:
+            ratio = period_s / self.emulator.physics_dt_s
+            if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+                raise ValueError(
+                    f"emulator.physics_dt_s ({self.emulator.physics_dt_s}) must divide the control period ({period_s} s)")
         if self.estimator.cutoff_hz >= self.loop.rate_hz / 2:
             raise ValueError(
                 f"estimator.cutoff_hz ({self.estimator.cutoff_hz}) must be below the Nyquist rate ({self.loop.rate_hz / 2} Hz)")
@@ -417,17 +444,21 @@ class OmniConfig(_Cfg):
                 plain = [e for e in eps if not e.startswith("tls/")]
                 if plain:
                     raise ValueError(f"security.tls needs tls/ endpoints everywhere, not {plain}")
-        ratio = self.bridge.servo_rate_hz / self.loop.rate_hz
-        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"bridge.servo_rate_hz ({self.bridge.servo_rate_hz}) must be a whole multiple of "
-                             f"loop.rate_hz ({self.loop.rate_hz}): the bridge publishes one state every that many ticks")
-        ids = [d.device_id or self.transport.device_id for d in self.bridge.devices]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"bridge.devices: device ids must be distinct, got {ids}")
-        q0 = self.emulator.initial_q_rad
-        inside = all(lo <= q <= hi for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, q0))
-        if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:
-            raise ValueError(f"emulator.initial_q_rad {q0} lies outside the joint limits")
+        if self.bridge is not None:
+            ratio = self.bridge.servo_rate_hz / self.loop.rate_hz
+            if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+                raise ValueError(f"bridge.servo_rate_hz ({self.bridge.servo_rate_hz}) must be a whole multiple of "
+                                 f"loop.rate_hz ({self.loop.rate_hz}): the bridge publishes one state every that many ticks")
+            ids = [d.device_id or self.transport.device_id for d in self.bridge.devices]
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"bridge.devices: device ids must be distinct, got {ids}")
+        for where, q0 in (("emulator.initial_q_rad", self.emulator.initial_q_rad if self.emulator else None),
+                          ("bridge.inkwell_theta_rad", self.bridge.inkwell_theta_rad if self.bridge else None)):
+            if q0 is None:
+                continue
+            inside = all(lo <= q <= hi for lo, hi, q in zip(self.device.joint_min_rad, self.device.joint_max_rad, q0))
+            if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:
+                raise ValueError(f"{where} {q0} lies outside the joint limits")
         return self
 
     @property
@@ -436,7 +467,7 @@ class OmniConfig(_Cfg):
 
     @property
     def physics_substeps(self) -> int:
-        return round(1.0 / (self.loop.rate_hz * self.emulator.physics_dt_s))
+        return round(1.0 / (self.loop.rate_hz * self.require("emulator").physics_dt_s))
 
 
 # --------------------------------------------------------------------------- loading

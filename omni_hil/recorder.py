@@ -29,7 +29,7 @@ import orjson
 import yaml
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
-from . import __version__, schemas
+from . import __version__, laws, schemas
 from .config import OmniConfig
 from .step import CycleState, Diagnostics
 
@@ -61,6 +61,7 @@ class Recorder:
         self.stem = stem
         self.kind = kind
         self.offset_ns = log_time_offset_ns
+        self._law = laws.make(cfg)            # serialises its own state in each cycle record
         self._ctx = foxglove.Context()
         self._ch = {topic: foxglove.Channel(topic, schema=foxglove.Schema(
                         name=schema["title"], encoding="jsonschema", data=schemas.schema_bytes(schema)),
@@ -153,7 +154,8 @@ class Recorder:
             self._emit(schemas.TOPIC_IO, t, schemas.encode_io(seq, rx_ns, run, state, command, None, decisions,
                                                               compute_ns if decisions is not None else None))
             if diag is not None:
-                self._emit(schemas.TOPIC_CYCLE, t, schemas.encode_cycle(seq, run, diag, ctrl, rx_ns, compute_ns, latency_ns))
+                self._emit(schemas.TOPIC_CYCLE, t, schemas.encode_cycle(seq, run, diag, ctrl, rx_ns, compute_ns, latency_ns,
+                                                                        self._law))
                 if t >= self._next_viz_ns:
                     self._next_viz_ns = t + self._viz_period_ns
                     self._emit(schemas.TOPIC_JOINTS, t, schemas.encode_joints(t, diag))

@@ -95,7 +95,7 @@ def replay(path: Path, config: OmniConfig | None = None, recorder=None,
                 state, run_of_state = None, pending[2]
                 run_cycle(*pending)
             else:                          # it began before this file: take up its recorded state
-                state, run_of_state = schemas.controller_state_from_dict(m["state"]), pending[2]
+                state, run_of_state = schemas.controller_state_from_dict(m["state"], step.law), pending[2]
                 seeded += 1
             pending = None
             continue

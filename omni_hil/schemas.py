@@ -153,40 +153,37 @@ def decode_io(data: bytes) -> tuple[int, int, int | None, bytes, bytes | None, s
             None if cmd is None else base64.b64decode(cmd), m["rejected"])
 
 
-def controller_state_dict(st: CycleState) -> dict[str, Any]:
-    law = st.law
+def controller_state_dict(st: CycleState, law) -> dict[str, Any]:
+    """The controller's state as JSON; ``law`` (omni_hil.laws) serialises its own part."""
     return {
         "cycle": st.cycle, "t0_ns": st.t0_ns, "t_prev_ns": st.t_prev_ns, "seq_prev": st.seq_prev, "x_start_m": list(st.x_start_m),
         "est": {"q_prev_rad": list(st.est.q_prev_rad), "qd_rad_s": list(st.est.qd_rad_s),
                 "stage1_rad_s": list(st.est.stage1_rad_s)},
-        "law": None if law is None else {"started": law.started, "r0": list(law.r0), "int_r": list(law.int_r),
-                                         "int_sgn_r": list(law.int_sgn_r), "phi_hat_m": list(law.phi_hat_m)},
+        "law": law.state_to_dict(st.law),
         "safety": {"fault": st.safety.fault, "fault_cycle": st.safety.fault_cycle, "last_nm": list(st.safety.last_nm)},
     }
 
 
-def controller_state_from_dict(d: dict[str, Any]) -> CycleState:
-    from . import controller, estimator, safety
+def controller_state_from_dict(d: dict[str, Any], law) -> CycleState:
+    from . import estimator, safety
 
-    law = d["law"]
     return CycleState(
         d["cycle"], d["t0_ns"], d["t_prev_ns"], d["seq_prev"], tuple(d["x_start_m"]),
         estimator.EstimatorState(tuple(d["est"]["q_prev_rad"]), tuple(d["est"]["qd_rad_s"]),
                                  tuple(d["est"]["stage1_rad_s"])),
-        None if law is None else controller.RobustAdaptiveState(
-            law["started"], tuple(law["r0"]), tuple(law["int_r"]), tuple(law["int_sgn_r"]), tuple(law["phi_hat_m"])),
+        law.state_from_dict(d["law"]),
         safety.SafetyState(d["safety"]["fault"], d["safety"]["fault_cycle"], tuple(d["safety"]["last_nm"])),
     )  # type: ignore[arg-type]
 
 
 def encode_cycle(seq: int, run: int, d: Diagnostics, st: CycleState, rx_ns: int,
-                 compute_ns: int | None, latency_ns: int | None) -> bytes:
+                 compute_ns: int | None, latency_ns: int | None, law) -> bytes:
     return orjson.dumps({  # orjson writes a non-finite float as null
         "seq": seq, "run": run, "cycle": d.cycle, "t_s": d.t_s, "dt_s": d.dt_s,
         "q_rad": d.q_rad, "qd_rad_s": d.qd_rad_s, "x_m": d.x_m, "x_ref_m": d.x_ref_m, "xd_ref_m_s": d.xd_ref_m_s,
         "e_m": d.e_m, "r": d.r, "torque_raw_nm": d.torque_raw_nm, "torque_nm": d.torque_nm,
         "phi_hat_m": d.phi_hat_m, "saturated": d.saturated, "condition": d.condition,
-        "fault": d.fault, "new_fault": d.new_fault, "state": controller_state_dict(st),
+        "fault": d.fault, "new_fault": d.new_fault, "state": controller_state_dict(st, law),
         "timing": {"rx_ns": rx_ns, "compute_ns": compute_ns, "latency_ns": latency_ns},
     })
 

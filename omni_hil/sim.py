@@ -9,9 +9,8 @@ cycle's diagnostics and controller state."""
 
 from __future__ import annotations
 
-from typing import Callable
-
-from device_emulator.plant import Plant
+import importlib
+from typing import Callable, Protocol
 
 from . import wire
 from .config import OmniConfig
@@ -20,12 +19,36 @@ from .step import ControlStep, Diagnostics, Sample
 from .summary import SummaryAccumulator
 
 
+class SimPlant(Protocol):
+    """What the simulation needs of a plant (device_emulator.plant.Plant is one)."""
+
+    t_ns: int
+
+    def read_counts(self) -> tuple[int, int, int]: ...
+
+    def apply_torque(self, tau_nm: tuple[float, float, float]) -> tuple[float, float, float]: ...
+
+    def advance(self, n_steps: int) -> None: ...
+
+
+# Plants by name, as module:class, imported only when asked for (as python-can picks a
+# bus backend from a table): omni_hil never imports the emulator's package itself.
+PLANTS = {"emulator": "device_emulator.plant:Plant"}
+
+
+def make_plant(cfg: OmniConfig, name: str = "emulator") -> SimPlant:
+    cfg.require("emulator")
+    module, _, cls = PLANTS[name].partition(":")
+    return getattr(importlib.import_module(module), cls)(cfg)
+
+
 def run(cfg: OmniConfig, duration_s: float,
         on_cycle: Callable[[Sample, Diagnostics], None] | None = None,
-        recorder: Recorder | None = None) -> dict:
-    """Run round(duration_s × rate) cycles; returns the summary dict."""
+        recorder: Recorder | None = None, plant: SimPlant | None = None) -> dict:
+    """Run round(duration_s × rate) cycles on `plant` (default: the emulator's); returns
+    the summary dict."""
     step = ControlStep(cfg)
-    plant = Plant(cfg)
+    plant = plant if plant is not None else make_plant(cfg)
     acc = SummaryAccumulator(cfg)
     codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
     substeps = cfg.physics_substeps

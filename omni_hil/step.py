@@ -9,10 +9,9 @@ the sample, never from a clock, so a lock-step run and a replay are bit-exact.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-from . import controller as law
-from . import estimator, kinematics, reference, safety
+from . import estimator, kinematics, laws, reference, safety
 from .config import OmniConfig
 
 Vec3 = tuple[float, float, float]
@@ -33,7 +32,7 @@ class CycleState(NamedTuple):
     seq_prev: int                      # sequence number of the last sample
     x_start_m: Vec3                    # pose at the first cycle, where the blend starts
     est: estimator.EstimatorState
-    law: law.RobustAdaptiveState | None
+    law: Any                           # the law's own state (omni_hil/laws), None for a stateless law
     safety: safety.SafetyState
 
 
@@ -58,10 +57,11 @@ class Diagnostics(NamedTuple):
 
 
 class ControlStep:
-    """Binds a config; holds no state of its own."""
+    """Binds a config and its law; holds no state of its own."""
 
     def __init__(self, cfg: OmniConfig):
         self.cfg = cfg
+        self.law = laws.make(cfg)
         self.rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.time_tolerance_s = cfg.safety.device_time_tolerance_periods * self.period_s
@@ -81,7 +81,7 @@ class ControlStep:
         if state is None:
             cycle, dt = 0, self.period_s
             est = estimator.initial(q)
-            law_state = law.robust_adaptive_init(cfg.controller.robust_adaptive)
+            law_state = self.law.init()
             state = CycleState(0, sample.t_ns, sample.t_ns, sample.seq, x, est, law_state, safety.SafetyState())
         else:
             cycle = state.cycle + 1
@@ -104,24 +104,18 @@ class ControlStep:
         e = (x_ref[0] - x[0], x_ref[1] - x[1], x_ref[2] - x[2])
 
         law_state = state.law
-        if cfg.controller.law == "robust_adaptive":
-            new_law_state, out = law.robust_adaptive_step(
-                cfg.controller.robust_adaptive, cfg.kinematics, law_state, q, qd, e, xd_ref, dt)
-        else:
-            new_law_state, out = law_state, law.pd_gravity_step(
-                cfg.controller.pd_gravity, cfg.kinematics, q, qd, e, xd_ref)
+        new_law_state, out = self.law.step(law_state, q, qd, e, xd_ref, dt)
         upstream_fault = upstream_fault or out.fault
 
         new_safety, safe = safety.apply(cfg.safety, state.safety, cycle, dt, out.torque_nm, qd, x, upstream_fault)
         command = safe.command
         if new_safety.fault is not None:
             new_law_state = law_state  # a faulted controller stops integrating
-        elif cfg.safety.anti_windup and new_law_state is not None and out.fault is None:
-            new_law_state = law.freeze_integrals(law_state, new_law_state, out.r, out.torque_nm,
-                                                 command.torque_nm, safe.limited)
+        elif cfg.safety.anti_windup and out.fault is None:
+            new_law_state = self.law.hold_integrals(law_state, new_law_state, out, command.torque_nm, safe.limited)
 
         new_state = CycleState(cycle, state.t0_ns, sample.t_ns, sample.seq, state.x_start_m, est, new_law_state, new_safety)
-        phi = new_law_state.phi_hat_m if new_law_state is not None else (math.nan, math.nan)
+        phi = self.law.estimates(new_law_state)
         diag = Diagnostics(cycle, t_s, dt, q, qd, x, x_ref, xd_ref, e, out.r, out.torque_nm, command.torque_nm,
                            phi, safe.saturated, out.condition, new_safety.fault, safe.new_fault)
         return new_state, command, diag

@@ -25,8 +25,9 @@ class SummaryAccumulator:
         self.max_abs_torque_nm = [0.0, 0.0, 0.0]
         self.after_blend = 0
         self.saturated_after_blend = 0
-        ra = cfg.controller.robust_adaptive
-        self._phi_bounds = (ra.phi_min_m, ra.phi_max_m)
+        from . import laws
+
+        self._phi_bounds = laws.make(cfg).estimate_bounds()     # None: a law without estimates
         self.phi_min = [math.inf, math.inf]
         self.phi_max = [-math.inf, -math.inf]
         self.phi_final: tuple[float, float] | None = None
@@ -44,7 +45,7 @@ class SummaryAccumulator:
         if d.t_s >= self.cfg.reference.blend_s:
             self.after_blend += 1
             self.saturated_after_blend += d.saturated
-        if self.cfg.controller.law == "robust_adaptive":
+        if self._phi_bounds is not None:
             for i in range(2):
                 self.phi_min[i] = min(self.phi_min[i], d.phi_hat_m[i])
                 self.phi_max[i] = max(self.phi_max[i], d.phi_hat_m[i])
@@ -56,8 +57,8 @@ class SummaryAccumulator:
         w = self._window
         rms = math.sqrt(sum(w) / len(w)) if w else math.nan
         mx = math.sqrt(max(w)) if w else math.nan
-        lo, hi = self._phi_bounds
         adaptive = self.phi_final is not None
+        lo, hi = self._phi_bounds if adaptive else ((0.0, 0.0), (0.0, 0.0))
         return {
             "law": self.cfg.controller.law,
             "duration_s": self.cycles / self.rate_hz,

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from omni_hil.config import ConfigError, load_config, parse_overrides, with_overrides
+from omni_hil.config import ConfigError, config_from_dict, load_config, parse_overrides, with_overrides
 from tests.conftest import CONFIGS, run_cli
 
 
@@ -266,3 +266,30 @@ def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
         assert "Type=notify" in text and "WatchdogSec=" in text   # READY once the servo loop runs, pinged
     else:
         assert argv[0].endswith("/omni-emulator") and "--config" in argv
+
+
+def test_a_config_names_only_the_law_it_uses(cfg):
+    import typing
+
+    from omni_hil import laws
+    from omni_hil.config import LawName
+
+    assert set(laws.LAWS) == set(typing.get_args(LawName))      # one registry line per name
+    data = cfg.model_dump(mode="python")
+    data["controller"] = {"law": "pd_gravity", "pd_gravity": data["controller"]["pd_gravity"]}
+    only_pd = config_from_dict(data)
+    assert only_pd.controller.robust_adaptive is None and laws.make(only_pd).init() is None
+    data["controller"] = {"law": "robust_adaptive", "pd_gravity": data["controller"]["pd_gravity"]}
+    with pytest.raises(ConfigError, match="needs the section controller.robust_adaptive"):
+        config_from_dict(data)
+
+
+def test_a_real_device_config_has_no_emulator_section_and_only_its_consumers_mind():
+    real = load_config(CONFIGS / "real-omni.yaml")
+    assert real.emulator is None and real.bridge is not None
+    with pytest.raises(ConfigError, match="no emulator section"):
+        real.require("emulator")
+    res = run_cli("device_emulator.cli", "--config", str(CONFIGS / "real-omni.yaml"))
+    assert res.returncode == 2 and "no emulator section" in res.stderr and "Traceback" not in res.stderr
+    res = run_cli("omni_hil.cli", "check-config", "--config", str(CONFIGS / "real-omni.yaml"))
+    assert res.returncode == 0 and "emulator: null" in res.stdout

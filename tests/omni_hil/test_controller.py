@@ -2,7 +2,7 @@ import struct
 
 import pytest
 
-from omni_hil import controller as law
+from omni_hil.laws import pd_gravity, robust_adaptive
 from omni_hil import sim
 from omni_hil.step import ControlStep, Sample
 
@@ -20,9 +20,9 @@ def test_discrete_law_as_written(cfg):
     """τ_k = unit·[(K+I)(r_k − r_0 + γ Σ_{i<k} r_i dt) + β Σ_{i<k} Sgn(r_i) dt]."""
     ra = cfg.controller.robust_adaptive
     q, qd, dt = (0.1, 0.4, 0.05), (0.01, -0.02, 0.03), 0.01
-    s = law.robust_adaptive_init(ra)
-    s1, o1 = law.robust_adaptive_step(ra, cfg.kinematics, s, q, qd, (1e-3, -2e-3, 5e-4), (0, 0, 0), dt)
-    s2, o2 = law.robust_adaptive_step(ra, cfg.kinematics, s1, q, qd, (2e-3, 1e-3, -1e-3), (1e-3, 0, 0), dt)
+    s = robust_adaptive.init(ra)
+    s1, o1 = robust_adaptive.step(ra, cfg.kinematics, s, q, qd, (1e-3, -2e-3, 5e-4), (0, 0, 0), dt)
+    s2, o2 = robust_adaptive.step(ra, cfg.kinematics, s1, q, qd, (2e-3, 1e-3, -1e-3), (1e-3, 0, 0), dt)
     assert o1.torque_nm == (0.0, 0.0, 0.0)
     for i in range(3):
         sgn = (o1.r[i] > 0) - (o1.r[i] < 0)
@@ -33,20 +33,20 @@ def test_discrete_law_as_written(cfg):
 
 
 def test_projection_rule_eq22():
-    assert law._proj(1.0, 0.15, 0.1, 0.2) == 1.0
-    assert law._proj(-1.0, 0.1, 0.1, 0.2) == 0.0
-    assert law._proj(1.0, 0.1, 0.1, 0.2) == 1.0
-    assert law._proj(1.0, 0.2, 0.1, 0.2) == 0.0
-    assert law._proj(-1.0, 0.2, 0.1, 0.2) == -1.0
+    assert robust_adaptive._proj(1.0, 0.15, 0.1, 0.2) == 1.0
+    assert robust_adaptive._proj(-1.0, 0.1, 0.1, 0.2) == 0.0
+    assert robust_adaptive._proj(1.0, 0.1, 0.1, 0.2) == 1.0
+    assert robust_adaptive._proj(1.0, 0.2, 0.1, 0.2) == 0.0
+    assert robust_adaptive._proj(-1.0, 0.2, 0.1, 0.2) == -1.0
 
 
 def test_estimates_stay_within_bounds_under_a_persistent_push(cfg):
     ra = cfg.controller.robust_adaptive.model_copy(update={"adaptation_gain": (500.0, 500.0)})
-    s = law.robust_adaptive_init(ra)
+    s = robust_adaptive.init(ra)
     hit_upper = hit_lower = False
     for k in range(3000):
         sign = 1.0 if k < 1500 else -1.0
-        s, _ = law.robust_adaptive_step(ra, cfg.kinematics, s, (0.1, 0.4, 0.05), (0.0, sign, sign),
+        s, _ = robust_adaptive.step(ra, cfg.kinematics, s, (0.1, 0.4, 0.05), (0.0, sign, sign),
                                         (0.0, 0.01, 0.0), (0.0, 0.0, 0.0), 0.01)
         for i in range(2):
             assert ra.phi_min_m[i] <= s.phi_hat_m[i] <= ra.phi_max_m[i]
@@ -57,21 +57,21 @@ def test_estimates_stay_within_bounds_under_a_persistent_push(cfg):
 
 def test_anti_windup_freezes_only_what_pushes_into_the_limit(cfg):
     ra = cfg.controller.robust_adaptive
-    old = law.robust_adaptive_init(ra)._replace(int_r=(1.0, 1.0, 1.0), int_sgn_r=(2.0, 2.0, 2.0))
+    old = robust_adaptive.init(ra)._replace(int_r=(1.0, 1.0, 1.0), int_sgn_r=(2.0, 2.0, 2.0))
     new = old._replace(int_r=(1.1, 0.9, 1.1), int_sgn_r=(2.1, 1.9, 2.1))
     r = (0.5, -0.5, 0.5)
     raw, cmd = (0.5, -0.5, 0.1), (0.2, -0.35, 0.1)
-    out = law.freeze_integrals(old, new, r, raw, cmd, (True, True, False))
+    out = robust_adaptive.freeze_integrals(old, new, r, raw, cmd, (True, True, False))
     assert out.int_r == (1.0, 1.0, 1.1) and out.int_sgn_r == (2.0, 2.0, 2.1)
     # r pulling back out of the limit: the integral may unwind
-    out = law.freeze_integrals(old, new, (-0.5, 0.5, 0.5), raw, cmd, (True, True, False))
+    out = robust_adaptive.freeze_integrals(old, new, (-0.5, 0.5, 0.5), raw, cmd, (True, True, False))
     assert out.int_r == new.int_r
-    assert law.freeze_integrals(old, new, r, raw, cmd, (False, False, False)) is new
+    assert robust_adaptive.freeze_integrals(old, new, r, raw, cmd, (False, False, False)) is new
 
 
 def test_pd_gravity_holds_the_nominal_gravity_at_rest(cfg):
     pd = cfg.controller.pd_gravity
-    out = law.pd_gravity_step(pd, cfg.kinematics, (0.0, -0.26, -0.5), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    out = pd_gravity.step(pd, cfg.kinematics, (0.0, -0.26, -0.5), (0, 0, 0), (0, 0, 0), (0, 0, 0))
     assert out.torque_nm == pytest.approx((0.0, 0.0814 * 0.96639, -0.0486 * 0.47943), rel=1e-4)
 
 

@@ -317,3 +317,12 @@ def test_the_main_loop_serves_ctl_publishes_strict_status_and_stops_with_a_drain
     assert rig.mode == "IDLE" and rig.transitions()[-1] == ("RUNNING", "IDLE", "stop")
     last = rig.codec.decode_command(rig.port.commands[-1])
     assert not last.enable and last.torque_nm == (0.0, 0.0, 0.0)
+
+
+def test_the_daemon_runs_on_a_real_device_config_without_an_emulator_section():
+    from omni_hil.config import load_config
+    from tests.conftest import CONFIGS
+
+    real = load_config(CONFIGS / "real-omni.yaml")
+    r = Rig(real)
+    assert r.running().enable and real.emulator is None

@@ -1,35 +1,17 @@
-"""Control laws, as pure functions over explicit immutable state.
-
-- ``robust_adaptive``: the paper's law (Eq. 9, 19-22), in discrete time at the loop rate.
-- ``pd_gravity``: a classical baseline, operational-space PD with gravity compensation
-  from a nominal model.
-
-Each law has ``init(...) -> state`` and ``step(...) -> (state, LawOutput)``. No IO, no
-clock, no globals: the same inputs give bit-identical outputs, which replay relies on.
-Saturation and fault handling are not here: they live in omni_hil.safety.
-"""
+"""The paper's law (Eq. 9, 19-22), in discrete time at the loop rate: robust feedback on
+the auxiliary error r, with the Jacobian's lengths φ̂ adapted and projected."""
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
-from . import kinematics as kin
-from .config import KinematicsConfig, PdGravityConfig, RobustAdaptiveConfig
+from .. import kinematics as kin
+from ..config import KinematicsConfig, RobustAdaptiveConfig
+from .base import ZERO3, LawOutput, Vec2, Vec3
 
-Vec3 = tuple[float, float, float]
-Vec2 = tuple[float, float]
-ZERO3: Vec3 = (0.0, 0.0, 0.0)
-
-
-class LawOutput(NamedTuple):
-    torque_nm: Vec3          # before saturation
-    r: Vec3                  # the auxiliary error of Eq. 9 (zero for the baseline) [rad/s]
-    condition: float         # Frobenius condition number of the Jacobian the law inverted
-    fault: str | None        # a reason when the law cannot produce a safe torque
+NAME = "robust_adaptive"
 
 
-# ------------------------------------------------------------------ robust adaptive
 class RobustAdaptiveState(NamedTuple):
     started: bool
     r0: Vec3                 # r(0), so that τ(0) = 0
@@ -38,7 +20,7 @@ class RobustAdaptiveState(NamedTuple):
     phi_hat_m: Vec2          # φ̂_j = estimates of (l1, l2) [m]
 
 
-def robust_adaptive_init(cfg: RobustAdaptiveConfig) -> RobustAdaptiveState:
+def init(cfg: RobustAdaptiveConfig) -> RobustAdaptiveState:
     return RobustAdaptiveState(False, ZERO3, ZERO3, ZERO3, cfg.phi_hat0_m)
 
 
@@ -53,16 +35,8 @@ def _proj(mu: float, phi: float, lo: float, hi: float) -> float:
     return mu
 
 
-def robust_adaptive_step(
-    cfg: RobustAdaptiveConfig,
-    kcfg: KinematicsConfig,
-    state: RobustAdaptiveState,
-    q: Vec3,
-    qd: Vec3,
-    e: Vec3,
-    xd_ref: Vec3,
-    dt_s: float,
-) -> tuple[RobustAdaptiveState, LawOutput]:
+def step(cfg: RobustAdaptiveConfig, kcfg: KinematicsConfig, state: RobustAdaptiveState,
+         q: Vec3, qd: Vec3, e: Vec3, xd_ref: Vec3, dt_s: float) -> tuple[RobustAdaptiveState, LawOutput]:
     """One cycle. τ_k uses the integrals up to cycle k−1 (left rectangle), so τ_0 = 0
     exactly; φ̂ is advanced by forward Euler and clipped to its bounds (discrete Eq. 22)."""
     phi = state.phi_hat_m
@@ -121,21 +95,39 @@ def freeze_integrals(old: RobustAdaptiveState, new: RobustAdaptiveState, r: Vec3
     return new._replace(int_r=(ir[0], ir[1], ir[2]), int_sgn_r=(isg[0], isg[1], isg[2]))
 
 
-# ---------------------------------------------------------------------- PD + gravity
-def pd_gravity_step(
-    cfg: PdGravityConfig,
-    kcfg: KinematicsConfig,
-    q: Vec3,
-    qd: Vec3,
-    e: Vec3,
-    xd_ref: Vec3,
-) -> LawOutput:
-    """τ = Jᵀ(Kp e + Kd (ẋ_ref − J θ̇)) + Ĝ(θ). J uses the nominal lengths; no inverse."""
-    j = kin.jacobian(q, kcfg.l1_m, kcfg.l2_m)
-    xdot = kin.mat_vec(j, qd)
-    kp, kd = cfg.kp_n_per_m, cfg.kd_n_s_per_m
-    f = tuple(kp[i] * e[i] + kd[i] * (xd_ref[i] - xdot[i]) for i in range(3))
-    t = kin.mat_t_vec(j, f)  # type: ignore[arg-type]
-    g2, g3 = cfg.gravity_nm
-    tau = (t[0], t[1] + g2 * math.cos(q[1]), t[2] + g3 * math.sin(q[2]))
-    return LawOutput(tau, ZERO3, math.nan, None)
+class RobustAdaptive:
+    """The Law interface (laws/base.py) over the functions above."""
+
+    name = NAME
+
+    def __init__(self, cfg: RobustAdaptiveConfig, kcfg: KinematicsConfig):
+        self.cfg, self.kcfg = cfg, kcfg
+
+    def init(self) -> RobustAdaptiveState:
+        return init(self.cfg)
+
+    def step(self, state, q, qd, e, xd_ref, dt_s):
+        return step(self.cfg, self.kcfg, state, q, qd, e, xd_ref, dt_s)
+
+    def hold_integrals(self, old, new, out, command_nm, limited):
+        return freeze_integrals(old, new, out.r, out.torque_nm, command_nm, limited)
+
+    def estimates(self, state: RobustAdaptiveState) -> Vec2:
+        return state.phi_hat_m
+
+    def estimate_bounds(self) -> tuple[Vec2, Vec2]:
+        return self.cfg.phi_min_m, self.cfg.phi_max_m
+
+    def state_to_dict(self, s: RobustAdaptiveState) -> dict:
+        return {"started": s.started, "r0": list(s.r0), "int_r": list(s.int_r), "int_sgn_r": list(s.int_sgn_r),
+                "phi_hat_m": list(s.phi_hat_m)}
+
+    def state_from_dict(self, d: dict | None) -> RobustAdaptiveState:
+        if not d or "phi_hat_m" not in d:
+            return self.init()
+        return RobustAdaptiveState(d["started"], tuple(d["r0"]), tuple(d["int_r"]), tuple(d["int_sgn_r"]),
+                                   tuple(d["phi_hat_m"]))  # type: ignore[arg-type]
+
+
+def make(cfg, kcfg: KinematicsConfig) -> RobustAdaptive:
+    return RobustAdaptive(cfg.robust_adaptive, kcfg)
