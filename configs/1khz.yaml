@@ -19,5 +19,5 @@ device:
 
 daemon:
   reply_deadline_periods: 1.0         # the device applies the newest command at its next tick
-  stale_after_periods: 10.0           # 10 ms without a sample: FAULT
+  stale_after_periods: 10.0           # 10 ms without a sample: a stall (FAULT past daemon.ride_through_s)
   max_consecutive_misses: 10          # 10 ms of missed deadlines in a row: FAULT

@@ -201,10 +201,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(format_table(s))
     print(format_timing(s))
     if any(f["reason"] == "stale_input" for f in s["faults"]):
-        print(f"note: the largest gap between device samples was {s['max_sample_gap_ms']:.1f} ms, against a stale "
-              f"threshold of {s['stale_after_ms']:.1f} ms (daemon.stale_after_periods): see README, "
-              "\"Timing on shared machines\"")
+        print(f"note: the largest gap between device samples was {s['max_sample_gap_ms']:.1f} ms, longer than "
+              f"daemon.ride_through_s: see README, \"Timing on shared machines\"")
     print(f"wrote {out / 'summary.json'}")
+    if s["faults"]:       # the run did not end as it should: say so in the exit code (README: exit codes)
+        print(f"omni-hil demo: the run ended in FAULT ({s['faults'][-1]['reason']})", file=sys.stderr)
+        return EXIT_FAIL
     return EXIT_OK
 
 
@@ -297,6 +299,8 @@ def format_timing(s: dict) -> str:
 
     rows = [("deadline misses", str(s["deadline_misses"])), ("sequence gaps", str(s["seq_gaps"])),
             ("largest sample gap", f"{s['max_sample_gap_ms']:.1f} ms" if "max_sample_gap_ms" in s else "—"),
+            ("stalls ridden through", (f"{s['stalls']['count']} (longest {s['stalls']['max_ms']:.1f} ms, "
+                                       f"{s['stalls']['watchdog_zeroed']} zeroed by the device)") if "stalls" in s else "—"),
             ("reply latency", pct(s["latency_us"])), ("compute", pct(s["compute_us"]))]
     return "\n".join(f"  {k:<24}  {v}" for k, v in rows)
 

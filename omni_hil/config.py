@@ -201,6 +201,12 @@ class DaemonConfig(_Cfg):
     start_at_rest_motion_rad: Pos = Field(description="the most a joint may move over start_at_rest_window_s for the arm to count as still [rad]")
     start_at_rest_timeout_s: Pos = Field(description=(
         "an arm not still this long after enable goes back to IDLE: it never starts later, unattended [s]"))
+    ride_through_s: Pos = Field(description=(
+        "while RUNNING, samples that stop for longer than stale_after_periods but resume within this (wall time) are a "
+        "stall, ridden through: counted, logged, the torque resumes from zero within the slew limit; longer is FAULT "
+        "stale_input. Not above the stale threshold: no ride-through [s]"))
+    max_stalls: Annotated[int, Field(ge=0, description="more stalls than this within stall_window_s mean FAULT stalls [1]")]
+    stall_window_s: Pos = Field(description="the window max_stalls counts over [s]")
     status_rate_hz: Annotated[float, Field(gt=0.0, le=10.0, description="rate of the status publication [Hz]")]
     ctl_timeout_s: Pos = Field(description="how long omni-hil ctl waits for the daemon's answer [s]")
 

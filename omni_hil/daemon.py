@@ -209,13 +209,8 @@ class Daemon:
                     st = json_safe(self.status(now_ns))
                 if not self.core.timing.in_a_run_of_misses:
                     self.notify.watchdog()
-                # wake when the input would turn stale, or to serve ctl and status
-                gate = self.core.gate
-                if self.core.modes.mode in (Mode.ARMED, Mode.RUNNING) and gate.last_seq is not None:
-                    wake_ns = gate.last_rx_ns + stale_ns + 1
-                else:
-                    wake_ns = now_ns + idle_wait_ns
-                wake_ns = min(wake_ns, next_status_ns)
+                # wake when the input would turn stale (or a stall end), or to serve ctl and status
+                wake_ns = min(self.core.wake_ns() or now_ns + idle_wait_ns, next_status_ns)
             if st is not None:       # encoded and put outside the lock
                 self._port.put_status(json.dumps(st, allow_nan=False).encode())
                 if self.rec is not None:

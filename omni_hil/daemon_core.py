@@ -26,11 +26,11 @@ from .supervisor import Event, Mode
 
 
 class Decision(NamedTuple):
-    """One decision, as recorded on /omni/io: ``kind`` is reject, miss or mode."""
+    """One decision, as recorded on /omni/io: ``kind`` is reject, miss, stall or mode."""
 
     kind: str
-    what: str          # reject: the reason; miss: the kind; mode: "OLD->NEW"
-    detail: str        # reject: ""; miss: the cycle's seq and what happened; mode: the reason
+    what: str          # reject: the reason; miss: the kind; stall: begin, ridden, recovered, not_recovered; mode: "OLD->NEW"
+    detail: str        # reject: ""; miss: the cycle's seq and what happened; stall: how long; mode: the reason
 
     def text(self) -> str:
         return f"{self.kind}:{self.what}:{self.detail}" if self.detail else f"{self.kind}:{self.what}"
@@ -82,6 +82,8 @@ class DaemonCore:
     def _timing(self, verdict, t_ns: int, out: list[Decision]) -> None:
         for m in verdict.misses:
             out.append(Decision("miss", m.kind, f"seq {m.seq}: {m.what}"))
+        if verdict.stall is not None:
+            out.append(Decision("stall", *verdict.stall))
         if verdict.fault is not None:
             self._fault(t_ns, verdict.fault, out)
 
@@ -105,7 +107,7 @@ class DaemonCore:
             return Outcome(None, safety.ZERO, None, None, None, out)
         m = a.msg
         self.samples_handled += 1
-        self._timing(self.timing.on_sample(m, a.gap, a.interval_ns, running, self.modes.running_cycles > 0),
+        self._timing(self.timing.on_sample(m, rx_ns, a.gap, a.interval_ns, running, self.modes.running_cycles > 0),
                      rx_ns, out)
         if m.faults and self.modes.mode in (Mode.ARMED, Mode.RUNNING):
             self._fault(rx_ns, f"device_fault_0x{m.faults:x}", out)
@@ -119,7 +121,12 @@ class DaemonCore:
 
         if self.modes.mode is not Mode.RUNNING:
             return Outcome(m, safety.ZERO, None, None, None, out)
-        ctrl, command, diag = self.step.step(self.modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts))
+        ctrl = self.modes.ctrl
+        if ctrl is not None and m.flags & wire.FLAG_WATCHDOG:
+            # the device applies zero (its watchdog, after a stall we ride through): the
+            # torque resumes from there, within the slew limit, not from our last command
+            ctrl = self.step.from_zero(ctrl)
+        ctrl, command, diag = self.step.step(ctrl, Sample(m.seq, m.device_time_ns, m.counts))
         self.modes.ran(ctrl)
         self.acc.add(diag)
         run = self.modes.run_index
@@ -162,9 +169,14 @@ class DaemonCore:
             return out
         if mode is Mode.ARMED and self.link_up(now_ns):
             return out
-        if self.timing.stale(now_ns, self.gate.last_rx_ns, mode is Mode.RUNNING):
-            self._fault(now_ns, "stale_input", out)
+        self._timing(self.timing.stale(now_ns, self.gate.last_rx_ns, mode is Mode.RUNNING), now_ns, out)
         return out
+
+    def wake_ns(self) -> int | None:
+        """When the timer must look next (None: no sample yet, or not ARMED/RUNNING)."""
+        if self.gate.last_seq is None or self.modes.mode not in (Mode.ARMED, Mode.RUNNING):
+            return None
+        return self.gate.last_rx_ns + self.timing.wake_after_ns()
 
     def stop(self, now_ns: int) -> list[Decision]:
         r = self.modes.disable(now_ns, reason="stop")

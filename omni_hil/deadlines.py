@@ -8,8 +8,15 @@ Every cycle, while RUNNING (``daemon`` section):
 - the reply left the daemon later than that (``compute``);
 - stale input: no sample for ``stale_after_periods``.
 A cycle is counted once, under the kind that saw it first; ``max_consecutive_misses`` in
-a row, stale input, or the device's watchdog zeroing our torque mean FAULT. The monitor
-is told the times; it reads no clock."""
+a row, or the device's watchdog zeroing our torque, mean FAULT.
+
+Stalls. Samples that stop for longer than the stale threshold and resume within
+``ride_through_s`` are a stall: counted (number, length), and ridden through. Until the
+device shows that it applies our replies again (a state whose applied command is our
+previous reply and without WATCHDOG: "recovered"), its WATCHDOG and the misses of the
+burst that follows a stall are expected: counted, not faults. No sample for longer than
+``ride_through_s``, no recovery within it, or more than ``max_stalls`` stalls within
+``stall_window_s``, is FAULT as before. The monitor is told the times; it reads no clock."""
 
 from __future__ import annotations
 
@@ -31,9 +38,25 @@ class Miss(NamedTuple):
 class Verdict(NamedTuple):
     misses: list[Miss]
     fault: str | None             # the fault these timings mean, if any
+    stall: tuple[str, str] | None = None   # (what, detail) when a stall began, ended or recovered
 
 
 NONE = Verdict([], None)
+
+
+class Stalls:
+    """The stalls ridden through: how many, how long, and how many the device zeroed."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.max_ns = 0
+        self.total_ns = 0
+        self.watchdog_zeroed = 0        # stalls during which the device's watchdog zeroed the torque
+        self.starts_ns: list[int] = []  # within the window
+
+    def summary(self) -> dict:
+        return {"count": self.count, "max_ms": self.max_ns / 1e6, "total_ms": self.total_ns / 1e6,
+                "watchdog_zeroed": self.watchdog_zeroed}
 
 
 class DeadlineMonitor:
@@ -49,6 +72,14 @@ class DeadlineMonitor:
         self.compute = LatencyStats()   # state received → command sent
         self.period = LatencyStats()    # interval between samples while RUNNING
         self.consecutive = 0
+        # not above the stale threshold (a lock-step config's 10 s, say): no ride-through
+        self.ride_through_ns = max(round(cfg.daemon.ride_through_s * 1e9), self.stale_ns)
+        self.max_stalls = cfg.daemon.max_stalls
+        self.stall_window_ns = round(cfg.daemon.stall_window_s * 1e9)
+        self.stalls = Stalls()
+        self.stalled_since_ns: int | None = None     # the last sample before a stall the timer saw begin
+        self.recovering_since_ns: int | None = None  # a stall ended; the device has not yet applied our reply
+        self._zeroed = False                         # the device said WATCHDOG during this stall's recovery
         self._last_missed_seq: int | None = None
         self._last_reply_seq: int | None = None
         self._last_applied_seq: int | None = None
@@ -63,6 +94,15 @@ class DeadlineMonitor:
 
     def new_run(self) -> None:
         self.consecutive = 0
+        self.stalled_since_ns = self.recovering_since_ns = None
+
+    @property
+    def recovering(self) -> bool:
+        return self.recovering_since_ns is not None
+
+    def wake_after_ns(self) -> int:
+        """How long after the last sample the timer must look again (stale, or the stall's end)."""
+        return (self.ride_through_ns if self.stalled_since_ns is not None else self.stale_ns) + 1
 
     def _miss(self, out: list[Miss], seq: int, kind: str, what: str) -> str | None:
         if seq == self._last_missed_seq:
@@ -71,9 +111,11 @@ class DeadlineMonitor:
         self.misses_by_kind[kind] += 1
         self.consecutive += 1
         out.append(Miss(seq, kind, what))
+        if self.recovering:             # the burst after a stall: expected, counted
+            return None
         return "deadline_misses" if self.consecutive >= self.max_consecutive else None
 
-    def on_sample(self, m: wire.StateMsg, gap: int, interval_ns: int | None, running: bool,
+    def on_sample(self, m: wire.StateMsg, rx_ns: int, gap: int, interval_ns: int | None, running: bool,
                   answered_before: bool) -> Verdict:
         """A state admitted while RUNNING (or not: only the applied seq is remembered).
         ``answered_before``: this run already replied to a state, so this one reports on it."""
@@ -86,11 +128,24 @@ class DeadlineMonitor:
             self.seq_gaps += gap
             if fault := self._miss(misses, m.seq, "gap", f"{gap} samples missing before seq {m.seq}"):
                 return self._done(m, misses, fault)
+        stall = None
         if interval_ns is not None:
             self.max_gap_ns = max(self.max_gap_ns, interval_ns)
             self.period.add_ns(interval_ns)
             if interval_ns > self.stale_ns:
-                return self._done(m, misses, "stale_input")
+                if interval_ns > self.ride_through_ns:
+                    return self._done(m, misses, "stale_input")
+                fault, stall = self._stall(rx_ns, interval_ns)
+                if fault:
+                    return self._done(m, misses, fault, stall)
+        if self.recovering:
+            if m.flags & wire.FLAG_WATCHDOG and not self._zeroed:
+                self._zeroed = True
+                self.stalls.watchdog_zeroed += 1
+            if not stall:
+                stall = self._recovery(m, rx_ns)
+                if stall is not None and stall[0] == "not_recovered":
+                    return self._done(m, misses, "stall_not_recovered", stall)
         if answered_before:
             prev = self._last_reply_seq
             fault = None
@@ -104,15 +159,44 @@ class DeadlineMonitor:
                 self.consecutive = 0
             if m.applied_cmd_latency_ns >= 0 and m.applied_cmd_seq != self._last_applied_seq:
                 self.latency.add_ns(m.applied_cmd_latency_ns)   # each command once, late ones included
-            if fault is None and m.flags & wire.FLAG_WATCHDOG:
+            if fault is None and m.flags & wire.FLAG_WATCHDOG and not self.recovering:
                 fault = "device_watchdog"
             if fault:
-                return self._done(m, misses, fault)
-        return self._done(m, misses, None)
+                return self._done(m, misses, fault, stall)
+        return self._done(m, misses, None, stall)
 
-    def _done(self, m: wire.StateMsg, misses: list[Miss], fault: str | None) -> Verdict:
+    def _stall(self, rx_ns: int, interval_ns: int) -> tuple[str | None, tuple[str, str]]:
+        """Samples resumed after interval_ns, within the ride-through: a stall."""
+        st = self.stalls
+        st.count += 1
+        st.max_ns = max(st.max_ns, interval_ns)
+        st.total_ns += interval_ns
+        start = rx_ns - interval_ns
+        st.starts_ns = [t for t in st.starts_ns if start - t <= self.stall_window_ns] + [start]
+        self.stalled_since_ns = None
+        self.recovering_since_ns, self._zeroed = start, False
+        note = ("ridden", f"{interval_ns / 1e6:.1f} ms without samples")
+        if len(st.starts_ns) > self.max_stalls:
+            return "stalls", note
+        return None, note
+
+    def _recovery(self, m: wire.StateMsg, rx_ns: int) -> tuple[str, str] | None:
+        """After a stall: has the device applied our previous reply again?"""
+        if m.applied_cmd_seq == self._last_reply_seq and not m.flags & wire.FLAG_WATCHDOG:
+            took = rx_ns - self.recovering_since_ns       # type: ignore[operator]
+            self.recovering_since_ns = None
+            self.consecutive = 0
+            return ("recovered", f"{took / 1e6:.1f} ms after the stall began"
+                                 + ("; the device's watchdog had zeroed the torque" if self._zeroed else ""))
+        if rx_ns - self.recovering_since_ns > self.ride_through_ns:   # type: ignore[operator]
+            return ("not_recovered", f"the device applies no reply of ours {self.ride_through_ns / 1e6:.0f} ms "
+                                     "after the stall began")
+        return None
+
+    def _done(self, m: wire.StateMsg, misses: list[Miss], fault: str | None,
+              stall: tuple[str, str] | None = None) -> Verdict:
         self._last_applied_seq = m.applied_cmd_seq
-        return Verdict(misses, fault) if misses or fault else NONE
+        return Verdict(misses, fault, stall) if misses or fault or stall else NONE
 
     def on_reply(self, seq: int, rx_ns: int, done_ns: int, running: bool) -> Verdict:
         """The reply to `seq` left at done_ns."""
@@ -124,10 +208,19 @@ class DeadlineMonitor:
             return Verdict(misses, fault)
         return NONE
 
-    def stale(self, now_ns: int, last_rx_ns: int, running: bool) -> bool:
-        """No sample for stale_after_periods (checked between samples)."""
-        if now_ns - last_rx_ns <= self.stale_ns:
-            return False
-        if running:
-            self.max_gap_ns = max(self.max_gap_ns, now_ns - last_rx_ns)
-        return True
+    def stale(self, now_ns: int, last_rx_ns: int, running: bool) -> Verdict:
+        """Between samples: no sample for stale_after_periods. While RUNNING that begins a
+        stall (once), and is FAULT stale_input only past ride_through_s."""
+        quiet = now_ns - last_rx_ns
+        if quiet <= self.stale_ns:
+            return NONE
+        if not running:
+            return Verdict([], "stale_input")
+        if quiet > self.ride_through_ns:
+            self.max_gap_ns = max(self.max_gap_ns, quiet)
+            return Verdict([], "stale_input")
+        if self.stalled_since_ns == last_rx_ns:
+            return NONE                  # this stall is known already
+        self.stalled_since_ns = last_rx_ns
+        return Verdict([], None, ("begin", f"no sample for {quiet / 1e6:.1f} ms: riding through "
+                                           f"up to {self.ride_through_ns / 1e6:.0f} ms"))

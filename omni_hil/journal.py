@@ -46,6 +46,8 @@ class Journal:
                                f"{d.what.replace('->', ' -> ')}: {d.detail}")
             elif d.kind == "miss":
                 self.rec.event(t_ns, LOG_WARNING, f"deadline miss: {d.detail.partition(': ')[2]}")
+            elif d.kind == "stall":
+                self.rec.event(t_ns, LOG_WARNING, f"stall {d.what}: {d.detail}")
 
     def rejected(self, rx_ns: int, payload: bytes, decisions: list[Decision]) -> None:
         self.log(decisions, rx_ns)

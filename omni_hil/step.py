@@ -65,8 +65,15 @@ class ControlStep:
         self.rad_per_count = 2.0 * math.pi / cfg.device.counts_per_rev
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.time_tolerance_s = cfg.safety.device_time_tolerance_periods * self.period_s
+        self.max_law_dt_s = 1.5 * self.period_s      # past this, a cycle follows a gap
         k = cfg.kinematics
         self._fk_args = (k.l1_m, k.l2_m, k.ly_m, k.lz_m)
+
+    @staticmethod
+    def from_zero(state: "CycleState") -> "CycleState":
+        """The same state, with the last command taken as zero: the device applied zero (its
+        watchdog), so the slew limit ramps the torque up from there, with no step."""
+        return state._replace(safety=state.safety._replace(last_nm=safety.ZERO3))
 
     def q_from_counts(self, counts: tuple[int, int, int]) -> Vec3:
         s = self.rad_per_count
@@ -104,10 +111,14 @@ class ControlStep:
         e = (x_ref[0] - x[0], x_ref[1] - x[1], x_ref[2] - x[2])
 
         law_state = state.law
-        new_law_state, out = self.law.step(law_state, q, qd, e, xd_ref, dt)
+        # Across a gap (lost samples, a stall ridden through) the law integrates one period,
+        # not the gap: ∫r, ∫Sgn(r) and φ̂ do not wind up on time the arm was not controlled.
+        # The reference and the velocity estimate take the true dt (the device's clock).
+        law_dt = dt if dt <= self.max_law_dt_s else self.period_s
+        new_law_state, out = self.law.step(law_state, q, qd, e, xd_ref, law_dt)
         upstream_fault = upstream_fault or out.fault
 
-        new_safety, safe = safety.apply(cfg.safety, state.safety, cycle, dt, out.torque_nm, qd, x, upstream_fault)
+        new_safety, safe = safety.apply(cfg.safety, state.safety, cycle, law_dt, out.torque_nm, qd, x, upstream_fault)
         command = safe.command
         if new_safety.fault is not None:
             new_law_state = law_state  # a faulted controller stops integrating

@@ -160,7 +160,7 @@ def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
     assert _span(fell) > 3 * tol, _span(fell)
 
 
-def test_kill_9_of_the_emulator_faults_the_daemon_stale_within_three_periods(loop):
+def test_kill_9_of_the_emulator_faults_the_daemon_stale_past_the_ride_through(loop):
     h = loop()
     emu = _running(h)
     t_kill = time.monotonic()
@@ -169,10 +169,13 @@ def test_kill_9_of_the_emulator_faults_the_daemon_stale_within_three_periods(loo
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
     fault = st["faults"][-1]
     assert fault["reason"] == "stale_input" and fault["t_mono_s"] >= t_kill
-    # The daemon's own record: it faulted 1.5 periods after the last sample, to within
-    # scheduling jitter; and within three periods of the kill, with a margin for this shared machine.
-    assert fault["t_mono_s"] - st["last_sample_mono_s"] <= h.cfg.daemon.stale_after_periods * h.period_s + 0.01
-    assert fault["t_mono_s"] - t_kill <= 3 * h.period_s + 0.05
+    # The daemon's own record: after the stale threshold it rode through, as for a stall, and
+    # faulted ride_through_s after the last sample, to within scheduling jitter; within that
+    # and a period of the kill, with a margin for this shared machine. (The device's side is
+    # gone, so nothing applies torque meanwhile.)
+    ride = h.cfg.daemon.ride_through_s
+    assert ride <= fault["t_mono_s"] - st["last_sample_mono_s"] <= ride + 0.01
+    assert fault["t_mono_s"] - t_kill <= ride + h.period_s + 0.05
     assert h.ctl("enable")["ok"] is False  # latched
 
 
@@ -284,6 +287,16 @@ def test_demo_command_runs_both_processes_and_reports_timing(tmp_path):
     s = json.loads((tmp_path / "d" / "summary.json").read_text())
     assert s["latency_us"]["count"] > 100 and s["compute_us"]["p50"] is not None
     assert "reply latency" in res.stdout and "deadline misses" in res.stdout
+
+
+def test_a_demo_that_ends_in_a_fault_exits_1_and_says_why(tmp_path):
+    """A deadline no reply can meet: the run faults, and the exit code says so (README: exit codes)."""
+    res = run_cli("omni_hil.cli", "demo", "--duration", "2", "--out", str(tmp_path / "d"),
+                  "--set", "daemon.reply_deadline_periods=0.001", "--set", "daemon.max_consecutive_misses=1",
+                  timeout=120)
+    assert res.returncode == 1, res.stderr + res.stdout
+    assert "the run ended in FAULT (deadline_misses)" in res.stderr
+    assert json.loads((tmp_path / "d" / "summary.json").read_text())["faults"]
 
 
 def test_a_daemon_that_exits_before_the_link_is_reported_with_its_last_line(cfg, tmp_path):

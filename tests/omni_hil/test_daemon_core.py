@@ -177,21 +177,6 @@ def test_compute_time_is_measured_around_the_put(cfg):
     assert r.d.core.timing.misses_by_kind["compute"] >= 1
 
 
-def test_stale_input_while_running_faults_from_the_sample_and_from_the_timer(cfg):
-    stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
-    a = Rig(cfg)
-    a.running()
-    a.state(after_ns=stale + 1)
-    assert a.mode == "FAULT" and a.d.core.modes.fault_reason == "stale_input"
-    b = Rig(cfg)
-    b.running()
-    b.timer(stale)
-    assert b.mode == "RUNNING"
-    b.timer(1)
-    assert b.mode == "FAULT" and b.d.core.modes.fault_reason == "stale_input"
-    assert b.d.core.timing.max_gap_ns == stale + 1
-
-
 def test_a_link_lost_while_armed_faults_and_an_idle_daemon_never_does(cfg):
     stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
     r = Rig(cfg)
@@ -326,3 +311,101 @@ def test_the_daemon_runs_on_a_real_device_config_without_an_emulator_section():
     real = load_config(CONFIGS / "real-omni.yaml")
     r = Rig(real)
     assert r.running().enable and real.emulator is None
+
+
+# ------------------------------------------------------------------ stalls (ride-through)
+def _stall(rig, stall_ns: int, watchdog_after: bool = True, burst: int = 0):
+    """No sample for stall_ns; then (a stopped daemon's view) `burst` queued states at
+    once, the device zeroing (WATCHDOG) until it applies a reply of ours again."""
+    flags = wire.FLAG_WATCHDOG if watchdog_after else 0
+    skipped = stall_ns // rig.period - 1 - burst
+    rig.seq += max(0, skipped)
+    cmds = [rig.state(after_ns=stall_ns, flags=flags)]
+    for _ in range(burst):
+        cmds.append(rig.state(after_ns=100_000, flags=flags, applied=rig.answered - 1))
+    return cmds
+
+
+@pytest.mark.parametrize("stall_ms", [30, 100])
+def test_a_stall_within_the_ride_through_is_counted_and_ridden(rig, cfg, stall_ms):
+    rig.running()
+    away = (0, -820, -994)                # the arm held away from the reference: torques build up
+    for _ in range(100):
+        rig.state(away)
+    before = rig.codec.decode_command(rig.port.commands[-1]).torque_nm
+    step = [s * rig.period * 1e-9 for s in cfg.safety.slew_limit_nm_per_s]
+    assert any(abs(t) > 2 * s for t, s in zip(before, step)), before
+    rig.state = (lambda f: lambda counts=away, **kw: f(counts, **kw))(rig.state)
+    cmds = _stall(rig, stall_ms * MS, burst=3)
+    assert rig.mode == "RUNNING", rig.d.core.modes.fault_reason
+    st = rig.d.status(rig.now)
+    assert st["stalls"]["count"] == 1 and st["stalls"]["max_ms"] >= stall_ms - 0.5 and st["recovering"]
+    assert st["stalls"]["watchdog_zeroed"] == 1
+    # the device applied zero: the torque resumes from zero, each cycle within the slew limit
+    dt = rig.period * 1e-9
+    lim = [s * dt + 1e-12 for s in cfg.safety.slew_limit_nm_per_s]
+    for c in cmds:
+        assert all(abs(t) <= l for t, l in zip(c.torque_nm, lim)), (c.torque_nm, lim)
+    rig.state()                          # the device applies our reply again: recovered
+    assert not rig.d.status(rig.now)["recovering"] and rig.mode == "RUNNING"
+    for _ in range(20):
+        rig.state()
+    assert rig.mode == "RUNNING"
+    texts = [d for d in rig.d.core.modes.events]
+    assert texts[-1].new.value == "RUNNING"
+
+
+def test_a_stall_past_the_ride_through_faults_from_the_sample_and_from_the_timer(cfg):
+    ride = round(cfg.daemon.ride_through_s * 1e9)
+    a = Rig(cfg)
+    a.running()
+    _stall(a, ride + MS)
+    assert a.mode == "FAULT" and a.d.core.modes.fault_reason == "stale_input"
+    b = Rig(cfg)
+    b.running()
+    stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
+    b.timer(stale + 1)
+    assert b.mode == "RUNNING" and b.d.core.wake_ns() == b.d.core.gate.last_rx_ns + ride + 1
+    b.timer(ride - stale)
+    assert b.mode == "FAULT" and b.d.core.modes.fault_reason == "stale_input"
+
+
+def test_without_a_stall_the_device_watchdog_still_faults(rig):
+    rig.running()
+    rig.state(flags=wire.FLAG_WATCHDOG)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "device_watchdog"
+
+
+def test_too_many_stalls_in_the_window_fault(rig, cfg):
+    rig.running()
+    for k in range(cfg.daemon.max_stalls + 1):
+        _stall(rig, 50 * MS)
+        rig.state()
+        if k < cfg.daemon.max_stalls:
+            assert rig.mode == "RUNNING", k
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "stalls"
+
+
+def test_a_device_that_never_takes_our_replies_again_faults(rig, cfg):
+    rig.running()
+    _stall(rig, 50 * MS)
+    for _ in range(round(cfg.daemon.ride_through_s * cfg.loop.rate_hz) + 2):
+        rig.state(flags=wire.FLAG_WATCHDOG)
+        if rig.mode == "FAULT":
+            break
+    assert rig.d.core.modes.fault_reason == "stall_not_recovered"
+
+
+def test_the_law_does_not_wind_up_on_a_gap(cfg):
+    """Across a 100 ms gap ∫r advances by one period's worth, not the gap's."""
+    from omni_hil.step import ControlStep, Sample
+
+    step = ControlStep(cfg)
+    p = cfg.loop.period_ns
+    st, _, _ = step.step(None, Sample(0, 0, STILL))
+    for k in range(1, 30):
+        st, _, d = step.step(st, Sample(k, k * p, (0, -620 + k, -1194)))
+    gap, _, dg = step.step(st, Sample(40, 40 * p, (0, -590, -1194)))
+    assert dg.dt_s == pytest.approx(11 * p * 1e-9)             # the true gap, for the record
+    inc = [a - b for a, b in zip(gap.law.int_r, st.law.int_r)]
+    assert inc == pytest.approx([r * p * 1e-9 for r in dg.r], rel=1e-9)    # r × one period, not × the gap

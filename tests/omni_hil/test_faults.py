@@ -11,6 +11,7 @@ The router faults (killed, restarted) are in test_security.py, next to the route
 from __future__ import annotations
 
 import json
+import math
 import random
 import resource
 import signal
@@ -63,7 +64,7 @@ def assert_rearm_without_a_step(h, watcher) -> None:
         assert all(abs(tb - ta) <= s * dt + 1e-12 for ta, tb, s in zip(a.torque_nm, b.torque_nm, slew))
 
 
-def stop_and_read_log(h, fault_reason: str, daemon=None) -> dict:
+def stop_and_read_log(h, fault_reason: str, daemon=None, fault_expected: bool = True) -> dict:
     """SIGTERM the daemon (default: the first process started); its log is finished, holds
     the fault as an event, and has a record for every sample the daemon handled, none dropped."""
     daemon = daemon or h.procs[0]
@@ -82,19 +83,19 @@ def stop_and_read_log(h, fault_reason: str, daemon=None) -> dict:
                 io_seqs.append(rec["seq"])
     assert not info.truncated, info.end_note
     assert summary["recording"]["records_dropped"] == 0
-    assert any("-> FAULT" in e and fault_reason in e for e in events), events
+    assert not fault_expected or any("-> FAULT" in e and fault_reason in e for e in events), events
     assert len(io_seqs) == summary["samples_handled"], "a handled sample is missing from the log"
     return summary
 
 
-def test_sigstop_of_the_daemon_zeroes_the_device_and_faults_on_sigcont(loop):
+def test_sigstop_of_the_daemon_past_the_ride_through_zeroes_the_device_and_faults_on_sigcont(loop):
     h = loop(**STALE)
     watcher = h.watch_states()
     _running(h)
     daemon = h.procs[0]
     t_stop = time.monotonic()
     daemon.send_signal(signal.SIGSTOP)
-    time.sleep(1.0)
+    time.sleep(0.4)                                   # past daemon.ride_through_s (0.25 s)
     during = watcher.since(t_stop + h.cfg.device.watchdog_periods * h.period_s + 0.1)
     assert during and all(m.flags & wire.FLAG_WATCHDOG and not _torque_on(m) for _, m in during)
     daemon.send_signal(signal.SIGCONT)
@@ -106,7 +107,7 @@ def test_sigstop_of_the_daemon_zeroes_the_device_and_faults_on_sigcont(loop):
     stop_and_read_log(h, reason)
 
 
-def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_no_torque(loop):
+def test_sigstop_of_the_emulator_past_the_ride_through_faults_the_daemon_and_the_resumed_device_gets_no_torque(loop):
     h = loop(**STALE)
     watcher = h.watch_states()
     emu = _running(h)
@@ -133,6 +134,50 @@ def test_sigstop_of_the_emulator_faults_the_daemon_and_the_resumed_device_gets_n
     assert_zero_after(watcher, t_fault, settle_s=max(0.3, resumed[0][0] - t_fault))
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, "stale_input")
+
+
+def test_a_short_stop_of_the_daemon_is_ridden_through(loop):
+    """SIGSTOP of the daemon for 20 ms (strict default timing: 15 ms is stale), shorter than
+    the device's watchdog: the daemon stays RUNNING and counts the stall, the device never
+    applies a stale command nor a torque step beyond the slew limit, and 2 s later the arm
+    tracks within 0.1 mm of how it did before the stop. (Stops long enough for the device's
+    watchdog to zero the torque: README "Stalls", and the note of issue 11.)"""
+    stop_s = 0.02
+    h = loop()
+    watcher = h.watch_states()
+    _running(h)
+    time.sleep(2.0)
+    t_stop = time.monotonic()
+    h.procs[0].send_signal(signal.SIGSTOP)
+    time.sleep(stop_s)
+    h.procs[0].send_signal(signal.SIGCONT)
+    time.sleep(2.2)
+    st = h.status()
+    assert st["mode"] == "RUNNING", st["faults"]
+    assert st["stalls"]["count"] >= 1, st["stalls"]
+    period = h.cfg.loop.period_ns
+    states = [m for ts, m in watcher.since(t_stop - 1.0)]
+    watchdog = h.cfg.device.watchdog_periods
+    assert all(m.seq - m.applied_cmd_seq <= watchdog + 1 for m in states if _torque_on(m)), "a stale torque"
+    # the torque the device applied, state by state: never a step up beyond the slew limit
+    cmds = {m.answers_seq: m for _, m in watcher.commands_since(t_stop - 1.0)}
+    slew = [s * period * 1e-9 for s in h.cfg.safety.slew_limit_nm_per_s]
+    # (zero under WATCHDOG; unknown: a command this test did not see)
+    applied = [(cmds[m.applied_cmd_seq].torque_nm if m.applied_cmd_seq in cmds else None) if _torque_on(m)
+               else (0.0, 0.0, 0.0) for m in states]
+    steps = [max(abs(b[i] - a[i]) - slew[i] for i in range(3))
+             for a, b in zip(applied, applied[1:]) if a is not None and b is not None and any(b)]
+    assert max(steps) <= 1e-9, f"a torque step {max(steps):.4f} N·m beyond the slew limit"
+    summary = stop_and_read_log(h, "", daemon=h.procs[0], fault_expected=False)
+    assert summary["stalls"]["count"] >= 1
+    (path,) = sorted((h.tmp / "out").glob("*.mcap"))
+    # the error by receive time (the daemon's monotonic clock is this test's)
+    errs = [(m["timing"]["rx_ns"] * 1e-9, math.sqrt(sum(e * e for e in m["e_m"])))
+            for topic, _, data in logs.iter_messages(logs.read_info(path), [schemas.TOPIC_CYCLE])
+            for m in [json.loads(data)]]
+    before = max(e for t, e in errs if t_stop - 0.5 <= t <= t_stop)
+    after = [e for t, e in errs if t >= t_stop + stop_s + 2.0]
+    assert after and max(after) <= before + 1e-4, (before, max(after))   # within 0.1 mm of before
 
 
 def _running_with_a_second_state_publisher(h):

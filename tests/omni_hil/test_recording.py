@@ -270,7 +270,7 @@ def test_demo_log_replays_identical_and_reads_back(tmp_path):
     # a receive time moved past the stale threshold while RUNNING would have faulted the
     # daemon: replay catches it, naming the record and the decision
     moved = tmp_path / "moved.mcap"
-    stale_ns = round(20 * 1e9 / 100.0)          # the demo's --set daemon.stale_after_periods=20
+    stale_ns = round(0.25 * 1e9)                # past the default daemon.ride_through_s: a fault, not a stall
     hit = []
 
     def move(topic: str, data: bytes) -> bytes:
