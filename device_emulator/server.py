@@ -2,7 +2,8 @@
 
 - realtime: publishes the state at the device rate on a monotonic clock (absolute
   deadlines, sleep then spin). Each tick integrates the period just ended with the latest
-  command, as a device applies its newest torque, then publishes the new state.
+  command, as a device applies its newest torque, then publishes the new state. Ticks this
+  process missed (its own stall) are integrated with the torque it was applying.
 - lockstep: advances one period only once the command answering the last state has
   arrived, so a run over Zenoh is deterministic. While the commands say "disabled" the
   plant is paused and the state is resent every ``lockstep_resend_s``.
@@ -95,6 +96,16 @@ class Emulator:
             self.plant.advance(self.substeps * periods)
         self.seq += periods
 
+    def _overran(self, periods: int) -> None:
+        """This process missed `periods` ticks (a stall of its own): the device decided
+        nothing meanwhile, so the arm went on with the torque it had; the tick it resumes on
+        chooses as usual (zero if the newest command has gone stale by then)."""
+        if self.docked:
+            self.plant.hold(self.substeps * periods)
+        else:
+            self.plant.advance(self.substeps * periods)
+        self.seq += periods
+
     # ---------------------------------------------------------------- loops
     def run(self, duration_s: float | None = None) -> int:
         login = security.login(self.cfg, "bridge")   # a bad password or certificate fails here, nothing open
@@ -137,7 +148,9 @@ class Emulator:
         self._publish(put)
         while not self._stop.is_set() and (end_seq is None or self.seq < end_seq):
             periods = pacer.wait_next()
-            self._apply_and_advance(self.side.choose(time.monotonic_ns()), periods)
+            if periods > 1:
+                self._overran(periods - 1)
+            self._apply_and_advance(self.side.choose(time.monotonic_ns()), 1)
             self._publish(put)
 
     def _run_lockstep(self, put, duration_s: float | None) -> None:

@@ -10,8 +10,8 @@ Every cycle, while RUNNING (``daemon`` section):
 A cycle is counted once, under the kind that saw it first; ``max_consecutive_misses`` in
 a row, or the device's watchdog zeroing our torque, mean FAULT.
 
-Stalls. Samples that stop for longer than the stale threshold and resume within
-``ride_through_s`` are a stall: counted (number, length), and ridden through. Until the
+Stalls. Samples that stop for longer than the stale threshold (or the device's
+watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number, length), and ridden through. Until the
 device shows that it applies our replies again (a state whose applied command is our
 previous reply and without WATCHDOG: "recovered"), its WATCHDOG and the misses of the
 burst that follows a stall are expected: counted, not faults. No sample for longer than
@@ -74,6 +74,9 @@ class DeadlineMonitor:
         self.consecutive = 0
         # not above the stale threshold (a lock-step config's 10 s, say): no ride-through
         self.ride_through_ns = max(round(cfg.daemon.ride_through_s * 1e9), self.stale_ns)
+        # A stall: a gap past the stale rule, or past the device's watchdog (then the device
+        # zeroed our torque, whatever the stale rule says), whichever is shorter.
+        self.stall_ns = min(self.stale_ns, round(cfg.device.watchdog_periods * period_ns))
         self.max_stalls = cfg.daemon.max_stalls
         self.stall_window_ns = round(cfg.daemon.stall_window_s * 1e9)
         self.stalls = Stalls()
@@ -132,7 +135,7 @@ class DeadlineMonitor:
         if interval_ns is not None:
             self.max_gap_ns = max(self.max_gap_ns, interval_ns)
             self.period.add_ns(interval_ns)
-            if interval_ns > self.stale_ns:
+            if interval_ns > self.stall_ns:
                 if interval_ns > self.ride_through_ns:
                     return self._done(m, misses, "stale_input")
                 fault, stall = self._stall(rx_ns, interval_ns)

@@ -136,21 +136,23 @@ def test_sigstop_of_the_emulator_past_the_ride_through_faults_the_daemon_and_the
     stop_and_read_log(h, "stale_input")
 
 
-def test_a_short_stop_of_the_daemon_is_ridden_through(loop):
-    """SIGSTOP of the daemon for 20 ms (strict default timing: 15 ms is stale), shorter than
-    the device's watchdog: the daemon stays RUNNING and counts the stall, the device never
-    applies a stale command nor a torque step beyond the slew limit, and 2 s later the arm
-    tracks within 0.1 mm of how it did before the stop. (Stops long enough for the device's
-    watchdog to zero the torque: README "Stalls", and the note of issue 11.)"""
-    stop_s = 0.02
+@pytest.mark.parametrize("who, stop_s", [("daemon", 0.02), ("emulator", 0.03), ("emulator", 0.1)])
+def test_a_short_stop_is_ridden_through(loop, who, stop_s):
+    """SIGSTOP (strict default timing: 15 ms is stale) of the daemon for 20 ms, shorter than
+    the device's watchdog, or of the emulator for 30 or 100 ms (the device zeroes on resume,
+    its commands having gone stale): the daemon stays RUNNING and counts the stall, the
+    device never applies a stale command nor a torque step beyond the slew limit, and 2 s
+    later the arm tracks within 0.1 mm of how it did before the stop. (A daemon stopped
+    long enough for the device to zero the torque lets the arm fall: README "Stalls".)"""
     h = loop()
     watcher = h.watch_states()
-    _running(h)
+    emu = _running(h)
+    proc = h.procs[0] if who == "daemon" else emu
     time.sleep(2.0)
     t_stop = time.monotonic()
-    h.procs[0].send_signal(signal.SIGSTOP)
+    proc.send_signal(signal.SIGSTOP)
     time.sleep(stop_s)
-    h.procs[0].send_signal(signal.SIGCONT)
+    proc.send_signal(signal.SIGCONT)
     time.sleep(2.2)
     st = h.status()
     assert st["mode"] == "RUNNING", st["faults"]
