@@ -125,17 +125,10 @@ def malformed_commands(t: Tester, seq: int) -> list[tuple[str, bytes]]:
     ]
 
 
-def run_clauses(t: Tester) -> list[Clause]:
-    cfg = t.cfg
-    period_s = t.period_ns * 1e-9
-    watchdog_s = cfg.device.watchdog_periods * period_s
+def _stream(t: Tester, clause) -> bool | None:
+    """States at the rate, all valid."""
+    cfg, period_s = t.cfg, t.period_ns * 1e-9
     tol = cfg.safety.device_time_tolerance_periods
-    out: list[Clause] = []
-
-    def clause(name: str, ok: bool, detail: str) -> None:
-        out.append(Clause(name, bool(ok), detail))
-
-    # -- 1. states at the rate, all valid ------------------------------------------------
     t.collect(max(0.5, 20 * period_s), _answer(t, False))      # warm up: answered, not judged
     rxs = t.collect(max(1.0, 200 * period_s))
     bad = [r.error for r in rxs if r.msg is None]
@@ -144,7 +137,7 @@ def run_clauses(t: Tester) -> list[Clause]:
     ms = _states(rxs)
     if len(ms) < 10:
         clause("a device side answers", False, f"only {len(ms)} valid states in {max(1.0, 200 * period_s):.1f} s")
-        return out
+        return False
     span_s = (rxs[-1].rx_ns - rxs[0].rx_ns) * 1e-9
     steps = ms[-1].seq - ms[0].seq
     rate = steps / span_s if span_s > 0 else 0.0
@@ -160,7 +153,10 @@ def run_clauses(t: Tester) -> list[Clause]:
            f"largest deviation {max(clock):.3f} periods (tolerance {tol:g})")
     clause("liveliness token alive/bridge", t.bridge_alive, t.keys.alive_bridge)
 
-    # -- 2. a fresh disabled command: no watchdog, no torque, applied seq and latency --------
+
+def _fresh_disabled(t: Tester, clause) -> bool | None:
+    """A fresh disabled command: no watchdog, no torque, applied seq and latency."""
+    period_s = t.period_ns * 1e-9
     # Judged on the states whose previous state was answered in time (applied_cmd_seq is
     # seq − 1): a stall of this tester's machine must not fail the device.
     ms = _states(t.collect(max(0.5, 30 * period_s), _answer(t, False)))[5:]
@@ -175,7 +171,10 @@ def run_clauses(t: Tester) -> list[Clause]:
            lat and min(lat) >= 0 and sorted(lat)[len(lat) // 2] < t.period_ns,
            f"min {min(lat) / 1e3:.0f} us, median {sorted(lat)[len(lat) // 2] / 1e3:.0f} us" if lat else "none")
 
-    # -- 3. a fresh enabled command (zero torque) ---------------------------------------------
+
+def _fresh_enabled(t: Tester, clause) -> bool | None:
+    """A fresh enabled command (zero torque)."""
+    period_s = t.period_ns * 1e-9
     ms = _states(t.collect(max(0.5, 30 * period_s), _answer(t, True)))[5:]
     timely = [m for m in ms if m.applied_cmd_seq == m.seq - 1]
     clause("fresh command, ENABLE on: TORQUE_ON set, WATCHDOG clear",
@@ -183,7 +182,11 @@ def run_clauses(t: Tester) -> list[Clause]:
            all(m.flags & wire.FLAG_TORQUE_ON and not m.flags & wire.FLAG_WATCHDOG for m in timely),
            f"flags seen {sorted({m.flags for m in timely})} in {len(timely)}/{len(ms)} states answered in time")
 
-    # -- 4. watchdog, ENABLE on and off ---------------------------------------------------------
+
+def _watchdogs(t: Tester, clause) -> bool | None:
+    """Watchdog, ENABLE on and off."""
+    period_s = t.period_ns * 1e-9
+    watchdog_s = t.cfg.device.watchdog_periods * period_s
     for enable in (True, False):
         t.collect(max(0.3, 20 * period_s), _answer(t, enable))
         stop_ns = time.monotonic_ns()
@@ -196,7 +199,10 @@ def run_clauses(t: Tester) -> list[Clause]:
                f"WATCHDOG after {((first_wd - stop_ns) * 1e-6) if first_wd else float('nan'):.1f} ms "
                f"(watchdog {watchdog_s * 1e3:.1f} ms)")
 
-    # -- 5. newest by seq: an older command after a newer one is not applied, and is late ----------
+
+def _newest(t: Tester, clause) -> bool | None:
+    """Newest by seq: an older command after a newer one is not applied, and is late."""
+    period_s = t.period_ns * 1e-9
     t.collect(max(0.3, 20 * period_s), _answer(t, True))
     base = t.last()
     late0 = base.msg.late_commands if base and base.msg else 0
@@ -212,7 +218,10 @@ def run_clauses(t: Tester) -> list[Clause]:
     clause("late_commands counts a command answering an older state than the newest published",
            grew >= len(ms), f"+{grew} late over {len(ms)} states, each with one old command")
 
-    # -- 6. late: each command sent after the next state -------------------------------------
+
+def _late(t: Tester, clause) -> bool | None:
+    """Late: each command sent after the next state."""
+    period_s = t.period_ns * 1e-9
     t.collect(max(0.3, 20 * period_s), _answer(t, False))
     held: list[int] = []
     def one_behind(rx: Rx) -> list[bytes] | None:
@@ -228,7 +237,10 @@ def run_clauses(t: Tester) -> list[Clause]:
     clause("late_commands counts a command that arrives after the next state, once each",
            n_sent > 0 and n_sent - 2 <= grew <= n_sent + 1, f"+{grew} late for {n_sent} commands sent one state late")
 
-    # -- 7. malformed commands and one answering an unsent state: rejected, counted, not acted on --
+
+def _rejects(t: Tester, clause) -> bool | None:
+    """Malformed commands and one answering an unsent state: rejected, counted, not acted on."""
+    period_s = t.period_ns * 1e-9
     t.collect(max(0.3, 20 * period_s), _answer(t, False))
     base = t.last()
     assert base is not None and base.msg is not None
@@ -245,6 +257,21 @@ def run_clauses(t: Tester) -> list[Clause]:
            ms and all(not m.flags & wire.FLAG_TORQUE_ON and m.applied_cmd_seq <= seq0 for m in ms),
            f"applied_cmd_seq seen {sorted({m.applied_cmd_seq for m in ms})[-3:]}")
     t.policy = _answer(t, False)
+
+
+# The clauses, in order; a group returning False ends the run (no device side answers).
+CLAUSE_GROUPS = (_stream, _fresh_disabled, _fresh_enabled, _watchdogs, _newest, _late, _rejects)
+
+
+def run_clauses(t: Tester) -> list[Clause]:
+    out: list[Clause] = []
+
+    def clause(name: str, ok: bool, detail: str) -> None:
+        out.append(Clause(name, bool(ok), detail))
+
+    for group in CLAUSE_GROUPS:
+        if group(t, clause) is False:
+            break
     return out
 
 
