@@ -47,7 +47,7 @@ class Durations:
         self.lockstep_sim_s = 20.0 if quick else 100.0
         self.lockstep_zenoh_s = 2.0 if quick else 10.0
         self.tracking_s = 30.0 if quick else 100.0
-        self.bridge_s = 3.0 if quick else 20.0
+        self.bridge_s = 2.0 if quick else 20.0
 
 
 # ----------------------------------------------------------------------- a. echo

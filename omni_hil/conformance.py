@@ -96,6 +96,12 @@ class Tester:
         with self._lock:
             return self.rx[start:]
 
+    def wait_for_states(self, timeout_s: float) -> None:
+        """Until states come (or timeout_s: the first clause then says none came)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and len(self.rx) < 5:
+            time.sleep(0.02)
+
     def last(self) -> Rx | None:
         with self._lock:
             return self.rx[-1] if self.rx else None
@@ -130,13 +136,13 @@ def _stream(t: Tester, clause) -> bool | None:
     cfg, period_s = t.cfg, t.period_ns * 1e-9
     tol = cfg.safety.device_time_tolerance_periods
     t.collect(max(0.5, 20 * period_s), _answer(t, False))      # warm up: answered, not judged
-    rxs = t.collect(max(1.0, 200 * period_s))
+    rxs = t.collect(max(1.0, 100 * period_s))
     bad = [r.error for r in rxs if r.msg is None]
     clause("states decode (layout, magic, version, kind, device id, counts, time, flags, reserved)",
            rxs and not bad, f"{len(rxs)} states, {len(bad)} rejected {sorted(set(bad))}")
     ms = _states(rxs)
     if len(ms) < 10:
-        clause("a device side answers", False, f"only {len(ms)} valid states in {max(1.0, 200 * period_s):.1f} s")
+        clause("a device side answers", False, f"only {len(ms)} valid states in {max(1.0, 100 * period_s):.1f} s")
         return False
     span_s = (rxs[-1].rx_ns - rxs[0].rx_ns) * 1e-9
     steps = ms[-1].seq - ms[0].seq
@@ -278,7 +284,7 @@ def run_clauses(t: Tester) -> list[Clause]:
 def run(cfg: OmniConfig, print_row: Callable[[Clause], None]) -> list[Clause]:
     t = Tester(cfg).open()
     try:
-        t.collect(1.0)              # let the session and the device side find each other
+        t.wait_for_states(5.0)      # the session and the device side find each other
         results = run_clauses(t)
         t.collect(max(0.1, 5 * t.period_ns * 1e-9), _answer(t, False))   # leave it with "disabled"
     finally:

@@ -106,9 +106,8 @@ def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(bridge_loop)
     assert all(t == (0.0, 0.0, 0.0) for *_, t in h.fake.torques(since=n))
 
 
-@pytest.mark.parametrize("code, bit", [(fakehd.HD_EXCEEDED_MAX_FORCE, wire.FAULT_MAX_FORCE),
-                                       (fakehd.HD_COMM_ERROR, wire.FAULT_COMM)])
-def test_an_hd_error_sets_its_fault_bit_faults_the_daemon_and_zeroes(bridge_loop, code, bit):
+def test_an_hd_error_sets_its_fault_bit_faults_the_daemon_and_zeroes(bridge_loop):
+    code, bit = fakehd.HD_EXCEEDED_MAX_FORCE, wire.FAULT_MAX_FORCE     # every code's bit: test_hd.py
     h = bridge_loop(**TOLERANT)
     bridge = _start(h)
     watcher = h.watch_states()

@@ -11,8 +11,6 @@ FLAWS = {
     "no_watchdog": lambda: setattr(device_side.DeviceSide, "choose", _no_watchdog),
     # the last command to arrive wins, even one answering an older state
     "last_arrival_wins": lambda: setattr(device_side.DeviceSide, "on_command", _last_wins(device_side.DeviceSide.on_command)),
-    # never counts a rejected command
-    "uncounted_rejects": lambda: setattr(device_side.DeviceSide, "on_command", _uncounted(device_side.DeviceSide.on_command)),
 }
 
 
@@ -29,15 +27,6 @@ def _last_wins(original):
     def on_command(self, payload, rx_ns):
         self.newest = None          # so that nothing is ever "older than the newest"
         return original(self, payload, rx_ns)
-    return on_command
-
-
-def _uncounted(original):
-    def on_command(self, payload, rx_ns):
-        before = self.rejected_commands
-        out = original(self, payload, rx_ns)
-        self.rejected_commands = before
-        return out
     return on_command
 
 

@@ -30,7 +30,7 @@ def test_bench_quick_reports_every_section(tmp_path):
     assert all(math.isfinite(v) and v > 0 for v in r["tracking"].values())
     for rate in ("100", "1000"):
         b = r["bridge"][rate]                       # the fake HD library builds here (cc is in CI)
-        assert b["samples_handled"] > 0 and b["bridge"]["callbacks"] > 0.9 * 3.0 * 1000   # (a fault may cut cycles)
+        assert b["samples_handled"] > 0 and b["bridge"]["callbacks"] > 0.9 * 2.0 * 1000   # (a fault may cut cycles)
         cb = b["bridge"]["callback_us"]
         assert cb["count"] == b["bridge"]["callbacks"] and 0 < cb["p50"] <= cb["p99"] <= cb["max"]
     assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr

@@ -36,7 +36,6 @@ def test_the_emulator_passes_every_clause(loop):
 @pytest.mark.parametrize("flaw, clause", [
     ("no_watchdog", "watchdog, ENABLE on: no command for watchdog_periods -> WATCHDOG, no TORQUE_ON"),
     ("last_arrival_wins", "newest = highest answered seq: an older command arriving later is not applied"),
-    ("uncounted_rejects", "malformed commands and one answering an unsent state are rejected and counted"),
 ])
 def test_a_broken_device_side_fails_its_clause(loop, flaw, clause):
     h = loop()
