@@ -12,8 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from omni_hil import cli_args
 from omni_hil.cli_args import add_config_args, positive_seconds
-from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
+from omni_hil.config import OmniConfig
 from omni_hil.kinematics import forward
 
 from . import dynamics
@@ -45,27 +46,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--print-model", action="store_true", help="print the model at a pose and exit")
     parser.add_argument("--q", type=float, nargs=3, metavar=("Q1", "Q2", "Q3"), help="pose for --print-model [rad]")
     args = parser.parse_args(argv)
-    try:
-        cfg = load_config(args.config, parse_overrides(args.overrides))
-        cfg.require("emulator")
-    except ConfigError as exc:
-        print(f"omni-emulator: config error: {exc}", file=sys.stderr)
+    cfg = cli_args.load("omni-emulator", args, "emulator")
+    if cfg is None:
         return 2
     if args.print_model:
         return print_model(cfg, tuple(args.q) if args.q else None)
-    from omni_hil.security import SecurityError
-    from omni_hil.transport import TransportError
-
     from . import server
 
-    try:
-        return server.run(cfg, args.mode, args.duration, args.trace)
-    except SecurityError as exc:
-        print(f"omni-emulator: {exc}", file=sys.stderr)
-        return 2
-    except TransportError as exc:
-        print(f"omni-emulator: {exc}", file=sys.stderr)
-        return 1
+    return cli_args.serve("omni-emulator", lambda: server.run(cfg, args.mode, args.duration, args.trace))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -15,8 +15,9 @@ import signal
 import sys
 import time
 
+from omni_hil import cli_args
 from omni_hil.cli_args import add_config_args, positive_seconds
-from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides
+from omni_hil.config import OmniConfig
 from omni_hil.kinematics import forward
 
 from . import hd
@@ -76,11 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        cfg = load_config(args.config, parse_overrides(args.overrides))
-        cfg.require("bridge")
-    except ConfigError as exc:
-        print(f"omni-bridge: config error: {exc}", file=sys.stderr)
+    cfg = cli_args.load("omni-bridge", args, "bridge")
+    if cfg is None:
         return 2
     try:
         lib = hd.load(cfg.bridge.library)
@@ -89,19 +87,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.check_pose:
         return check_pose(cfg, lib, args.count)
-    from omni_hil.security import SecurityError
-    from omni_hil.transport import TransportError
-
     from . import bridge
 
     try:
-        return bridge.run(cfg, lib, args.duration)
-    except SecurityError as exc:
-        print(f"omni-bridge: {exc}", file=sys.stderr)
-        return 2
-    except TransportError as exc:
-        print(f"omni-bridge: {exc}", file=sys.stderr)
-        return 1
+        return cli_args.serve("omni-bridge", lambda: bridge.run(cfg, lib, args.duration))
     except Exception as exc:   # the bridge has zeroed and closed the devices on its way out
         print(f"omni-bridge: {exc.__class__.__name__}: {exc}", file=sys.stderr)
         return 1
