@@ -121,12 +121,8 @@ class DaemonCore:
 
         if self.modes.mode is not Mode.RUNNING:
             return Outcome(m, safety.ZERO, None, None, None, out)
-        ctrl = self.modes.ctrl
-        if ctrl is not None and m.flags & wire.FLAG_WATCHDOG:
-            # the device applies zero (its watchdog, after a stall we ride through): the
-            # torque resumes from there, within the slew limit, not from our last command
-            ctrl = self.step.from_zero(ctrl)
-        ctrl, command, diag = self.step.step(ctrl, Sample(m.seq, m.device_time_ns, m.counts))
+        ctrl, command, diag = self.step.step(self.modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts,
+                                                                     bool(m.flags & wire.FLAG_WATCHDOG)))
         self.modes.ran(ctrl)
         self.acc.add(diag)
         run = self.modes.run_index

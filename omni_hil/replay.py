@@ -69,7 +69,8 @@ def replay(path: Path, config: OmniConfig | None = None, recorder=None,
     def run_cycle(seq: int, rx_ns: int, run: int, state_bytes: bytes, command_bytes: bytes) -> None:
         nonlocal state, cycles, divergence
         msg = codec.decode_state(state_bytes)
-        state, cmd, diag = step.step(state, Sample(msg.seq, msg.device_time_ns, msg.counts))
+        state, cmd, diag = step.step(state, Sample(msg.seq, msg.device_time_ns, msg.counts,
+                                                   bool(msg.flags & wire.FLAG_WATCHDOG)))
         cycles += 1
         if progress is not None and cycles % 1000 == 0:
             progress(cycles)

@@ -23,6 +23,7 @@ class Sample(NamedTuple):
     seq: int
     t_ns: int                          # device timestamp [ns]
     counts: tuple[int, int, int]       # encoder counts, joints 1-3, paper frame
+    device_zeroed: bool = False        # the device says it applies zero (WATCHDOG): slew from there
 
 
 class CycleState(NamedTuple):
@@ -85,6 +86,10 @@ class ControlStep:
         x = kinematics.forward(q, *self._fk_args)
         upstream_fault: str | None = None
 
+        if state is not None and sample.device_zeroed:
+            # the device applies zero (its watchdog, after a stall ridden through): the torque
+            # resumes from there, within the slew limit, not from our last command
+            state = self.from_zero(state)
         if state is None:
             cycle, dt = 0, self.period_s
             est = estimator.initial(q)

@@ -20,6 +20,7 @@ import time
 import pytest
 
 from omni_hil import logs, schemas, wire
+from tests.conftest import run_cli
 from tests.omni_hil.test_daemon import TOLERANT as STALE   # this VM's stalls; the faults below are longer
 from tests.omni_hil.test_daemon import _running
 
@@ -180,6 +181,9 @@ def test_a_short_stop_is_ridden_through(loop, who, stop_s):
     before = max(e for t, e in errs if t_stop - 0.5 <= t <= t_stop)
     after = [e for t, e in errs if t >= t_stop + stop_s + 2.0]
     assert after and max(after) <= before + 1e-4, (before, max(after))   # within 0.1 mm of before
+    # and the log replays exactly, the stall's decisions and the torques from zero included
+    res = run_cli("omni_hil.cli", "replay", str(path), "--check")
+    assert res.returncode == 0 and "decisions identical" in res.stdout, res.stdout + res.stderr
 
 
 def _running_with_a_second_state_publisher(h):
