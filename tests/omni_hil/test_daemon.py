@@ -282,7 +282,7 @@ def _free_port() -> int:
 @pytest.mark.skipif(os.environ.get("OMNI_HIL_SKIP_DEMO") == "1", reason="demo disabled")
 def test_demo_command_runs_both_processes_and_reports_timing(tmp_path):
     res = run_cli("omni_hil.cli", "demo", "--duration", "4", "--out", str(tmp_path / "d"),
-                  "--set", "daemon.stale_after_periods=20", timeout=120)
+                  "--set", "daemon.stale_after_periods=20", "--set", "device.watchdog_periods=20", timeout=120)
     assert res.returncode == 0, res.stderr + res.stdout
     s = json.loads((tmp_path / "d" / "summary.json").read_text())
     assert s["latency_us"]["count"] > 100 and s["compute_us"]["p50"] is not None

@@ -255,7 +255,7 @@ def test_unwritable_log_path_fails_clearly_before_anything_opens(tmp_path):
 
 def test_demo_log_replays_identical_and_reads_back(tmp_path):
     res = run_cli("omni_hil.cli", "demo", "--duration", "5", "--out", str(tmp_path / "d"),
-                  "--set", "daemon.stale_after_periods=20", timeout=120)
+                  "--set", "daemon.stale_after_periods=20", "--set", "device.watchdog_periods=20", timeout=120)
     assert res.returncode == 0, res.stderr + res.stdout
     logs = sorted((tmp_path / "d").glob("*.mcap"))
     assert len(logs) == 1
