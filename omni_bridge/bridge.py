@@ -61,9 +61,9 @@ class Served:
 
     def __init__(self, cfg: OmniConfig, dev: OmniDevice):
         self.dev = dev
-        self.codec = wire.Codec(dev.device_id, cfg.device.counts_per_rev)
         self.keys = wire.keys(cfg.transport.key_prefix, dev.device_id)
-        self.side = DeviceSide(self.codec, round(cfg.device.watchdog_periods * cfg.loop.period_ns))
+        self.side = DeviceSide(wire.Codec(dev.device_id, cfg.device.counts_per_rev),
+                               round(cfg.device.watchdog_periods * cfg.loop.period_ns))
         self.put: Callable[[bytes], None] = lambda data: None
 
 

@@ -108,9 +108,6 @@ class Daemon:
         self.journal.input("timer", now_ns, b"", self.core.on_timer(now_ns))
 
     # ------------------------------------------------------------------ status and summary
-    def link_up(self, now_ns: int) -> bool:
-        return self.core.link_up(now_ns)
-
     @property
     def deadline_misses(self) -> int:
         return self.core.timing.deadline_misses
