@@ -17,6 +17,12 @@ estimator:
 device:
   watchdog_periods: 10.0              # 10 ms without a fresh command: zero torque
 
+safety:
+  # 40 mN·m per 1 ms cycle (full scale in 9 ms). At 20 N·m/s the catch after a 100 ms stall
+  # the device zeroed held for 2-3 s, then oscillated into joint_velocity at this rate
+  # (`omni-hil sim --config configs/1khz.yaml --stall 7.3:0.1 --duration 12`); at 40 it settles.
+  slew_limit_nm_per_s: [40.0, 40.0, 40.0]
+
 daemon:
   reply_deadline_periods: 1.0         # the device applies the newest command at its next tick
   stale_after_periods: 10.0           # 10 ms without a sample: a stall (FAULT past daemon.ride_through_s)

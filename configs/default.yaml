@@ -65,7 +65,12 @@ controller:
 
 safety:
   torque_limit_nm: [0.200, 0.350, 0.200]
-  slew_limit_nm_per_s: [5.0, 5.0, 5.0]  # 50 mN·m per 10 ms cycle
+  # 200 mN·m per 10 ms cycle (20 per ms at 1 kHz): full scale takes at least two cycles.
+  # A healthy run never reaches it (at most 3.8 N·m/s, `omni-hil sim`); it binds only after
+  # a disturbance, and there it is a rate limiter inside the loop: at 5 N·m/s the catch of an
+  # arm that fell while the device's watchdog had zeroed it (a stall of 50-70 ms and more)
+  # oscillated into joint_velocity; at 20 a 100 ms stall is caught (README "Stalls").
+  slew_limit_nm_per_s: [20.0, 20.0, 20.0]
   max_joint_velocity_rad_s: 8.0
   workspace_min_m: [-0.25, -0.25, -0.30]
   workspace_max_m: [0.25, 0.20, 0.20]

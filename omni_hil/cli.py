@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated seconds (default 130, the paper's run)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/sim-<time>)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
+    p.add_argument("--stall", type=_stall_arg, action="append", default=[], metavar="AT:S",
+                   help="stop the controller at AT s for S s, as an OS stall stops the daemon (the device "
+                        "keeps its watchdog's rule); repeatable, e.g. --stall 7.3:0.1")
 
     p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
     add_config_args(p)
@@ -85,6 +88,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stall_arg(text: str):
+    from . import sim
+
+    try:
+        return sim.parse_stall(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from . import sim
 
@@ -102,7 +114,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         recorder = Recorder(cfg, out, "sim", "sim", live=args.foxglove)
     t0 = time.perf_counter()
     try:
-        summary = sim.run(cfg, args.duration, recorder=recorder)
+        summary = sim.run(cfg, args.duration, recorder=recorder, stalls=args.stall)
     finally:
         rec = recorder.close() if recorder is not None else None
     wall = time.perf_counter() - t0
@@ -110,6 +122,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     print(f"omni-hil sim: {args.config or 'default config'}, {summary['duration_s']:g} s simulated")
     print(format_table(summary))
+    for e in summary.get("stalls", {}).get("events", []):
+        print(f"  {'stall':<24}  {e['duration_s'] * 1e3:.0f} ms at {e['at_s']:.2f} s"
+              + (", the device zeroed the torque" if e["watchdog_zeroed"] else ", torque held by the device"))
     print(f"  {'speed':<24}  {summary['duration_s'] / wall:.1f}x real time ({wall:.2f} s wall)")
     print(f"wrote {path}")
     if rec is not None:

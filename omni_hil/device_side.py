@@ -39,6 +39,13 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 SENT_RING = 256
 
 
+def fresh(now_ns: int, answered_tx_ns: int, watchdog_ns: int) -> bool:
+    """The watchdog's rule: a command is fresh while the state it answers was sent within
+    the watchdog time. Its arrival being recent does not make it fresh (a command queued
+    while a process or the link stalled answers an old state)."""
+    return now_ns - answered_tx_ns <= watchdog_ns
+
+
 class Reading(NamedTuple):
     """One reading of the device, in the paper's frame."""
 
@@ -121,10 +128,7 @@ class DeviceSide:
         """The torque to apply from now on, and the flags that say why."""
         newest = self.newest
         base = self._base_flags
-        # fresh = answering a state sent within the watchdog time: a command that arrives
-        # late (queued while this process or the link stalled) answers an old state, and
-        # its arrival being recent does not make it a fresh one
-        if newest is None or now_ns - newest.tx_ns > self.watchdog_ns:
+        if newest is None or not fresh(now_ns, newest.tx_ns, self.watchdog_ns):
             self.flags = base | wire.FLAG_WATCHDOG
             self.watchdog_ticks += 1
             return ZERO3

@@ -62,3 +62,75 @@ def test_default_out_dir_is_named(tmp_path):
     assert res.returncode == 0, res.stderr
     written = [line.split()[-1] for line in res.stdout.splitlines() if line.startswith("wrote ")]
     assert written and (tmp_path / written[0]).is_file()
+
+
+# ---------------------------------------------------------------- stalls (sim --stall)
+
+def _errors_and_torques(c, stalls, duration_s):
+    rows = []
+    s = sim.run(c, duration_s, on_cycle=lambda smp, d: rows.append((d.t_s, d.e_m, d.torque_nm, smp.device_zeroed)),
+                stalls=stalls)
+    return s, rows
+
+
+@pytest.mark.parametrize("preset, stall_s, zeroed", [
+    ("default.yaml", 0.03, False),      # three periods: within the device's watchdog, torque held
+    ("default.yaml", 0.1, True),        # the device zeroes after 30 ms: the arm falls for 70 ms
+    ("1khz.yaml", 0.03, True),          # 10 ms watchdog at 1 kHz (100 ms: README "Stalls", not caught back to tracking)
+    ("baseline_pd.yaml", 0.1, True),
+])
+def test_a_stall_is_caught_and_tracking_comes_back(preset, stall_s, zeroed):
+    """The controller stopped for 30 or 100 ms (the issue's cases): no fault, the torque
+    resumes from the device's zero within the slew limit, and 2 s later the arm tracks
+    within 0.1 mm of how it did before. Fails with the former 5 N·m/s slew limit, whose
+    catch oscillates into joint_velocity after a stall the device zeroed."""
+    from omni_hil.config import load_config
+
+    c = load_config(CONFIGS / preset)
+    at = 7.3
+    s, rows = _errors_and_torques(c, [sim.Stall(at, stall_s)], at + 3.0)
+    assert s["faults"] == []
+    assert s["stalls"]["events"] == [{"at_s": pytest.approx(at), "duration_s": pytest.approx(stall_s),
+                                      "watchdog_zeroed": zeroed}]
+    assert s["stalls"]["count"] == 1 and s["stalls"]["watchdog_zeroed"] == zeroed
+    norm = [(t, sum(e * e for e in em) ** 0.5) for t, em, _, _ in rows]
+    before = max(e for t, e in norm if at - 0.5 <= t < at)
+    after = [e for t, e in norm if t >= at + stall_s + 2.0]
+    assert after and max(after) <= before + 1e-4, (before, max(after))
+    resumed = next(i for i, (t, *_rest) in enumerate(rows) if t >= at)
+    first = rows[resumed]
+    assert first[3] is zeroed                 # the control step is told the device zeroed
+    if zeroed:                                # ... and ramps from zero: no step
+        dt = 1.0 / c.loop.rate_hz
+        assert all(abs(tq) <= lim * dt + 1e-12 for tq, lim in zip(first[2], c.safety.slew_limit_nm_per_s))
+
+
+def test_a_stall_the_arm_cannot_survive_faults_safe():
+    """400 ms (the issue's third case): the arm falls for 370 ms; the control cannot catch
+    it within the joint-speed limit and safety latches (the daemon would have faulted
+    stale_input at 250 ms)."""
+    from omni_hil.config import load_config
+
+    s = sim.run(load_config(CONFIGS / "default.yaml"), 9.0, stalls=[sim.Stall(7.3, 0.4)])
+    assert [f["reason"] for f in s["faults"]] in (["joint_velocity"], ["workspace"])
+    assert s["stalls"]["watchdog_zeroed"] == 1
+
+
+def test_a_stalled_sim_log_replays_exactly(tmp_path):
+    """The sim's log of a stalled run says WATCHDOG where the device zeroed, so replay
+    resumes from zero as the run did, bit for bit."""
+    res = run_cli("omni_hil.cli", "sim", "--duration", "10", "--stall", "7.3:0.1", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "100 ms at 7.30 s, the device zeroed the torque" in res.stdout
+    assert json.loads((tmp_path / "summary.json").read_text())["faults"] == []
+    (path,) = sorted(tmp_path.glob("*.mcap"))
+    rep = run_cli("omni_hil.cli", "replay", str(path), "--check")
+    assert rep.returncode == 0 and "identical" in rep.stdout, rep.stdout + rep.stderr
+
+
+@pytest.mark.parametrize("bad", ["7.3", "x:0.1", "7.3:0", "-1:0.1", "7.3:-0.1", "7.3:nan"])
+def test_a_bad_stall_is_refused_with_the_form_expected(tmp_path, bad):
+    with pytest.raises(ValueError, match="AT_S:DURATION_S"):
+        sim.parse_stall(bad)
+    res = run_cli("omni_hil.cli", "sim", "--duration", "1", f"--stall={bad}", "--out", str(tmp_path))
+    assert res.returncode == 2 and "AT_S:DURATION_S" in res.stderr
