@@ -22,13 +22,14 @@ def test_saturation_per_joint(cfg):
 
 
 def test_slew_limit(cfg):
-    step = cfg.safety.slew_limit_nm_per_s[0] * 0.01
+    dt = 0.05 / cfg.safety.slew_limit_nm_per_s[0]      # an interval whose step is 50 mN·m, under saturation
+    step = cfg.safety.slew_limit_nm_per_s[0] * dt
     s = safety.SafetyState()
-    s, out = apply(cfg, s, (0.2, 0.0, 0.0), dt=0.01)
+    s, out = apply(cfg, s, (0.2, 0.0, 0.0), dt=dt)
     assert out.command.torque_nm[0] == pytest.approx(step) and out.limited[0]
-    s, out = apply(cfg, s, (0.2, 0.0, 0.0), dt=0.01)
+    s, out = apply(cfg, s, (0.2, 0.0, 0.0), dt=dt)
     assert out.command.torque_nm[0] == pytest.approx(2 * step)
-    s, out = apply(cfg, s, (-0.2, 0.0, 0.0), dt=0.01)
+    s, out = apply(cfg, s, (-0.2, 0.0, 0.0), dt=dt)
     assert out.command.torque_nm[0] == pytest.approx(step)
 
 
