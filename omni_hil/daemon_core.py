@@ -113,6 +113,8 @@ class DaemonCore:
             self._fault(rx_ns, f"device_fault_0x{m.faults:x}", out)
 
         if self.modes.mode is Mode.ARMED:
+            if a.gap:
+                self.modes.still.clear()    # samples lost: the arm was not watched, stillness counts anew
             started, e = self.modes.armed_sample(m.counts, rx_ns)
             if started:
                 self._start_run(rx_ns, out)
@@ -158,7 +160,8 @@ class DaemonCore:
         return {"ok": r.ok, "message": r.message}, [_mode(r.event)] if r.event is not None else []
 
     def on_timer(self, now_ns: int) -> list[Decision]:
-        """Between samples: no sample for stale_after_periods while ARMED (link lost) or RUNNING."""
+        """Between samples: no sample for stale_after_periods while RUNNING (a stall, FAULT past
+        the ride-through), or for the ride-through while ARMED (link lost)."""
         out: list[Decision] = []
         mode = self.modes.mode
         if self.gate.last_seq is None or mode not in (Mode.ARMED, Mode.RUNNING):
@@ -172,7 +175,7 @@ class DaemonCore:
         """When the timer must look next (None: no sample yet, or not ARMED/RUNNING)."""
         if self.gate.last_seq is None or self.modes.mode not in (Mode.ARMED, Mode.RUNNING):
             return None
-        return self.gate.last_rx_ns + self.timing.wake_after_ns()
+        return self.gate.last_rx_ns + self.timing.wake_after_ns(self.modes.mode is Mode.RUNNING)
 
     def stop(self, now_ns: int) -> list[Decision]:
         r = self.modes.disable(now_ns, reason="stop")

@@ -103,9 +103,12 @@ class DeadlineMonitor:
     def recovering(self) -> bool:
         return self.recovering_since_ns is not None
 
-    def wake_after_ns(self) -> int:
-        """How long after the last sample the timer must look again (stale, or the stall's end)."""
-        return (self.ride_through_ns if self.stalled_since_ns is not None else self.stale_ns) + 1
+    def wake_after_ns(self, running: bool = True) -> int:
+        """How long after the last sample the timer must look again (stale, or the stall's
+        end; ARMED: the ride-through's end, the only time a gap matters there)."""
+        if not running or self.stalled_since_ns is not None:
+            return self.ride_through_ns + 1
+        return self.stale_ns + 1
 
     def _miss(self, out: list[Miss], seq: int, kind: str, what: str) -> str | None:
         if seq == self._last_missed_seq:
@@ -213,12 +216,14 @@ class DeadlineMonitor:
 
     def stale(self, now_ns: int, last_rx_ns: int, running: bool) -> Verdict:
         """Between samples: no sample for stale_after_periods. While RUNNING that begins a
-        stall (once), and is FAULT stale_input only past ride_through_s."""
+        stall (once), and is FAULT stale_input only past ride_through_s. While ARMED (no
+        torque yet) a gap is FAULT stale_input only past ride_through_s (the link is lost);
+        a shorter one restarts the stillness window (DaemonCore), as a stall is no fault."""
         quiet = now_ns - last_rx_ns
         if quiet <= self.stale_ns:
             return NONE
         if not running:
-            return Verdict([], "stale_input")
+            return Verdict([], "stale_input") if quiet > self.ride_through_ns else NONE
         if quiet > self.ride_through_ns:
             self.max_gap_ns = max(self.max_gap_ns, quiet)
             return Verdict([], "stale_input")

@@ -44,7 +44,7 @@ class InputGate:
         if last is not None and m.seq <= last and running:
             self.out_of_order += 1
             return Admitted(None, "old_seq", 0, None, self.out_of_order > self.max_out_of_order)
-        gap = m.seq - last - 1 if running and last is not None and m.seq > last + 1 else 0
+        gap = m.seq - last - 1 if last is not None and m.seq > last + 1 else 0
         interval = None if last is None else rx_ns - self.last_rx_ns
         self.last_seq, self.last_rx_ns = m.seq, rx_ns
         return Admitted(m, None, gap, interval, False)

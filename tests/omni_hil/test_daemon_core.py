@@ -178,15 +178,39 @@ def test_compute_time_is_measured_around_the_put(cfg):
 
 
 def test_a_link_lost_while_armed_faults_and_an_idle_daemon_never_does(cfg):
-    stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
+    ride = round(cfg.daemon.ride_through_s * 1e9)
     r = Rig(cfg)
     r.state()
-    r.timer(10 * stale)
+    r.timer(10 * ride)
     assert r.mode == "IDLE"
     r.state()
     r.ctl("enable")
-    r.timer(stale + 1)
+    assert r.d.core.wake_ns() == r.d.core.gate.last_rx_ns + ride + 1   # no busy timer while ARMED
+    r.timer(ride)
+    assert r.mode == "ARMED"
+    r.timer(2 * MS)
     assert r.mode == "FAULT" and r.d.core.modes.fault_reason == "stale_input"
+
+
+def test_a_stall_while_armed_is_no_fault_and_restarts_the_stillness_window(cfg):
+    """An OS hiccup between enable and the start (no torque yet): not a fault, but the arm
+    was not watched meanwhile, so it must be still for a whole window of samples after it."""
+    r = Rig(cfg)
+    r.state()
+    assert r.ctl("enable")["ok"]
+    window = r.d.core.modes.still.samples
+    for _ in range(window - 2):
+        r.state()
+    stale = round(cfg.daemon.stale_after_periods * cfg.loop.period_ns)
+    r.timer(stale + 1)
+    r.state(seq=r.seq + 5, after_ns=5 * r.period)      # resumes 50 ms later, four samples lost
+    assert r.mode == "ARMED"
+    for _ in range(window - 2):
+        r.state()
+    assert r.mode == "ARMED"                            # without the gap it would have started by now
+    for _ in range(3):
+        r.state()
+    assert r.mode == "RUNNING" and r.transitions()[-1] == ("ARMED", "RUNNING", "arm still")
 
 
 # ------------------------------------------------------------------ input
@@ -327,7 +351,10 @@ def _stall(rig, stall_ns: int, watchdog_after: bool = True, burst: int = 0):
 
 
 @pytest.mark.parametrize("stall_ms", [30, 100])
-def test_a_stall_within_the_ride_through_is_counted_and_ridden(rig, cfg, stall_ms):
+def test_a_stall_within_the_ride_through_is_counted_and_ridden(cfg_with, stall_ms):
+    # a slew limit low enough that the ramp from zero takes several cycles to see
+    cfg = cfg_with(safety__slew_limit_nm_per_s=[5.0, 5.0, 5.0])
+    rig = Rig(cfg)
     rig.running()
     away = (0, -820, -994)                # the arm held away from the reference: torques build up
     for _ in range(100):

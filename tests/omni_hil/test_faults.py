@@ -137,16 +137,15 @@ def test_sigstop_of_the_emulator_past_the_ride_through_faults_the_daemon_and_the
     stop_and_read_log(h, "stale_input")
 
 
-@pytest.mark.parametrize("who, stop_s", [("daemon", 0.02), ("emulator", 0.1)])
+@pytest.mark.parametrize("who, stop_s", [("daemon", 0.03), ("daemon", 0.1), ("emulator", 0.03), ("emulator", 0.1)])
 def test_a_short_stop_is_ridden_through(loop, who, stop_s):
-    """SIGSTOP (strict default timing: 15 ms is stale) of the daemon for 20 ms, shorter than
-    the device's watchdog, or of the emulator for 100 ms with a device watchdog of 200 ms:
-    the daemon stays RUNNING and counts the stall, the device never applies a stale command
-    nor a torque step beyond the slew limit, 2 s later the arm tracks within 0.1 mm of how
-    it did before the stop, and the log replays exactly. A stall the device zeroes lets the
-    arm fall, and the slew-limited catch can trip joint_velocity (measured, README "Stalls",
-    the note of issue 11): not asserted here, where it would be a coin toss."""
-    h = loop(**({"device__watchdog_periods": 20.0} if who == "emulator" else {}))
+    """SIGSTOP of the daemon or of the emulator for 30 or 100 ms, the default config (15 ms
+    is stale, the device zeroes after 30 ms): the daemon stays RUNNING and counts the stall,
+    the device never applies a stale command nor a torque step beyond the slew limit, 2 s
+    later the arm tracks within 0.1 mm of how it did before the stop, and the log replays
+    exactly. After 100 ms the arm has fallen for 70 ms (a stop of the daemon) and is caught
+    (README "Stalls"; in-process, test_sim.py)."""
+    h = loop()
     watcher = h.watch_states()
     emu = _running(h)
     proc = h.procs[0] if who == "daemon" else emu
