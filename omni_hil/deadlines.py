@@ -8,10 +8,12 @@ Every cycle, while RUNNING (``daemon`` section):
 - the reply left the daemon later than that (``compute``);
 - stale input: no sample for ``stale_after_periods``.
 A cycle is counted once, under the kind that saw it first; ``max_consecutive_misses`` in
-a row, or the device's watchdog zeroing our torque, mean FAULT.
+a row mean FAULT.
 
 Stalls. Samples that stop for longer than the stale threshold (or the device's
-watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number, length), and ridden through. Until the
+watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number, length), and ridden through; so is the
+device's WATCHDOG while samples keep coming (a stall on the way back: our replies did not
+reach it fresh within its watchdog). Until the
 device shows that it applies our replies again (a state whose applied command is our
 previous reply and without WATCHDOG: "recovered"), its WATCHDOG and the misses of the
 burst that follows a stall are expected: counted, not faults. No sample for longer than
@@ -76,7 +78,8 @@ class DeadlineMonitor:
         self.ride_through_ns = max(round(cfg.daemon.ride_through_s * 1e9), self.stale_ns)
         # A stall: a gap past the stale rule, or past the device's watchdog (then the device
         # zeroed our torque, whatever the stale rule says), whichever is shorter.
-        self.stall_ns = min(self.stale_ns, round(cfg.device.watchdog_periods * period_ns))
+        self.watchdog_ns = round(cfg.device.watchdog_periods * period_ns)
+        self.stall_ns = min(self.stale_ns, self.watchdog_ns)
         self.max_stalls = cfg.daemon.max_stalls
         self.stall_window_ns = round(cfg.daemon.stall_window_s * 1e9)
         self.stalls = Stalls()
@@ -166,22 +169,36 @@ class DeadlineMonitor:
             if m.applied_cmd_latency_ns >= 0 and m.applied_cmd_seq != self._last_applied_seq:
                 self.latency.add_ns(m.applied_cmd_latency_ns)   # each command once, late ones included
             if fault is None and m.flags & wire.FLAG_WATCHDOG and not self.recovering:
-                fault = "device_watchdog"
+                fault, stall = self._return_stall(rx_ns)
             if fault:
                 return self._done(m, misses, fault, stall)
         return self._done(m, misses, None, stall)
 
     def _stall(self, rx_ns: int, interval_ns: int) -> tuple[str | None, tuple[str, str]]:
         """Samples resumed after interval_ns, within the ride-through: a stall."""
+        return self._count_stall(rx_ns - interval_ns, interval_ns, ("ridden", f"{interval_ns / 1e6:.1f} ms without samples"))
+
+    def _return_stall(self, rx_ns: int) -> tuple[str | None, tuple[str, str]]:
+        """WATCHDOG while samples kept coming: our replies stopped reaching the device in
+        time (a stall on the way back: the daemon's put, the link, the device's intake) for
+        at least its watchdog time. A stall like the others: ridden through until the
+        device applies our replies again, within the ride-through."""
+        length = self.watchdog_ns
+        fault, note = self._count_stall(rx_ns - length, length, (
+            "ridden", f"the device's watchdog zeroed the torque while samples came: no reply of ours "
+                      f"reached it fresh for {length / 1e6:.0f} ms or more"))
+        self._zeroed = True
+        self.stalls.watchdog_zeroed += 1
+        return fault, note
+
+    def _count_stall(self, start_ns: int, length_ns: int, note: tuple[str, str]) -> tuple[str | None, tuple[str, str]]:
         st = self.stalls
         st.count += 1
-        st.max_ns = max(st.max_ns, interval_ns)
-        st.total_ns += interval_ns
-        start = rx_ns - interval_ns
-        st.starts_ns = [t for t in st.starts_ns if start - t <= self.stall_window_ns] + [start]
+        st.max_ns = max(st.max_ns, length_ns)
+        st.total_ns += length_ns
+        st.starts_ns = [t for t in st.starts_ns if start_ns - t <= self.stall_window_ns] + [start_ns]
         self.stalled_since_ns = None
-        self.recovering_since_ns, self._zeroed = start, False
-        note = ("ridden", f"{interval_ns / 1e6:.1f} ms without samples")
+        self.recovering_since_ns, self._zeroed = start_ns, False
         if len(st.starts_ns) > self.max_stalls:
             return "stalls", note
         return None, note

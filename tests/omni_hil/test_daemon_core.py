@@ -250,12 +250,6 @@ def test_a_device_fault_bit_faults_armed_or_running_but_not_idle(rig):
     assert c == wire.CommandMsg(c.answers_seq, c.daemon_time_ns, (0.0, 0.0, 0.0), False)
 
 
-def test_the_device_watchdog_while_running_faults(rig):
-    rig.running()
-    rig.state(flags=wire.FLAG_WATCHDOG)
-    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "device_watchdog"
-
-
 def test_a_device_clock_jump_faults_in_the_step_with_zero_torque(rig):
     rig.running()
     for _ in range(20):
@@ -397,10 +391,27 @@ def test_a_stall_past_the_ride_through_faults_from_the_sample_and_from_the_timer
     assert b.mode == "FAULT" and b.d.core.modes.fault_reason == "stale_input"
 
 
-def test_without_a_stall_the_device_watchdog_still_faults(rig):
+def test_the_device_watchdog_while_samples_come_is_a_stall_on_the_way_back(rig, cfg):
+    """WATCHDOG without a gap in the samples: our replies stopped reaching the device in
+    time. A stall like the others: counted (zeroed by the device), ridden through, and
+    recovered once the device applies our reply again."""
     rig.running()
-    rig.state(flags=wire.FLAG_WATCHDOG)
-    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "device_watchdog"
+    rig.state(flags=wire.FLAG_WATCHDOG, applied=rig.answered - 3)
+    assert rig.mode == "RUNNING"
+    st = rig.d.status(rig.now)
+    assert st["stalls"]["count"] == 1 and st["stalls"]["watchdog_zeroed"] == 1 and st["recovering"]
+    assert st["stalls"]["max_ms"] == pytest.approx(cfg.device.watchdog_periods * rig.period / 1e6)
+    rig.state(flags=wire.FLAG_WATCHDOG)            # the device zeroes until our next reply lands
+    rig.state()
+    assert rig.mode == "RUNNING" and not rig.d.status(rig.now)["recovering"]
+    assert rig.d.core.timing.stalls.count == 1     # one stall, not one per WATCHDOG state
+
+
+def test_a_device_watchdog_that_never_clears_faults_within_the_ride_through(rig, cfg):
+    rig.running()
+    for _ in range(round(cfg.daemon.ride_through_s * cfg.loop.rate_hz) + 2):
+        rig.state(flags=wire.FLAG_WATCHDOG)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "stall_not_recovered"
 
 
 def test_too_many_stalls_in_the_window_fault(rig, cfg):

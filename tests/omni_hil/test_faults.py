@@ -102,7 +102,7 @@ def test_sigstop_of_the_daemon_past_the_ride_through_zeroes_the_device_and_fault
     daemon.send_signal(signal.SIGCONT)
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT after SIGCONT")
     reason = st["fault"]
-    assert reason in ("stale_input", "device_watchdog"), st["faults"]
+    assert reason in ("stale_input", "stall_not_recovered"), st["faults"]
     assert_zero_after(watcher, _latched_at(st), settle_s=0.3)
     assert_rearm_without_a_step(h, watcher)
     stop_and_read_log(h, reason)
