@@ -137,6 +137,8 @@ recording:
   viz_rate_hz: 50.0
   on_write_error: continue
   foxglove_port: 8765
+  writer_sched: idle                    # the daemon's recorder process (omni_hil/recorder_process.py) yields to the loop
+  writer_nice: 10
 
 emulator:
   mode: realtime

@@ -389,6 +389,12 @@ class RecordingConfig(_Cfg):
     on_write_error: Literal["continue", "stop"] = Field(description=(
         "a failing write (disk full, I/O error): continue the loop unrecorded and mark it, or stop the controller safely"))
     foxglove_port: Annotated[int, Field(ge=0, le=65535, description="port of the live Foxglove WebSocket server on 127.0.0.1 (0: any free port)")]
+    writer_sched: Literal["idle", "normal"] = Field(description=(
+        "the daemon's recorder process: idle = SCHED_IDLE, only CPU time the loop does not want (Linux); "
+        "normal = niced by writer_nice"))
+    writer_nice: Annotated[int, Field(ge=0, le=19, description=(
+        "with writer_sched normal (or where SCHED_IDLE is refused), the recorder process runs this much "
+        "nicer than the daemon [nice steps]"))]
 
 
 # ---------------------------------------------------------------------- sim / root

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from .config import OmniConfig
 from .daemon_core import Decision, Outcome
-from .recorder import Recorder
+from .recorder import RecordIntake
+from .recorder_process import RecorderProcess
 from .schemas import LOG_ERROR, LOG_INFO, LOG_WARNING
 
 
@@ -21,12 +22,13 @@ def _texts(decisions: list[Decision]) -> list[str]:
 
 
 class Journal:
-    def __init__(self, rec: Recorder | None = None):
+    def __init__(self, rec: RecordIntake | None = None):
         self.rec = rec
 
     def open(self, cfg: OmniConfig, out_dir: Path | None, live: bool) -> None:
-        """The daemon's recorder, run-<time>.mcap in out_dir, if recording is on (an
-        unwritable place raises here, before anything else opens)."""
+        """The daemon's recorder, run-<time>.mcap in out_dir, if recording is on: in a process
+        of its own (recorder_process), so that encoding and compression do not hold the
+        loop's GIL. An unwritable place raises here, before anything else opens."""
         if not cfg.recording.enabled:
             return
         if out_dir is None:
@@ -34,7 +36,7 @@ class Journal:
             return
         stem = "run-" + time.strftime("%Y%m%d-%H%M%S")
         offset = time.time_ns() - time.monotonic_ns()   # MCAP log times are wall-clock ns
-        self.rec = Recorder(cfg, out_dir, stem, "daemon", log_time_offset_ns=offset, live=live)
+        self.rec = RecorderProcess(cfg, out_dir, stem, "daemon", log_time_offset_ns=offset, live=live)
 
     def log(self, decisions: list[Decision], t_ns: int) -> None:
         """Transitions and misses on /omni/log."""

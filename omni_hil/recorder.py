@@ -52,7 +52,35 @@ def metadata(cfg: OmniConfig, kind: str, file_index: int = 0) -> dict[str, dict[
     }
 
 
-class Recorder:
+class RecordIntake:
+    """The loop's side of a recorder: each call hands one record over, as a tuple of
+    references, to ``_put`` (cheap, never blocking, never failing). ``Recorder`` queues it
+    for its writer thread; ``recorder_process.RecorderProcess`` sends it to a process of
+    its own."""
+
+    def _put(self, item: tuple) -> None:
+        raise NotImplementedError
+
+    def cycle(self, seq: int, rx_ns: int, run: int | None, state: bytes, command: bytes,
+              diag: Diagnostics | None, ctrl: CycleState | None, compute_ns: int | None,
+              latency_ns: int | None, decisions: list[str] | None = None) -> None:
+        self._put((_CYCLE, seq, rx_ns, run, state, command, diag, ctrl, compute_ns, latency_ns, decisions))
+
+    def rejected(self, rx_ns: int, payload: bytes, reason: str, decisions: list[str] | None = None) -> None:
+        self._put((_REJECTED, rx_ns, payload, reason, decisions))
+
+    def input(self, kind: str, t_ns: int, request: bytes, decisions: list[str]) -> None:
+        """A daemon input other than a state (an operator request, the stale timer, the stop)."""
+        self._put((_INPUT, kind, t_ns, request, decisions))
+
+    def event(self, t_ns: int, level: int, message: str) -> None:
+        self._put((_EVENT, t_ns, level, message))
+
+    def status(self, t_ns: int, status: dict[str, Any]) -> None:
+        self._put((_STATUS, t_ns, status))
+
+
+class Recorder(RecordIntake):
     def __init__(self, cfg: OmniConfig, out_dir: Path, stem: str, kind: str,
                  log_time_offset_ns: int = 0, live: bool = False):
         self.cfg = cfg
@@ -97,23 +125,9 @@ class Recorder:
         self._queue.append(item)
         self.enqueued += 1
 
-    def cycle(self, seq: int, rx_ns: int, run: int | None, state: bytes, command: bytes,
-              diag: Diagnostics | None, ctrl: CycleState | None, compute_ns: int | None,
-              latency_ns: int | None, decisions: list[str] | None = None) -> None:
-        self._put((_CYCLE, seq, rx_ns, run, state, command, diag, ctrl, compute_ns, latency_ns, decisions))
-
-    def rejected(self, rx_ns: int, payload: bytes, reason: str, decisions: list[str] | None = None) -> None:
-        self._put((_REJECTED, rx_ns, payload, reason, decisions))
-
-    def input(self, kind: str, t_ns: int, request: bytes, decisions: list[str]) -> None:
-        """A daemon input other than a state (an operator request, the stale timer, the stop)."""
-        self._put((_INPUT, kind, t_ns, request, decisions))
-
-    def event(self, t_ns: int, level: int, message: str) -> None:
-        self._put((_EVENT, t_ns, level, message))
-
-    def status(self, t_ns: int, status: dict[str, Any]) -> None:
-        self._put((_STATUS, t_ns, status))
+    def put(self, item: tuple) -> None:
+        """A record a ``RecordIntake`` built elsewhere (recorder_process: in the daemon)."""
+        self._put(item)
 
     @property
     def queue_depth(self) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import signal
 import struct
 import time
@@ -294,7 +295,16 @@ def test_demo_log_replays_identical_and_reads_back(tmp_path):
     assert m["deadline_misses"] == summary["deadline_misses"]
 
 
-def test_kill_9_of_the_daemon_leaves_a_log_analyze_reads_to_its_end(loop, tmp_path):
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+@pytest.mark.parametrize("killed", ["daemon", "daemon and recorder"])
+def test_kill_9_leaves_a_log_analyze_and_replay_read_to_its_end(loop, tmp_path, killed):
+    """kill -9 of the daemon: its recorder process sees the pipe close, drains and finishes
+    the file, so the log is complete up to the last cycle and the recorder exits. kill -9
+    of both (an OOM kill of the cgroup): the file is truncated, readable up to its last
+    chunk (recording.chunk_interval_s)."""
     h = loop(daemon__stale_after_periods=20.0)
     from tests.omni_hil.test_daemon import _running
 
@@ -302,21 +312,30 @@ def test_kill_9_of_the_daemon_leaves_a_log_analyze_reads_to_its_end(loop, tmp_pa
     time.sleep(2.0)
     st = h.status()
     daemon = h.procs[0]
-    t_kill = time.monotonic()
+    (recorder,) = _children(daemon.pid)
+    if killed != "daemon":
+        os.kill(recorder, signal.SIGKILL)
     daemon.send_signal(signal.SIGKILL)
     daemon.wait()
-    running_s = st["cycles_this_run"] / h.cfg.loop.rate_hz + (time.monotonic() - t_kill) * 0
+    deadline = time.monotonic() + 20.0
+    while Path(f"/proc/{recorder}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)                    # the recorder finishes the file and exits by itself
+    assert not Path(f"/proc/{recorder}").exists(), "the recorder process outlived its daemon"
+    running_s = st["cycles_this_run"] / h.cfg.loop.rate_hz
     logs = sorted((tmp_path / "out").glob("*.mcap"))
     assert len(logs) == 1
     res = run_cli("omni_hil.cli", "analyze", str(logs[0]), "--out", str(tmp_path / "a"), "--no-progress")
     assert res.returncode == 0, res.stderr
-    assert "TRUNCATED" in res.stdout and "ends at" in res.stdout
     m = json.loads((tmp_path / "a" / "metrics.json").read_text())
-    assert m["truncated"] is True
-    # readable up to at most a second before the kill: at least what had run when we asked, minus 1 s
-    assert m["cycles"] >= (running_s - 1.0) * h.cfg.loop.rate_hz
+    if killed == "daemon":
+        assert m["truncated"] is False and "TRUNCATED" not in res.stdout
+        assert m["cycles"] >= running_s * h.cfg.loop.rate_hz      # every cycle up to the kill
+    else:
+        assert m["truncated"] is True and "TRUNCATED" in res.stdout and "ends at" in res.stdout
+        # readable up to at most a second before the kill: at least what had run when we asked, minus 1 s
+        assert m["cycles"] >= (running_s - 1.0) * h.cfg.loop.rate_hz
     res = run_cli("omni_hil.cli", "replay", str(logs[0]), "--check")
-    assert res.returncode == 0 and "identical" in res.stdout and "truncated" in res.stdout
+    assert res.returncode == 0 and "identical" in res.stdout, res.stdout + res.stderr
 
 
 def _ws_messages(port: int, want: int, timeout_s: float = 10.0) -> list[dict]:

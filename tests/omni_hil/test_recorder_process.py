@@ -1,0 +1,84 @@
+"""The daemon's recorder process (omni_hil/recorder_process.py), driven from the test as the
+daemon drives it: real child process, real pipe, real MCAP files read back."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import pytest
+
+from omni_hil import logs, schemas, sim
+from omni_hil.recorder_process import RecorderProcess
+
+
+def _records(cfg, n_s: float = 1.0) -> list[tuple]:
+    """Real cycle records, as the sim hands them to a recorder."""
+    items: list[tuple] = []
+
+    class Capture:
+        def cycle(self, *args):
+            items.append(args)
+
+    sim.run(cfg, n_s, recorder=Capture())
+    return items
+
+
+def test_every_record_reaches_the_file_and_the_counters_say_so(cfg, tmp_path):
+    items = _records(cfg)
+    rec = RecorderProcess(cfg, tmp_path, "p", "daemon")
+    for args in items:
+        rec.cycle(*args)
+    rec.event(items[-1][1], schemas.LOG_INFO, "a line")
+    c = rec.close()
+    assert c["error"] is None and c["records_dropped"] == 0
+    assert c["records_enqueued"] == len(items) + 1
+    (path,) = [tmp_path / "p.mcap"]
+    assert c["files"] == [str(path)]
+    info = logs.read_info(path)
+    assert not info.truncated
+    seqs = [json.loads(d)["seq"] for _, _, d in logs.iter_messages(info, [schemas.TOPIC_CYCLE])]
+    assert seqs == [a[0] for a in items]
+    assert rec.close() == c                       # twice is fine
+
+
+def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop(cfg, tmp_path):
+    """The child stopped (SIGSTOP): the pipe fills, the loop's puts drop and count."""
+    items = _records(cfg, 2.0)
+    rec = RecorderProcess(cfg, tmp_path, "s", "daemon")
+    os.kill(rec._proc.pid, signal.SIGSTOP)
+    try:
+        n = 0
+        while rec.dropped == 0 and n < 200_000:   # ~1 MiB of pipe: a few thousand records
+            rec.cycle(*items[n % len(items)])
+            n += 1
+        assert rec.dropped > 0, "the pipe never filled"
+    finally:
+        os.kill(rec._proc.pid, signal.SIGCONT)
+    c = rec.close()
+    assert c["records_enqueued"] + c["records_dropped"] == n
+    assert c["messages_written"] >= c["records_enqueued"]     # each cycle record is at least one message
+    assert c["error"] is None
+
+
+def test_an_unwritable_place_fails_at_start_with_the_os_reason(cfg, tmp_path):
+    """In the daemon's process, before the link opens (cmd_run prints 'cannot record to')."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    with pytest.raises(OSError) as exc:
+        RecorderProcess(cfg, blocker / "out", "x", "daemon")     # a directory inside a file: even root cannot
+    assert exc.value.strerror and "directory" in exc.value.strerror.lower()
+
+
+def test_a_recorder_process_that_dies_is_an_error_the_loop_sees(cfg, tmp_path):
+    items = _records(cfg, 0.2)
+    rec = RecorderProcess(cfg, tmp_path, "d", "daemon")
+    rec.cycle(*items[0])
+    rec._proc.kill()
+    rec._proc.wait()
+    for args in items[1:]:
+        rec.cycle(*args)
+    assert rec.error is not None and "recorder process" in rec.error
+    c = rec.close()
+    assert c["error"] is not None and c["records_dropped"] >= 1
