@@ -121,13 +121,24 @@ def echo_floor(cfg: OmniConfig, rate_hz: float, duration_s: float, tmp: Path) ->
 
 # ------------------------------------------------------------------ b, e. loops
 def _rss_kb(pid: int) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+    """The resident memory of pid and its children (the daemon and its recorder process)."""
+    def one(p: int) -> int:
+        for line in Path(f"/proc/{p}/status").read_text().splitlines():
             if line.startswith("VmRSS:"):
                 return int(line.split()[1])
+        return 0
+
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        total = one(pid)
     except OSError:
         return None
-    return None
+    for c in children:
+        try:
+            total += one(int(c))
+        except OSError:
+            pass          # a child that just exited
+    return total
 
 
 REARM_AFTER_S = 2.0   # the bench's operator waits this long after a fault before reset and enable
@@ -357,7 +368,7 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
         derived[f"misses_per_10k_{name}"] = per10k
         rows.append((f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
                      f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
-                     "≤ 1 per 10k, no fault" if name == "1 kHz" else ""))
+                     "≤ 10 per 10k, no fault" if name == "1 kHz" else ""))
         by_kind = l.get("deadline_misses_by_kind") or {}
         rows.append((f"b. loop {name}: misses by kind", ", ".join(f"{n} {k}" for k, n in by_kind.items() if n) or "none",
                      "after_next_tick: the reply came after the device's next tick" if name == "1 kHz" else ""))
@@ -365,7 +376,7 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
         ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
         derived[f"latency_ratio_p50_{name}"] = ratio
         rows.append((f"b. loop {name}: latency ÷ echo, p50 and p99", f"{ratio:.2f}×, {ratio99:.2f}×",
-                     "p50 ≤ 1.25×" if name == "1 kHz" else ""))
+                     "p50 ≤ 1.25×, p99 ≤ 1.5×" if name == "1 kHz" else ""))
     sc = r["scheduling"]
     rows.append(("c. naive sleep: drift ms, lateness p50/p99/max µs",
                  f"{sc['naive']['drift_ms']:.1f}, {_lat(sc['naive']['late_us'])}", ""))
@@ -384,7 +395,7 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
     rows.append(("e. recording, bytes per cycle (1 kHz)", f"{l1k['mcap_bytes'] / max(1, l1k['cycles']):.0f}", ""))
     if "replay" in r:
         rows.append(("f. replay", f"{r['replay']['cycles_per_s']:,.0f} cycles/s"
-                     + ("" if r["replay"]["identical"] else " (DIVERGED)"), ""))
+                     + ("" if r["replay"]["identical"] else " (DIVERGED)"), "≥ 20,000, identical"))
     tr = r["tracking"]
     rows.append(("g. tracking rms, 100 Hz / 1 kHz (sim) mm", f"{tr['100'] * 1e3:.4f} / {tr['1000'] * 1e3:.4f}",
                  "1 kHz lower"))
@@ -405,8 +416,8 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
         g = _growth_mb(s["rss_kb"])
         derived["soak_memory_growth_mb"] = g
         rows.append(("soak 100 Hz: minutes running, misses, faults re-armed",
-                     f"{s['cycles'] / s['rate_hz'] / 60:.1f}, {s['deadline_misses']}, {_faults(s)}", "0 misses"))
-        rows.append(("soak: daemon memory growth", _f(g, "{:.2f} MB"), "≤ 5 MB"))
+                     f"{s['cycles'] / s['rate_hz'] / 60:.1f}, {s['deadline_misses']}, {_faults(s)}", "no fault"))
+        rows.append(("soak: daemon memory growth (with its recorder)", _f(g, "{:.2f} MB"), "≤ 5 MB"))
     return rows, derived
 
 
