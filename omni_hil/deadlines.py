@@ -8,12 +8,14 @@ Every cycle, while RUNNING (``daemon`` section):
 - the reply left the daemon later than that (``compute``);
 - stale input: no sample for ``stale_after_periods``.
 A cycle is counted once, under the kind that saw it first; ``max_consecutive_misses`` in
-a row mean FAULT.
+a row begin a stall on the way back (below).
 
 Stalls. Samples that stop for longer than the stale threshold (or the device's
-watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number, length), and ridden through; so is the
-device's WATCHDOG while samples keep coming (a stall on the way back: our replies did not
-reach it fresh within its watchdog). Until the
+watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number, length), and ridden through; so are a
+run of ``max_consecutive_misses`` and the device's WATCHDOG while samples keep coming (a
+stall on the way back: our replies did not reach it in time). With the ride-through off
+(``ride_through_s`` not above the stale threshold) those two are FAULT, deadline_misses
+and device_watchdog, as they were before the ride-through. Until the
 device shows that it applies our replies again (a state whose applied command is our
 previous reply and without WATCHDOG: "recovered"), its WATCHDOG and the misses of the
 burst that follows a stall are expected: counted, not faults. No sample for longer than
@@ -76,6 +78,8 @@ class DeadlineMonitor:
         self.consecutive = 0
         # not above the stale threshold (a lock-step config's 10 s, say): no ride-through
         self.ride_through_ns = max(round(cfg.daemon.ride_through_s * 1e9), self.stale_ns)
+        self.ride_through_on = self.ride_through_ns > self.stale_ns
+        self.period_ns = period_ns
         # A stall: a gap past the stale rule, or past the device's watchdog (then the device
         # zeroed our torque, whatever the stale rule says), whichever is shorter.
         self.watchdog_ns = round(cfg.device.watchdog_periods * period_ns)
@@ -113,16 +117,23 @@ class DeadlineMonitor:
             return self.ride_through_ns + 1
         return self.stale_ns + 1
 
-    def _miss(self, out: list[Miss], seq: int, kind: str, what: str) -> str | None:
+    def _miss(self, out: list[Miss], seq: int, kind: str, what: str,
+              now_ns: int) -> tuple[str | None, tuple[str, str] | None]:
+        """Count a miss; max_consecutive_misses in a row begin a stall on the way back
+        (with the ride-through off: FAULT deadline_misses). Returns (fault, stall note)."""
         if seq == self._last_missed_seq:
-            return None
+            return None, None
         self._last_missed_seq = seq
         self.misses_by_kind[kind] += 1
         self.consecutive += 1
         out.append(Miss(seq, kind, what))
-        if self.recovering:             # the burst after a stall: expected, counted
-            return None
-        return "deadline_misses" if self.consecutive >= self.max_consecutive else None
+        if self.recovering or self.consecutive < self.max_consecutive:   # recovering: the burst after a stall
+            return None, None
+        if not self.ride_through_on:
+            return "deadline_misses", None
+        length = self.consecutive * self.period_ns
+        return self._count_stall(now_ns - length, length, (
+            "ridden", f"{self.consecutive} replies in a row reached the device late: a stall on the way back"))
 
     def on_sample(self, m: wire.StateMsg, rx_ns: int, gap: int, interval_ns: int | None, running: bool,
                   answered_before: bool) -> Verdict:
@@ -133,11 +144,12 @@ class DeadlineMonitor:
             return NONE
         # in this order; a fault ends the checks (the daemon is no longer RUNNING)
         misses: list[Miss] = []
+        stall = None
         if gap:
             self.seq_gaps += gap
-            if fault := self._miss(misses, m.seq, "gap", f"{gap} samples missing before seq {m.seq}"):
-                return self._done(m, misses, fault)
-        stall = None
+            fault, stall = self._miss(misses, m.seq, "gap", f"{gap} samples missing before seq {m.seq}", rx_ns)
+            if fault:
+                return self._done(m, misses, fault, stall)
         if interval_ns is not None:
             self.max_gap_ns = max(self.max_gap_ns, interval_ns)
             self.period.add_ns(interval_ns)
@@ -157,19 +169,21 @@ class DeadlineMonitor:
                     return self._done(m, misses, "stall_not_recovered", stall)
         if answered_before:
             prev = self._last_reply_seq
-            fault = None
+            fault, late = None, None
             if m.applied_cmd_seq != prev:
-                fault = self._miss(misses, prev, "after_next_tick",
-                                   f"the device applied the command for seq {m.applied_cmd_seq}, not {prev}")
+                fault, late = self._miss(misses, prev, "after_next_tick",
+                                         f"the device applied the command for seq {m.applied_cmd_seq}, not {prev}", rx_ns)
             elif m.applied_cmd_latency_ns > self.deadline_ns:
-                fault = self._miss(misses, prev, "reply_latency",
-                                   f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us for seq {prev}")
+                fault, late = self._miss(misses, prev, "reply_latency",
+                                         f"reply latency {m.applied_cmd_latency_ns / 1000:.0f} us for seq {prev}", rx_ns)
             else:
                 self.consecutive = 0
+            stall = stall or late
             if m.applied_cmd_latency_ns >= 0 and m.applied_cmd_seq != self._last_applied_seq:
                 self.latency.add_ns(m.applied_cmd_latency_ns)   # each command once, late ones included
             if fault is None and m.flags & wire.FLAG_WATCHDOG and not self.recovering:
-                fault, stall = self._return_stall(rx_ns)
+                fault, zeroed = self._return_stall(rx_ns)
+                stall = stall or zeroed
             if fault:
                 return self._done(m, misses, fault, stall)
         return self._done(m, misses, None, stall)
@@ -178,11 +192,13 @@ class DeadlineMonitor:
         """Samples resumed after interval_ns, within the ride-through: a stall."""
         return self._count_stall(rx_ns - interval_ns, interval_ns, ("ridden", f"{interval_ns / 1e6:.1f} ms without samples"))
 
-    def _return_stall(self, rx_ns: int) -> tuple[str | None, tuple[str, str]]:
+    def _return_stall(self, rx_ns: int) -> tuple[str | None, tuple[str, str] | None]:
         """WATCHDOG while samples kept coming: our replies stopped reaching the device in
         time (a stall on the way back: the daemon's put, the link, the device's intake) for
         at least its watchdog time. A stall like the others: ridden through until the
         device applies our replies again, within the ride-through."""
+        if not self.ride_through_on:
+            return "device_watchdog", None
         length = self.watchdog_ns
         fault, note = self._count_stall(rx_ns - length, length, (
             "ridden", f"the device's watchdog zeroed the torque while samples came: no reply of ours "
@@ -227,8 +243,9 @@ class DeadlineMonitor:
         self.compute.add_ns(done_ns - rx_ns)
         if running and done_ns - rx_ns > self.deadline_ns:
             misses: list[Miss] = []
-            fault = self._miss(misses, seq, "compute", f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {seq}")
-            return Verdict(misses, fault)
+            fault, stall = self._miss(misses, seq, "compute", f"compute {(done_ns - rx_ns) / 1000:.0f} us at seq {seq}",
+                                      done_ns)
+            return Verdict(misses, fault, stall)
         return NONE
 
     def stale(self, now_ns: int, last_rx_ns: int, running: bool) -> Verdict:

@@ -155,12 +155,41 @@ def test_a_reply_after_the_next_tick_and_a_late_reply_are_misses(rig):
     assert rig.d.core.timing.consecutive == 0 and rig.mode == "RUNNING"
 
 
-def test_max_consecutive_misses_fault(rig, cfg):
+def test_max_consecutive_misses_begin_a_stall_on_the_way_back(rig, cfg):
+    """A run of late replies: the device applied older commands (within its watchdog):
+    a stall on the way back, ridden through, recovered when our reply lands in time again."""
     rig.running()
     for _ in range(cfg.daemon.max_consecutive_misses):
         rig.state(applied=rig.answered - 1)
-    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "deadline_misses"
+    assert rig.mode == "RUNNING"
     assert rig.d.deadline_misses == cfg.daemon.max_consecutive_misses
+    st = rig.d.status(rig.now)
+    assert st["stalls"]["count"] == 1 and st["recovering"] and st["stalls"]["watchdog_zeroed"] == 0
+    rig.state(applied=rig.answered - 1)        # still late: expected while recovering, no second stall
+    rig.state()
+    assert rig.mode == "RUNNING" and not rig.d.status(rig.now)["recovering"]
+    assert rig.d.core.timing.stalls.count == 1
+
+
+def test_late_replies_that_never_end_fault_within_the_ride_through(rig, cfg):
+    rig.running()
+    for _ in range(round(cfg.daemon.ride_through_s * cfg.loop.rate_hz) + 2):
+        rig.state(applied=rig.answered - 1)
+    assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "stall_not_recovered"
+
+
+def test_with_the_ride_through_off_misses_and_the_watchdog_fault_at_once(cfg_with):
+    """ride_through_s not above the stale rule: the rules from before the ride-through."""
+    cfg = cfg_with(daemon__ride_through_s=0.001)      # under the 15 ms stale rule: off
+    a = Rig(cfg)
+    a.running()
+    for _ in range(cfg.daemon.max_consecutive_misses):
+        a.state(applied=a.answered - 1)
+    assert a.mode == "FAULT" and a.d.core.modes.fault_reason == "deadline_misses"
+    b = Rig(cfg)
+    b.running()
+    b.state(flags=wire.FLAG_WATCHDOG)
+    assert b.mode == "FAULT" and b.d.core.modes.fault_reason == "device_watchdog"
 
 
 def test_compute_time_is_measured_around_the_put(cfg):
