@@ -116,7 +116,7 @@ daemon:
   start_at_rest_motion_rad: 0.01       # ≈ 24 counts, 1.3 mm at the tip of a 0.13 m link; well above encoder noise
   start_at_rest_timeout_s: 5.0         # not still within 5 s of enable: back to IDLE (enable again)
   ride_through_s: 0.25                 # a stall of the OS or the link shorter than this is ridden through
-  max_stalls: 5                        # ... but not more than 5 of them within a minute
+  max_stalls: 5                        # ... but not more than 5 the device zeroed (the arm fell) within a minute
   stall_window_s: 60.0
   status_rate_hz: 10.0
   ctl_timeout_s: 2.0

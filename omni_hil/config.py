@@ -205,7 +205,9 @@ class DaemonConfig(_Cfg):
         "while RUNNING, samples that stop for longer than stale_after_periods but resume within this (wall time) are a "
         "stall, ridden through: counted, logged, the torque resumes from zero within the slew limit; longer is FAULT "
         "stale_input. Not above the stale threshold: no ride-through [s]"))
-    max_stalls: Annotated[int, Field(ge=0, description="more stalls than this within stall_window_s mean FAULT stalls [1]")]
+    max_stalls: Annotated[int, Field(ge=0, description=(
+        "more stalls the device's watchdog zeroed (the arm fell) than this within stall_window_s mean FAULT "
+        "stalls; stalls with our torque held are counted, not limited [1]"))]
     stall_window_s: Pos = Field(description="the window max_stalls counts over [s]")
     status_rate_hz: Annotated[float, Field(gt=0.0, le=10.0, description="rate of the status publication [Hz]")]
     ctl_timeout_s: Pos = Field(description="how long omni-hil ctl waits for the daemon's answer [s]")

@@ -19,8 +19,8 @@ and device_watchdog, as they were before the ride-through. Until the
 device shows that it applies our replies again (a state whose applied command is our
 previous reply and without WATCHDOG: "recovered"), its WATCHDOG and the misses of the
 burst that follows a stall are expected: counted, not faults. No sample for longer than
-``ride_through_s``, no recovery within it, or more than ``max_stalls`` stalls within
-``stall_window_s``, is FAULT as before. The monitor is told the times; it reads no clock."""
+``ride_through_s``, no recovery within it, or more than ``max_stalls`` stalls the
+device's watchdog zeroed within ``stall_window_s``, is FAULT as before. The monitor is told the times; it reads no clock."""
 
 from __future__ import annotations
 
@@ -161,8 +161,8 @@ class DeadlineMonitor:
                     return self._done(m, misses, fault, stall)
         if self.recovering:
             if m.flags & wire.FLAG_WATCHDOG and not self._zeroed:
-                self._zeroed = True
-                self.stalls.watchdog_zeroed += 1
+                if self._device_zeroed():
+                    return self._done(m, misses, "stalls", stall)
             if not stall:
                 stall = self._recovery(m, rx_ns)
                 if stall is not None and stall[0] == "not_recovered":
@@ -203,21 +203,28 @@ class DeadlineMonitor:
         fault, note = self._count_stall(rx_ns - length, length, (
             "ridden", f"the device's watchdog zeroed the torque while samples came: no reply of ours "
                       f"reached it fresh for {length / 1e6:.0f} ms or more"))
-        self._zeroed = True
-        self.stalls.watchdog_zeroed += 1
-        return fault, note
+        return "stalls" if self._device_zeroed() else fault, note
 
     def _count_stall(self, start_ns: int, length_ns: int, note: tuple[str, str]) -> tuple[str | None, tuple[str, str]]:
         st = self.stalls
         st.count += 1
         st.max_ns = max(st.max_ns, length_ns)
         st.total_ns += length_ns
-        st.starts_ns = [t for t in st.starts_ns if start_ns - t <= self.stall_window_ns] + [start_ns]
         self.stalled_since_ns = None
         self.recovering_since_ns, self._zeroed = start_ns, False
-        if len(st.starts_ns) > self.max_stalls:
-            return "stalls", note
         return None, note
+
+    def _device_zeroed(self) -> bool:
+        """The device's watchdog zeroed the torque in this stall (the arm fell): counted, and
+        True when that makes more than max_stalls such stalls within stall_window_s. Stalls
+        the device rode out with our torque held do not count toward the limit: the arm
+        stayed under control."""
+        st = self.stalls
+        self._zeroed = True
+        st.watchdog_zeroed += 1
+        start = self.recovering_since_ns if self.recovering_since_ns is not None else 0
+        st.starts_ns = [t for t in st.starts_ns if start - t <= self.stall_window_ns] + [start]
+        return len(st.starts_ns) > self.max_stalls
 
     def _recovery(self, m: wire.StateMsg, rx_ns: int) -> tuple[str, str] | None:
         """After a stall: has the device applied our previous reply again?"""

@@ -453,6 +453,18 @@ def test_too_many_stalls_in_the_window_fault(rig, cfg):
     assert rig.mode == "FAULT" and rig.d.core.modes.fault_reason == "stalls"
 
 
+def test_stalls_the_device_rode_out_with_our_torque_are_counted_not_limited(rig, cfg):
+    """20 ms stalls (within the device's 30 ms watchdog: no WATCHDOG), twice the limit's
+    number: all counted, none a fault; the limit is on stalls that dropped the arm."""
+    rig.running()
+    for _ in range(2 * cfg.daemon.max_stalls + 2):
+        _stall(rig, 20 * MS, watchdog_after=False)
+        rig.state()
+    assert rig.mode == "RUNNING"
+    st = rig.d.status(rig.now)["stalls"]
+    assert st["count"] == 2 * cfg.daemon.max_stalls + 2 and st["watchdog_zeroed"] == 0
+
+
 def test_a_device_that_never_takes_our_replies_again_faults(rig, cfg):
     rig.running()
     _stall(rig, 50 * MS)
