@@ -11,8 +11,9 @@ A cycle is counted once, under the kind that saw it first; ``max_consecutive_mis
 a row begin a stall on the way back (below).
 
 Stalls. Samples that stop for longer than the stale threshold (or the device's
-watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number, length), and ridden through; so are a
-run of ``max_consecutive_misses`` and the device's WATCHDOG while samples keep coming (a
+watchdog, if shorter) and resume within ``ride_through_s`` are a stall: counted (number,
+length), and ridden through; so are a run of ``max_consecutive_misses`` and the device's
+WATCHDOG while samples keep coming (a
 stall on the way back: our replies did not reach it in time). With the ride-through off
 (``ride_through_s`` not above the stale threshold) those two are FAULT, deadline_misses
 and device_watchdog, as they were before the ride-through. Until the
@@ -20,7 +21,8 @@ device shows that it applies our replies again (a state whose applied command is
 previous reply and without WATCHDOG: "recovered"), its WATCHDOG and the misses of the
 burst that follows a stall are expected: counted, not faults. No sample for longer than
 ``ride_through_s``, no recovery within it, or more than ``max_stalls`` stalls the
-device's watchdog zeroed within ``stall_window_s``, is FAULT as before. The monitor is told the times; it reads no clock."""
+device's watchdog zeroed within ``stall_window_s``, is FAULT as before. The monitor is
+told the times; it reads no clock."""
 
 from __future__ import annotations
 
@@ -132,7 +134,7 @@ class DeadlineMonitor:
         if not self.ride_through_on:
             return "deadline_misses", None
         length = self.consecutive * self.period_ns
-        return self._count_stall(now_ns - length, length, (
+        return None, self._count_stall(now_ns - length, length, (
             "ridden", f"{self.consecutive} replies in a row reached the device late: a stall on the way back"))
 
     def on_sample(self, m: wire.StateMsg, rx_ns: int, gap: int, interval_ns: int | None, running: bool,
@@ -156,9 +158,7 @@ class DeadlineMonitor:
             if interval_ns > self.stall_ns:
                 if interval_ns > self.ride_through_ns:
                     return self._done(m, misses, "stale_input")
-                fault, stall = self._stall(rx_ns, interval_ns)
-                if fault:
-                    return self._done(m, misses, fault, stall)
+                stall = self._stall(rx_ns, interval_ns)
         if self.recovering:
             if m.flags & wire.FLAG_WATCHDOG and not self._zeroed:
                 if self._device_zeroed():
@@ -188,9 +188,10 @@ class DeadlineMonitor:
                 return self._done(m, misses, fault, stall)
         return self._done(m, misses, None, stall)
 
-    def _stall(self, rx_ns: int, interval_ns: int) -> tuple[str | None, tuple[str, str]]:
+    def _stall(self, rx_ns: int, interval_ns: int) -> tuple[str, str]:
         """Samples resumed after interval_ns, within the ride-through: a stall."""
-        return self._count_stall(rx_ns - interval_ns, interval_ns, ("ridden", f"{interval_ns / 1e6:.1f} ms without samples"))
+        return self._count_stall(rx_ns - interval_ns, interval_ns,
+                                 ("ridden", f"{interval_ns / 1e6:.1f} ms without samples"))
 
     def _return_stall(self, rx_ns: int) -> tuple[str | None, tuple[str, str] | None]:
         """WATCHDOG while samples kept coming: our replies stopped reaching the device in
@@ -200,19 +201,20 @@ class DeadlineMonitor:
         if not self.ride_through_on:
             return "device_watchdog", None
         length = self.watchdog_ns
-        fault, note = self._count_stall(rx_ns - length, length, (
+        note = self._count_stall(rx_ns - length, length, (
             "ridden", f"the device's watchdog zeroed the torque while samples came: no reply of ours "
                       f"reached it fresh for {length / 1e6:.0f} ms or more"))
-        return "stalls" if self._device_zeroed() else fault, note
+        return ("stalls" if self._device_zeroed() else None), note
 
-    def _count_stall(self, start_ns: int, length_ns: int, note: tuple[str, str]) -> tuple[str | None, tuple[str, str]]:
+    def _count_stall(self, start_ns: int, length_ns: int, note: tuple[str, str]) -> tuple[str, str]:
+        """Count a stall that began at start_ns; the recovery starts from there."""
         st = self.stalls
         st.count += 1
         st.max_ns = max(st.max_ns, length_ns)
         st.total_ns += length_ns
         self.stalled_since_ns = None
         self.recovering_since_ns, self._zeroed = start_ns, False
-        return None, note
+        return note
 
     def _device_zeroed(self) -> bool:
         """The device's watchdog zeroed the torque in this stall (the arm fell): counted, and
