@@ -134,7 +134,10 @@ class RecorderProcess(RecordIntake):
         out = self._proc.stdout
         assert out is not None
         for line in out:
-            msg = json.loads(line)
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue                  # not a report (the child keeps its stdout for them alone)
             if "final" in msg:
                 self._final = msg["final"]
             else:
@@ -212,7 +215,10 @@ def child_main() -> int:
     from .config import config_from_dict
     from .recorder import Recorder
 
-    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    # reports go to the original stdout; anything else a library prints goes to stderr
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    inp = sys.stdin.buffer
     write_lock = threading.Lock()
 
     def report(msg: dict[str, Any]) -> None:
