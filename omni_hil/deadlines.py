@@ -93,6 +93,7 @@ class DeadlineMonitor:
         self.recovering_since_ns: int | None = None  # a stall ended; the device has not yet applied our reply
         self._zeroed = False                         # the device said WATCHDOG during this stall's recovery
         self._last_missed_seq: int | None = None
+        self._last_late_reply_seq: int | None = None     # the last reply a miss was counted against
         self._last_reply_seq: int | None = None
         self._last_applied_seq: int | None = None
 
@@ -126,6 +127,8 @@ class DeadlineMonitor:
         if seq == self._last_missed_seq:
             return None, None
         self._last_missed_seq = seq
+        if kind != "gap":               # the others are about our reply to `seq`
+            self._last_late_reply_seq = seq
         self.misses_by_kind[kind] += 1
         self.consecutive += 1
         out.append(Miss(seq, kind, what))
@@ -207,13 +210,16 @@ class DeadlineMonitor:
         return ("stalls" if self._device_zeroed() else None), note
 
     def _count_stall(self, start_ns: int, length_ns: int, note: tuple[str, str]) -> tuple[str, str]:
-        """Count a stall that began at start_ns; the recovery starts from there."""
+        """Count a stall that began at start_ns; the recovery is due within the ride-through
+        from there. A stall while still recovering from one is the same disturbance going
+        on: counted, but the recovery stays due from the first one's start."""
         st = self.stalls
         st.count += 1
         st.max_ns = max(st.max_ns, length_ns)
         st.total_ns += length_ns
         self.stalled_since_ns = None
-        self.recovering_since_ns, self._zeroed = start_ns, False
+        if self.recovering_since_ns is None:
+            self.recovering_since_ns, self._zeroed = start_ns, False
         return note
 
     def _device_zeroed(self) -> bool:
@@ -229,8 +235,10 @@ class DeadlineMonitor:
         return len(st.starts_ns) > self.max_stalls
 
     def _recovery(self, m: wire.StateMsg, rx_ns: int) -> tuple[str, str] | None:
-        """After a stall: has the device applied our previous reply again?"""
-        if m.applied_cmd_seq == self._last_reply_seq and not m.flags & wire.FLAG_WATCHDOG:
+        """After a stall: has the device applied our previous reply again, fresh and in time
+        (and did that reply leave in time: no miss counted against it)?"""
+        if (m.applied_cmd_seq == self._last_reply_seq and not m.flags & wire.FLAG_WATCHDOG
+                and m.applied_cmd_latency_ns <= self.deadline_ns and self._last_late_reply_seq != self._last_reply_seq):
             took = rx_ns - self.recovering_since_ns       # type: ignore[operator]
             self.recovering_since_ns = None
             self.consecutive = 0

@@ -293,6 +293,7 @@ def test_a_demo_that_ends_in_a_fault_exits_1_and_says_why(tmp_path):
     """A deadline no reply can meet: the run faults, and the exit code says so (README: exit codes)."""
     res = run_cli("omni_hil.cli", "demo", "--duration", "2", "--out", str(tmp_path / "d"),
                   "--set", "daemon.reply_deadline_periods=0.001", "--set", "daemon.max_consecutive_misses=1",
+                  "--set", "daemon.ride_through_s=0.001",      # off: a run of misses is FAULT at once
                   timeout=120)
     assert res.returncode == 1, res.stderr + res.stdout
     assert "the run ended in FAULT (deadline_misses)" in res.stderr

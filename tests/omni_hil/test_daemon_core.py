@@ -171,6 +171,28 @@ def test_max_consecutive_misses_begin_a_stall_on_the_way_back(rig, cfg):
     assert rig.d.core.timing.stalls.count == 1
 
 
+def test_replies_that_always_leave_late_never_recover_and_fault(cfg_with):
+    """Every reply leaves past the deadline (compute), though the device applies each: the
+    stall they begin never recovers (no reply on time), so it is FAULT stall_not_recovered,
+    not an endless count of stalls."""
+    cfg = cfg_with(daemon__max_consecutive_misses=1)
+    slow_ns = round(cfg.daemon.reply_deadline_periods * cfg.loop.period_ns) + 1
+
+    class SlowPort(MemoryPort):
+        def put_command(self, data):
+            super().put_command(data)
+            r.now += slow_ns
+
+    r = Rig(cfg, SlowPort())
+    r.running()
+    for _ in range(round(cfg.daemon.ride_through_s * cfg.loop.rate_hz) + 3):
+        r.state(after_ns=r.period - slow_ns)     # one period between states: no gap, only late replies
+        if r.mode == "FAULT":
+            break
+    assert r.mode == "FAULT" and r.d.core.modes.fault_reason == "stall_not_recovered"
+    assert r.d.core.timing.stalls.count == 1
+
+
 def test_late_replies_that_never_end_fault_within_the_ride_through(rig, cfg):
     rig.running()
     for _ in range(round(cfg.daemon.ride_through_s * cfg.loop.rate_hz) + 2):
