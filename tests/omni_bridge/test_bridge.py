@@ -27,6 +27,22 @@ def _mapped(h, tau_nm):
     return tuple(1000.0 * v for v in jm.torque_to_hd(tau_nm))
 
 
+def _sent_torques(h) -> set:
+    """Every enabled torque the daemon sent, from its MCAP log (/omni/io)."""
+    from omni_hil import logs, schemas
+
+    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    (path,) = sorted((h.tmp / "out").glob("*.mcap"))
+    out = set()
+    for _, _, data in logs.iter_messages(logs.read_info(path), [schemas.TOPIC_IO]):
+        command = schemas.decode_io(data)[4]
+        if command is not None:
+            c = codec.decode_command(command)
+            if c.enable:
+                out.add(c.torque_nm)
+    return out
+
+
 def _start(h, *bridge_args):
     h.fake.set_angles(Q0_HD, hold=False)
     h.start_daemon()
@@ -47,17 +63,10 @@ def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the
     st = h.status()
     assert st["mode"] == "RUNNING", st
     assert st["cycles_this_run"] >= 0.5 * 2.5 * rate, st
-    sent = {m.torque_nm for _, m in watcher.commands if m.enable}
-    expected = {_mapped(h, t) for t in sent}
     logged = [t for _, dev, on, t in h.fake.torques() if on and any(t)]
     assert len(logged) > 100
     limit = [1000.0 * v for v in h.cfg.device.torque_limit_nm]
     assert all(abs(t[i]) <= limit[i] for t in logged for i in range(3))
-    # the non-zero joint torques the device got are the daemon's commands, mapped (the
-    # turret's sign flipped) and in mN·m, bit for bit. (At 1 kHz this test's own watcher,
-    # Python on a loaded machine, may miss a few commands: hence the 95 %.)
-    unmatched = set(logged) - expected
-    assert len(unmatched) <= 0.05 * len(set(logged)), sorted(unmatched)[:3]
     states = [m for _, m in watcher.samples]
     assert all(b.seq == a.seq + 1 and b.device_time_ns - a.device_time_ns == h.cfg.loop.period_ns
                for a, b in zip(states, states[1:]) if b.seq == a.seq + 1)
@@ -67,6 +76,15 @@ def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the
     rep = h.bridge_report()
     assert rep["callbacks"] > 2.5 * h.cfg.bridge.servo_rate_hz
     assert rep["callback_us"]["count"] == rep["callbacks"] and rep["callback_us"]["p99"] > 0
+    # the non-zero joint torques the device got are the daemon's commands, mapped (the
+    # turret's sign flipped) and in mN·m, bit for bit: every one of them, against the
+    # daemon's own log of every command it sent (a watcher on a loaded machine misses some)
+    daemon = h.procs[0]
+    daemon.send_signal(signal.SIGTERM)
+    assert daemon.wait(15) == 0
+    expected = {_mapped(h, t) for t in _sent_torques(h)}
+    unmatched = set(logged) - expected
+    assert not unmatched, (len(unmatched), len(set(logged)), sorted(unmatched)[:3])
 
 
 def test_sigterm_of_the_bridge_zeroes_stops_the_scheduler_and_disables_the_device(bridge_loop):
