@@ -60,6 +60,11 @@ class Stalls:
         self.watchdog_zeroed = 0        # stalls during which the device's watchdog zeroed the torque
         self.starts_ns: list[int] = []  # within the window
 
+    def add(self, length_ns: int) -> None:
+        self.count += 1
+        self.max_ns = max(self.max_ns, length_ns)
+        self.total_ns += length_ns
+
     def summary(self) -> dict:
         return {"count": self.count, "max_ms": self.max_ns / 1e6, "total_ms": self.total_ns / 1e6,
                 "watchdog_zeroed": self.watchdog_zeroed}
@@ -213,10 +218,7 @@ class DeadlineMonitor:
         """Count a stall that began at start_ns; the recovery is due within the ride-through
         from there. A stall while still recovering from one is the same disturbance going
         on: counted, but the recovery stays due from the first one's start."""
-        st = self.stalls
-        st.count += 1
-        st.max_ns = max(st.max_ns, length_ns)
-        st.total_ns += length_ns
+        self.stalls.add(length_ns)
         self.stalled_since_ns = None
         if self.recovering_since_ns is None:
             self.recovering_since_ns, self._zeroed = start_ns, False

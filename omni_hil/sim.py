@@ -21,8 +21,9 @@ import importlib
 from typing import Callable, NamedTuple, Protocol, Sequence
 
 from . import wire
-from .device_side import fresh
 from .config import OmniConfig
+from .deadlines import Stalls
+from .device_side import fresh
 from .recorder import Recorder
 from .step import ControlStep, Diagnostics, Sample
 from .summary import SummaryAccumulator
@@ -117,9 +118,12 @@ def run(cfg: OmniConfig, duration_s: float,
                            diag, state, None, None)
     result = acc.result()
     if stall_log:           # the daemon's summary fields (deadlines.Stalls), and each stall
-        events = [{"at_s": s["at_s"], "duration_s": (s["end_seq"] - s["seq"]) / rate,
-                   "watchdog_zeroed": s["watchdog_zeroed"]} for s in stall_log]
-        result["stalls"] = {"count": len(events), "max_ms": max(e["duration_s"] for e in events) * 1e3,
-                            "total_ms": sum(e["duration_s"] for e in events) * 1e3,
-                            "watchdog_zeroed": sum(e["watchdog_zeroed"] for e in events), "events": events}
+        st = Stalls()
+        events = []
+        for s in stall_log:
+            n = s["end_seq"] - s["seq"]
+            st.add(n * cfg.loop.period_ns)
+            st.watchdog_zeroed += s["watchdog_zeroed"]
+            events.append({"at_s": s["at_s"], "duration_s": n / rate, "watchdog_zeroed": s["watchdog_zeroed"]})
+        result["stalls"] = {**st.summary(), "events": events}
     return result
