@@ -40,7 +40,7 @@ from .config import OmniConfig
 from .recorder import RecordIntake
 
 REPORT_PERIOD_S = 0.2
-START_TIMEOUT_S = 60.0
+CHILD_TIMEOUT_S = 60.0        # the child's start, and its drain and finish at close
 PIPE_BYTES = 1 << 20          # the pipe's capacity (Linux F_SETPIPE_SZ; the default 64 KiB is 70 ms at 1 kHz)
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 
@@ -60,7 +60,7 @@ class RecorderProcess(RecordIntake):
         self._dropped_here = 0            # the pipe was full, or the child gone
         self._child: dict[str, Any] = {"files": [], "records_dropped": 0, "messages_written": 0, "error": None}
         self._error_here: str | None = None
-        self._final: dict[str, Any] | None = None
+        self._finished = False            # the child's final report came: the file is finished
         self._done = threading.Event()
         self._lock = threading.Lock()     # the loop's thread and the main thread both put
         self._proc = subprocess.Popen([sys.executable, "-m", "omni_hil.recorder_process"],
@@ -72,7 +72,7 @@ class RecorderProcess(RecordIntake):
                                            "stem": stem, "kind": kind, "offset_ns": log_time_offset_ns,
                                            "live": live}))
             self._proc.stdin.flush()
-            first = self._read_report(START_TIMEOUT_S)
+            first = self._read_report(CHILD_TIMEOUT_S)
         except BaseException:
             self._kill()
             raise
@@ -103,7 +103,7 @@ class RecorderProcess(RecordIntake):
             except BlockingIOError:
                 self._dropped_here += 1   # the pipe is full: the child is behind
                 return
-            except (BrokenPipeError, ValueError, OSError):
+            except (OSError, ValueError):     # the child is gone (EPIPE), or the pipe closed
                 self._dropped_here += 1
                 self._error_here = self._error_here or self._gone()
                 return
@@ -139,7 +139,8 @@ class RecorderProcess(RecordIntake):
             except ValueError:
                 continue                  # not a report (the child keeps its stdout for them alone)
             if "final" in msg:
-                self._final = msg["final"]
+                self._child.update(msg["final"])
+                self._finished = True
             else:
                 self._child.update(msg)
         self._done.set()
@@ -150,20 +151,20 @@ class RecorderProcess(RecordIntake):
 
     @property
     def files(self) -> list[Path]:
-        return [Path(p) for p in (self._final or self._child)["files"]]
+        return [Path(p) for p in self._child["files"]]
 
     @property
     def dropped(self) -> int:
-        return (self._final or self._child)["records_dropped"] + self._dropped_here
+        return self._child["records_dropped"] + self._dropped_here
 
     @property
     def error(self) -> str | None:
-        return self._error_here or (self._final or self._child)["error"]
+        return self._error_here or self._child["error"]
 
     def counters(self) -> dict[str, Any]:
-        c = self._final or self._child
-        return {"files": [str(p) for p in c["files"]], "records_enqueued": self.enqueued,
-                "records_dropped": self.dropped, "messages_written": c["messages_written"], "error": self.error}
+        return {"files": [str(p) for p in self._child["files"]], "records_enqueued": self.enqueued,
+                "records_dropped": self.dropped, "messages_written": self._child["messages_written"],
+                "error": self.error}
 
     # ------------------------------------------------------------ end
     def close(self) -> dict[str, Any]:
@@ -174,12 +175,12 @@ class RecorderProcess(RecordIntake):
                     self._proc.stdin.close()
                 except OSError:
                     pass
-        self._done.wait(START_TIMEOUT_S)
+        self._done.wait(CHILD_TIMEOUT_S)
         try:
-            self._proc.wait(timeout=START_TIMEOUT_S)
+            self._proc.wait(timeout=CHILD_TIMEOUT_S)
         except subprocess.TimeoutExpired:
             self._kill()
-        if self._final is None and self._error_here is None:
+        if not self._finished and self._error_here is None:
             self._error_here = f"the recorder process ended without finishing the log (code {self._proc.returncode})"
         return self.counters()
 
@@ -226,7 +227,7 @@ def child_main() -> int:
             try:
                 out.write(json.dumps(msg).encode() + b"\n")
                 out.flush()
-            except (BrokenPipeError, OSError):
+            except OSError:
                 pass                      # the daemon is gone: finish the file all the same
 
     setup = _read_frame(inp)
