@@ -176,14 +176,7 @@ def test_replies_that_always_leave_late_never_recover_and_fault(cfg_with):
     stall they begin never recovers (no reply on time), so it is FAULT stall_not_recovered,
     not an endless count of stalls."""
     cfg = cfg_with(daemon__max_consecutive_misses=1)
-    slow_ns = round(cfg.daemon.reply_deadline_periods * cfg.loop.period_ns) + 1
-
-    class SlowPort(MemoryPort):
-        def put_command(self, data):
-            super().put_command(data)
-            r.now += slow_ns
-
-    r = Rig(cfg, SlowPort())
+    r, slow_ns = _slow_rig(cfg)
     r.running()
     for _ in range(round(cfg.daemon.ride_through_s * cfg.loop.rate_hz) + 3):
         r.state(after_ns=r.period - slow_ns)     # one period between states: no gap, only late replies
@@ -214,7 +207,8 @@ def test_with_the_ride_through_off_misses_and_the_watchdog_fault_at_once(cfg_wit
     assert b.mode == "FAULT" and b.d.core.modes.fault_reason == "device_watchdog"
 
 
-def test_compute_time_is_measured_around_the_put(cfg):
+def _slow_rig(cfg) -> tuple[Rig, int]:
+    """A Rig whose every command put takes just past the reply deadline; and that time."""
     slow_ns = round(cfg.daemon.reply_deadline_periods * cfg.loop.period_ns) + 1
 
     class SlowPort(MemoryPort):
@@ -223,6 +217,11 @@ def test_compute_time_is_measured_around_the_put(cfg):
             r.now += slow_ns               # the put took that long
 
     r = Rig(cfg, SlowPort())
+    return r, slow_ns
+
+
+def test_compute_time_is_measured_around_the_put(cfg):
+    r, _ = _slow_rig(cfg)
     r.running()
     r.state()
     assert r.d.core.timing.misses_by_kind["compute"] >= 1
