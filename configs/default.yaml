@@ -8,7 +8,7 @@
 # Scaling the law's output by 1/20 keeps every printed gain and puts the loop inside
 # the bound. See README "The paper's gains".
 #
-# Units are in every key's name; omni_hil/config.py documents each field.
+# Units are in every key's name; omni_hil/config/ documents each field.
 
 loop:
   rate_hz: 100.0
@@ -137,7 +137,7 @@ recording:
   viz_rate_hz: 50.0
   on_write_error: continue
   foxglove_port: 8765
-  writer_sched: idle                    # the daemon's recorder process (omni_hil/recorder_process.py) yields to the loop
+  writer_sched: idle                    # the daemon's recorder process (omni_hil/recording/recorder_process.py) yields to the loop
   writer_nice: 10
 
 emulator:

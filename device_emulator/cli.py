@@ -12,10 +12,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from omni_hil import cli_args
-from omni_hil.cli_args import add_config_args, positive_seconds
+from omni_hil.runtime import cli_args
+from omni_hil.runtime.cli_args import add_config_args, positive_seconds
 from omni_hil.config import OmniConfig
-from omni_hil.kinematics import forward
+from omni_hil.control.kinematics import forward
 
 from . import dynamics
 

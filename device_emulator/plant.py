@@ -12,7 +12,7 @@ import math
 import random
 
 from omni_hil.config import OmniConfig
-from omni_hil.device_side import Reading
+from omni_hil.protocol.device_side import Reading
 
 from . import dynamics
 
@@ -83,7 +83,7 @@ class Plant:
         return tuple(math.floor(qi * k + 0.5) for qi in self.q)  # type: ignore[return-value]
 
     def read(self) -> Reading:
-        """The device side's reading (omni_hil.device_side.Hardware): an emulated arm has no
+        """The device side's reading (omni_hil.protocol.device_side.Hardware): an emulated arm has no
         buttons and raises no faults."""
         return Reading(self.t_ns, self.read_counts(), 0, 0)
 

@@ -9,7 +9,7 @@
   plant is paused and the state is resent every ``lockstep_resend_s``.
 
 Which command is applied, the watchdog, the flags and the state's bytes are the shared
-device side's (omni_hil.device_side), as in the OpenHaptics bridge; this module keeps
+device side's (omni_hil.protocol.device_side), as in the OpenHaptics bridge; this module keeps
 only the plant's pacing. The plant clamps to the device limits. With
 ``docked_until_enabled`` the realtime arm rests at its initial pose, as a real Omni rests
 in its inkwell, until the first enabled command; from then on it is free (and falls if
@@ -25,17 +25,18 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from omni_hil import realtime, security, wire
+from omni_hil.runtime import realtime, security
+from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
-from omni_hil.device_side import DeviceSide
-from omni_hil.transport import Link
+from omni_hil.protocol.device_side import DeviceSide
+from omni_hil.runtime.transport import Link
 
-from .pacing import Pacer
+from omni_hil.runtime.pacing import Pacer
 from .plant import Plant
 
 
 class Emulator:
-    """The plant and its pacer behind the shared device side (omni_hil.device_side)."""
+    """The plant and its pacer behind the shared device side (omni_hil.protocol.device_side)."""
 
     def __init__(self, cfg: OmniConfig, mode: str | None = None, trace: TextIO | None = None):
         self.cfg = cfg

@@ -1,12 +1,12 @@
 """omni-bridge: every configured Omni on one HD scheduler, each behind the shared device
-side (omni_hil.device_side) and on its own keys over Zenoh.
+side (omni_hil.protocol.device_side) and on its own keys over Zenoh.
 
 The servo callback runs once per HD scheduler tick (``bridge.servo_rate_hz``), on the
 scheduler's thread, and in it, for each device: its frame, the joints and buttons, the
 calibration check, the errors the library queued, and the torque (the newest fresh
 enabled command, or zero) through HD_CURRENT_JOINT_TORQUE. Every
 ``servo_rate_hz / loop.rate_hz`` ticks it publishes one state per device (seq +1 per
-state). The publisher drops rather than blocks (omni_hil.transport), so the callback
+state). The publisher drops rather than blocks (omni_hil.runtime.transport), so the callback
 never waits on Zenoh; commands arrive on Zenoh's threads and only replace a reference.
 
 Seq and device time come from the tick: tick = the servo periods elapsed on the monotonic
@@ -34,12 +34,13 @@ import threading
 import time
 from typing import Callable
 
-from omni_hil import realtime, security, wire
+from omni_hil.runtime import realtime, security
+from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
-from omni_hil.device_side import ZERO3, DeviceSide
-from omni_hil.sdnotify import SdNotify
-from omni_hil.stats import LatencyStats
-from omni_hil.transport import Link
+from omni_hil.protocol.device_side import ZERO3, DeviceSide
+from omni_hil.runtime.sdnotify import SdNotify
+from omni_hil.runtime.stats import LatencyStats
+from omni_hil.runtime.transport import Link
 
 from . import hd
 from .device import OmniDevice, classify

@@ -1,4 +1,4 @@
-"""One Omni behind the shared device side's hardware seam (omni_hil.device_side.Hardware).
+"""One Omni behind the shared device side's hardware seam (omni_hil.protocol.device_side.Hardware).
 
 Every method runs on the HD servo thread, inside the device's frame (hdBeginFrame …
 hdEndFrame), except ``open`` and ``close``. The HD library works in its own convention;
@@ -10,8 +10,8 @@ from __future__ import annotations
 import ctypes
 import math
 
-from omni_hil import wire
-from omni_hil.device_side import Reading
+from omni_hil.protocol import wire
+from omni_hil.protocol.device_side import Reading
 
 from . import hd
 from .joint_map import JointMap

@@ -1,15 +1,14 @@
 """omni-hil: hardware-in-the-loop control of the PHANToM Omni.
 
-Where each responsibility lives:
-- config: the one configuration tree (schema, loading, errors)
-- kinematics: Eq. 40-41, pure functions
-- estimator: joint velocity from encoder counts
-- reference: the paper's x_d(t) and the start blend
-- controller: the control laws (paper, PD baseline), pure functions
-- safety: the single place a torque is made safe, applied last
-- step: one control cycle, shared by sim, daemon and replay
-- sim: lock-step simulation with the emulator's plant
-- summary: run metrics
+Subpackages, bottom first; each imports only its own layer and those below
+(tests/test_layers.py keeps it so):
+- config: the one configuration tree (schema, loading, errors); plugins: entry points
+- control: one control cycle (kinematics, estimator, reference, laws, safety) and metrics
+- protocol: the wire contract and the device side's rules
+- runtime: transport, security, realtime, pacing, systemd, statistics, process lifecycle
+- recording: the MCAP channels, the recorder, reading logs
+- daemon: the parts that decide, the core that composes them, the runner
+- tools: sim, demo, bench, conformance, replay, analyze, ctl, router
 - cli: the omni-hil command
 """
 

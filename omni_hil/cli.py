@@ -9,11 +9,11 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from . import __version__
-from .cli_args import add_config_args, positive_seconds
-from .summary import format_table
-from .config import ConfigError, OmniConfig, load_config, parse_overrides, with_overrides
-from .security import SecurityError
+from omni_hil import __version__
+from omni_hil.runtime.cli_args import add_config_args, positive_seconds
+from omni_hil.control.metrics import format_table
+from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides, with_overrides
+from omni_hil.runtime.security import SecurityError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _stall_arg(text: str):
-    from . import sim
+    from omni_hil.tools import sim
 
     try:
         return sim.parse_stall(text)
@@ -98,7 +98,7 @@ def _stall_arg(text: str):
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from . import sim
+    from omni_hil.tools import sim
 
     cfg = _load(args)
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("sim-%Y%m%d-%H%M%S")
@@ -109,7 +109,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     recorder = None
     if cfg.recording.enabled:
-        from .recorder import Recorder
+        from omni_hil.recording.recorder import Recorder
 
         recorder = Recorder(cfg, out, "sim", "sim", live=args.foxglove)
     t0 = time.perf_counter()
@@ -144,8 +144,8 @@ def cmd_check_config(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .daemon import Daemon
-    from .transport import TransportError
+    from omni_hil.daemon.runner import Daemon
+    from omni_hil.runtime.transport import TransportError
 
     cfg = _load(args)
     try:
@@ -159,7 +159,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from . import router
+    from omni_hil.tools import router
 
     cfg = _load(args)
     if args.print_config:
@@ -169,8 +169,8 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def cmd_conformance(args: argparse.Namespace) -> int:
-    from . import conformance
-    from .transport import TransportError
+    from omni_hil.tools import conformance
+    from omni_hil.runtime.transport import TransportError
 
     cfg = _load(args)
     print(f"conformance of the device side {cfg.transport.device_id} at {cfg.loop.rate_hz:g} Hz "
@@ -186,7 +186,7 @@ def cmd_conformance(args: argparse.Namespace) -> int:
 
 
 def cmd_ctl(args: argparse.Namespace) -> int:
-    from . import ctl
+    from omni_hil.tools import ctl
 
     cfg = _load(args)
     try:
@@ -199,7 +199,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from . import demo
+    from omni_hil.tools import demo
 
     overrides = parse_overrides(args.overrides)
     if args.rate is not None:
@@ -226,8 +226,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .logs import LogError, read_info
-    from .replay import replay, replay_decisions
+    from omni_hil.recording.logs import LogError, read_info
+    from omni_hil.tools.replay import replay, replay_decisions
 
     log = Path(args.log)
     try:
@@ -260,7 +260,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         else:
             print(f"omni-hil replay: {log}: decisions identical, {d.inputs} inputs, {d.decisions} decisions")
         return EXIT_OK
-    from .recorder import Recorder
+    from omni_hil.recording.recorder import Recorder
 
     out = Path(args.out) if args.out else log.parent
     rec = Recorder(what_if, out, log.stem + "-whatif", "replay")
@@ -274,8 +274,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from .analyze import analyze
-    from .logs import LogError, defaults_note
+    from omni_hil.tools.analyze import analyze
+    from omni_hil.recording.logs import LogError, defaults_note
 
     log = Path(args.log)
     out = Path(args.out) if args.out else log.with_name(log.stem + "-analysis")
@@ -296,7 +296,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from . import bench
+    from omni_hil.tools import bench
 
     try:
         return bench.main_bench(args.quick, args.soak, Path(args.json) if args.json else None,

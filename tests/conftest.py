@@ -45,7 +45,7 @@ class LoopHarness:
     session closed at teardown."""
 
     def __init__(self, tmp_path: Path, overrides: dict | None = None):
-        from omni_hil.demo import loopback_config, write_config
+        from omni_hil.tools.demo import loopback_config, write_config
 
         self.tmp = tmp_path
         base = load_config(CONFIGS / "default.yaml")
@@ -76,7 +76,7 @@ class LoopHarness:
         return p
 
     def ctl(self, cmd: str) -> dict:
-        from omni_hil import ctl
+        from omni_hil.tools import ctl
 
         return ctl.request(self.cfg, cmd, timeout_s=2.0)
 
@@ -84,7 +84,7 @@ class LoopHarness:
         return self.ctl("status")["status"]
 
     def wait_status(self, pred, timeout_s: float = 20.0, what: str = "") -> dict:
-        from omni_hil import ctl
+        from omni_hil.tools import ctl
 
         end = _time.monotonic() + timeout_s
         last = None
@@ -102,7 +102,7 @@ class LoopHarness:
         """A second publisher on `key`, in a session of the test's connected to `connect`
         (one side's listener): what puts injected or malformed payloads in. Returns put."""
         from omni_hil.config import EndpointsConfig
-        from omni_hil.transport import Link
+        from omni_hil.runtime.transport import Link
 
         link = Link(self.cfg.transport, "daemon", EndpointsConfig(connect=list(connect), listen=[])).open()
         self.links.append(link)
@@ -129,9 +129,9 @@ class StateWatcher:
     do not decode (a test's own forgeries) are left out."""
 
     def __init__(self, cfg, endpoints=None, login=None):
-        from omni_hil import wire
+        from omni_hil.protocol import wire
         from omni_hil.config import EndpointsConfig
-        from omni_hil.transport import Link
+        from omni_hil.runtime.transport import Link
 
         self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
         self.samples: list = []
@@ -144,7 +144,7 @@ class StateWatcher:
         self.link.subscribe(keys.command, self._on_command)
 
     def _on(self, payload: bytes) -> None:
-        from omni_hil import wire
+        from omni_hil.protocol import wire
 
         try:
             m = self.codec.decode_state(payload)

@@ -4,7 +4,8 @@ module's (tests/omni_hil/test_device_side.py); here, that the emulator uses them
 import time
 
 from device_emulator.server import Emulator
-from omni_hil import safety, wire
+from omni_hil.control import safety
+from omni_hil.protocol import wire
 
 
 def _command(emu: Emulator, answers_seq: int) -> bytes:

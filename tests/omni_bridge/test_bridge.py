@@ -11,7 +11,7 @@ import time
 import pytest
 
 from omni_bridge.bridge import joint_map
-from omni_hil import wire
+from omni_hil.protocol import wire
 from tests.conftest import REPO
 from tests.omni_hil.test_daemon import TOLERANT
 
@@ -29,7 +29,7 @@ def _mapped(h, tau_nm):
 
 def _sent_torques(h) -> set:
     """Every enabled torque the daemon sent, from its MCAP log (/omni/io)."""
-    from omni_hil import logs, schemas
+    from omni_hil.recording import logs, schemas
 
     codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
     (path,) = sorted((h.tmp / "out").glob("*.mcap"))
@@ -220,9 +220,9 @@ def test_check_pose_prints_the_pose_and_never_enables_force(bridge_loop):
 def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_path):
     """Two Omnis on one host (teleoperation, bimanual): one HD scheduler, each device
     opened by name, under its own device id, driven by its own daemon."""
-    from omni_hil import ctl
+    from omni_hil.tools import ctl
     from omni_hil.config import with_overrides
-    from omni_hil.demo import free_port, write_config
+    from omni_hil.tools.demo import free_port, write_config
 
     dmap = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute"}
     h = bridge_loop(**TOLERANT, **{"bridge.devices": [

@@ -65,6 +65,6 @@ def test_a_library_without_hd_symbols_is_refused(tmp_path):
 ])
 def test_hd_errors_map_to_the_protocols_fault_bits(code, bit, fatal):
     from omni_bridge.device import classify
-    from omni_hil import wire
+    from omni_hil.protocol import wire
 
     assert classify([hd.HDErrorInfo(code, 0, 0)]) == (getattr(wire, bit), fatal)

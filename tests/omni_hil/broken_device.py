@@ -4,7 +4,7 @@ clause of the contract broken. ``python -m tests.omni_hil.broken_device FLAW --c
 import sys
 
 from device_emulator import cli
-from omni_hil import device_side
+from omni_hil.protocol import device_side
 
 FLAWS = {
     # applies the newest command however old the state it answers: no watchdog

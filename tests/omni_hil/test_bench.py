@@ -39,7 +39,7 @@ def test_bench_quick_reports_every_section(tmp_path):
 def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_path):
     """A deadline no reply can meet: every run faults at once; the bench resets and
     re-arms each time (REARM_AFTER_S after the fault), and the summary lists every fault."""
-    from omni_hil import bench
+    from omni_hil.tools import bench
 
     # (the ride-through off: a run of misses is FAULT at once, not a stall on the way back)
     c = cfg_with(daemon__reply_deadline_periods=0.001, daemon__max_consecutive_misses=1, daemon__ride_through_s=0.001)

@@ -142,7 +142,7 @@ def test_check_config_prints_resolved_tree():
 def test_realtime_measures_apply_or_say_why(cfg, capsys):
     import os
 
-    from omni_hil import realtime
+    from omni_hil.runtime import realtime
 
     rt = cfg.realtime.model_copy(update={"sched_fifo_priority": 0, "lock_memory": False})
     cpu = sorted(os.sched_getaffinity(0))[0]
@@ -271,7 +271,7 @@ def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
 def test_a_config_names_only_the_law_it_uses(cfg):
     import typing
 
-    from omni_hil import laws
+    from omni_hil.control import laws
     from omni_hil.config import LawName
 
     assert set(laws.LAWS) == set(typing.get_args(LawName))      # one registry line per name

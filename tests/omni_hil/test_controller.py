@@ -2,9 +2,9 @@ import struct
 
 import pytest
 
-from omni_hil.laws import pd_gravity, robust_adaptive
-from omni_hil import sim
-from omni_hil.step import ControlStep, Sample
+from omni_hil.control.laws import pd_gravity, robust_adaptive
+from omni_hil.tools import sim
+from omni_hil.control.cycle import ControlStep, Sample
 
 
 def test_torque_is_zero_at_the_first_cycle_from_any_pose(cfg_with):

@@ -14,7 +14,8 @@ import time
 
 import pytest
 
-from omni_hil import sim, wire
+from omni_hil.tools import sim
+from omni_hil.protocol import wire
 from tests.conftest import CONFIGS, run_cli
 
 
@@ -305,7 +306,7 @@ def test_a_daemon_that_exits_before_the_link_is_reported_with_its_last_line(cfg,
     import subprocess
     import sys
 
-    from omni_hil import demo
+    from omni_hil.tools import demo
 
     log = tmp_path / "daemon.log"
     with open(log, "w") as f:

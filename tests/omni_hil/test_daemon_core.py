@@ -1,5 +1,5 @@
 """Every decision of the daemon, in process: the runner on the in-memory transport
-(omni_hil.memory_port) with a clock the test sets, scripted state payloads, no sleeps,
+(omni_hil.daemon.memory_port) with a clock the test sets, scripted state payloads, no sleeps,
 no Zenoh. The real-process tests (test_daemon.py, test_faults.py) keep what only
 processes show: signals, kill -9, SIGSTOP, Zenoh, routers, systemd."""
 
@@ -9,9 +9,10 @@ import json
 
 import pytest
 
-from omni_hil import safety, wire
-from omni_hil.daemon import Daemon
-from omni_hil.memory_port import MemoryPort
+from omni_hil.control import safety
+from omni_hil.protocol import wire
+from omni_hil.daemon.runner import Daemon
+from omni_hil.daemon.memory_port import MemoryPort
 
 MS = 1_000_000
 STILL = (0, -620, -1194)          # the paper's θ(0) in counts
@@ -333,7 +334,7 @@ def test_recording_failure_policy(cfg_with, policy, fault):
 
 def test_stop_disables_and_status_is_strict_json_before_any_measurement(rig):
     st = rig.d.status(rig.now)
-    text = json.dumps(__import__("omni_hil.summary", fromlist=["json_safe"]).json_safe(st), allow_nan=False)
+    text = json.dumps(__import__("omni_hil.control.metrics", fromlist=["json_safe"]).json_safe(st), allow_nan=False)
     assert json.loads(text)["latency_us"]["p50"] is None
     rig.running()
     rig.d.core.stop(rig.now)
@@ -498,7 +499,7 @@ def test_a_device_that_never_takes_our_replies_again_faults(rig, cfg):
 
 def test_the_law_does_not_wind_up_on_a_gap(cfg):
     """Across a 100 ms gap ∫r advances by one period's worth, not the gap's."""
-    from omni_hil.step import ControlStep, Sample
+    from omni_hil.control.cycle import ControlStep, Sample
 
     step = ControlStep(cfg)
     p = cfg.loop.period_ns

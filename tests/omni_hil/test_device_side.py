@@ -3,8 +3,9 @@ both the emulator and the OpenHaptics bridge do with a command (README "Wire pro
 
 import pytest
 
-from omni_hil import safety, wire
-from omni_hil.device_side import SENT_RING, DeviceSide, Reading
+from omni_hil.control import safety
+from omni_hil.protocol import wire
+from omni_hil.protocol.device_side import SENT_RING, DeviceSide, Reading
 
 PERIOD = 10_000_000
 WATCHDOG = 3 * PERIOD

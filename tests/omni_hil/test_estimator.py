@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from omni_hil import estimator
+from omni_hil.control import estimator
 
 
 def test_constant_velocity_is_recovered_from_quantised_counts():

@@ -19,7 +19,8 @@ import time
 
 import pytest
 
-from omni_hil import logs, schemas, wire
+from omni_hil.recording import logs, schemas
+from omni_hil.protocol import wire
 from tests.conftest import run_cli
 from tests.omni_hil.test_daemon import TOLERANT as STALE   # this VM's stalls; the faults below are longer
 from tests.omni_hil.test_daemon import _running

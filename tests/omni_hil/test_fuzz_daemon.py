@@ -9,9 +9,10 @@ import random
 import struct
 import time
 
-from omni_hil import safety, wire
+from omni_hil.control import safety
+from omni_hil.protocol import wire
 from omni_hil.config import EndpointsConfig
-from omni_hil.transport import Link
+from omni_hil.runtime.transport import Link
 
 
 def malformed_states(codec: wire.Codec, n: int, seed: int = 11):

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from omni_hil import kinematics as kin
-from omni_hil.laws.robust_adaptive import init as robust_adaptive_init, step as robust_adaptive_step
+from omni_hil.control import kinematics as kin
+from omni_hil.control.laws.robust_adaptive import init as robust_adaptive_init, step as robust_adaptive_step
 
 L1 = L2 = 0.133
 LY, LZ = 0.023, 0.168

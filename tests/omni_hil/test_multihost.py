@@ -17,7 +17,7 @@ import time
 import pytest
 
 from omni_hil.config import load_config, with_overrides
-from omni_hil.demo import write_config
+from omni_hil.tools.demo import write_config
 from tests.conftest import CONFIGS, REPO
 from tests.omni_hil.test_security import write_credentials
 from tests.omni_hil.test_daemon import TOLERANT

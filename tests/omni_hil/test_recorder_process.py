@@ -1,4 +1,4 @@
-"""The daemon's recorder process (omni_hil/recorder_process.py), driven from the test as the
+"""The daemon's recorder process (omni_hil/recording/recorder_process.py), driven from the test as the
 daemon drives it: real child process, real pipe, real MCAP files read back."""
 
 from __future__ import annotations
@@ -9,8 +9,9 @@ import signal
 
 import pytest
 
-from omni_hil import logs, schemas, sim
-from omni_hil.recorder_process import RecorderProcess
+from omni_hil.recording import logs, schemas
+from omni_hil.tools import sim
+from omni_hil.recording.recorder_process import RecorderProcess
 
 
 def _records(cfg, n_s: float = 1.0) -> list[tuple]:

@@ -17,10 +17,11 @@ import yaml
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from omni_hil import logs, schemas, sim
+from omni_hil.recording import logs, schemas
+from omni_hil.tools import sim
 from omni_hil.config import with_overrides
-from omni_hil.recorder import Recorder
-from omni_hil.replay import replay
+from omni_hil.recording.recorder import Recorder
+from omni_hil.tools.replay import replay
 from tests.conftest import REPO, run_cli
 
 

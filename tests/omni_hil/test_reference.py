@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from omni_hil.reference import paper_trajectory, reference
+from omni_hil.control.reference import paper_trajectory, reference
 
 
 def test_paper_trajectory_eq42(cfg):

@@ -2,8 +2,9 @@ import math
 
 import pytest
 
-from omni_hil import safety, sim
-from omni_hil.step import ControlStep, Sample
+from omni_hil.control import safety
+from omni_hil.tools import sim
+from omni_hil.control.cycle import ControlStep, Sample
 
 OK_QD = (0.0, 0.0, 0.0)
 OK_X = (0.0, -0.1, -0.1)

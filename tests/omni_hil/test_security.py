@@ -15,10 +15,11 @@ import time
 
 import pytest
 
-from omni_hil import security, wire
+from omni_hil.runtime import security
+from omni_hil.protocol import wire
 from omni_hil.config import ConfigError, EndpointsConfig, with_overrides
-from omni_hil.demo import free_port, write_config
-from omni_hil.transport import Link, TransportError
+from omni_hil.tools.demo import free_port, write_config
+from omni_hil.runtime.transport import Link, TransportError
 from tests.conftest import LoopHarness, StateWatcher, run_cli
 from tests.omni_hil.test_faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log
 from tests.omni_hil.test_daemon import TOLERANT
@@ -235,7 +236,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
     before = h.status()
     put_cmd = {r: rogues[r].publisher(keys.command) for r in ("operator", "bridge", "mallory") if r in rogues}
     put_state = {r: rogues[r].publisher(keys.state) for r in ("operator", "controller", "mallory") if r in rogues}
-    from omni_hil import safety
+    from omni_hil.control import safety
 
     forged = safety.Command(FORGED_NM, True)   # built here only to forge: a rogue has its own encoder
     for _ in range(100):

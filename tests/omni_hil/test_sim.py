@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from omni_hil import sim
+from omni_hil.tools import sim
 from tests.conftest import CONFIGS, run_cli
 
 FIELDS = {"duration_s", "rate_hz", "cycles", "rms_error_m", "max_abs_error_m", "max_abs_torque_nm",

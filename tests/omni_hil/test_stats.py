@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from omni_hil.stats import LatencyStats
+from omni_hil.runtime.stats import LatencyStats
 
 
 def test_percentiles_match_numpy_to_the_bin():

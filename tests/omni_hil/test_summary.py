@@ -2,8 +2,8 @@ import math
 
 import numpy as np
 
-from omni_hil import sim
-from omni_hil.summary import SummaryAccumulator, format_table
+from omni_hil.tools import sim
+from omni_hil.control.metrics import SummaryAccumulator, format_table
 
 
 def test_error_window_covers_the_last_seconds(cfg_with):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from omni_hil.supervisor import Mode, StillnessGate, Supervisor
+from omni_hil.daemon.supervisor import Mode, StillnessGate, Supervisor
 
 
 def test_the_gate_opens_only_on_a_full_window_of_still_readings():

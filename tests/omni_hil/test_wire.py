@@ -4,7 +4,8 @@ import struct
 
 import pytest
 
-from omni_hil import safety, wire
+from omni_hil.control import safety
+from omni_hil.protocol import wire
 
 CODEC = wire.Codec("omni0", 15000)
 

@@ -7,7 +7,8 @@ import struct
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from omni_hil import safety, wire
+from omni_hil.control import safety
+from omni_hil.protocol import wire
 
 CODEC = wire.Codec("omni0", 15000)
 GOOD_STATE = CODEC.encode_state(wire.StateMsg(7, 70_000_000, (1, -620, -1194), 0, 0, 0, 6, 1000, 0, 0))

@@ -1,0 +1,171 @@
+"""Loading the configuration tree: YAML files (with ``extends``), ``--set`` overrides,
+configs recorded in logs (with fields that moved since), and one-line errors."""
+
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from omni_hil.config.schema import ConfigError, OmniConfig
+
+def format_validation_error(err: ValidationError) -> str:
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "<root>"
+        msg = e["msg"].removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}")
+    return "; ".join(parts)
+
+
+def default_config_dir() -> Path:
+    """configs/ of the source tree, else the copy installed under <prefix>/share/omni-hil."""
+    here = Path(__file__).resolve().parents[2] / "configs"
+    if (here / "default.yaml").is_file():
+        return here
+    return Path(sys.prefix) / "share" / "omni-hil" / "configs"
+
+
+def default_config_path() -> Path:
+    return default_config_dir() / "default.yaml"
+
+
+def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set a dotted path; a number indexes a list (bridge.devices.0.hd_device_name)."""
+    keys = dotted.split(".")
+    node: Any = data
+    for k in keys[:-1]:
+        if isinstance(node, list) and k.isdigit() and int(k) < len(node) and isinstance(node[int(k)], dict):
+            node = node[int(k)]
+        elif isinstance(node, dict) and isinstance(node.get(k), (dict, list)):
+            node = node[k]
+        else:
+            raise ConfigError(f"override {dotted}: {k} is not a section")
+    last = keys[-1]
+    if isinstance(node, list):
+        if not (last.isdigit() and int(last) < len(node)):
+            raise ConfigError(f"override {dotted}: {last} is not an index of that list")
+        node[int(last)] = value
+    else:
+        node[last] = value
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """['a.b=1', 'c=[1,2]'] -> {'a.b': 1, 'c': [1, 2]}; values are parsed as YAML."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"override {item!r}: expected KEY=VALUE, e.g. loop.rate_hz=1000")
+        try:
+            out[key.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"override {item!r}: value is not valid YAML ({exc.__class__.__name__})") from None
+    return out
+
+
+def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source: str = "<dict>") -> OmniConfig:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of sections")
+    data = copy.deepcopy(data)
+    for dotted, value in (overrides or {}).items():
+        _set_path(data, dotted, value)
+    try:
+        return OmniConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(f"{source}: {format_validation_error(err)}") from None
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_yaml(p: Path, chain: tuple[Path, ...] = ()) -> Any:
+    """Parse a YAML file; a top-level ``extends: FILE`` (relative to it) is loaded first and
+    this file's keys are merged over it, so a preset states only what it changes."""
+    if p.resolve() in chain:
+        raise ConfigError(f"{p}: 'extends' loops back to itself")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: not valid YAML{where}") from None
+    if isinstance(data, dict) and "extends" in data:
+        data = dict(data)
+        parent = data.pop("extends")
+        if not isinstance(parent, str):
+            raise ConfigError(f"{p}: extends: expected a file name")
+        base = _read_yaml(p.parent / parent, chain + (p.resolve(),))
+        if not isinstance(base, dict):
+            raise ConfigError(f"{p.parent / parent}: the top level must be a mapping of sections")
+        data = _merge(base, data)
+    return data
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> OmniConfig:
+    """Read and validate a YAML config; None means configs/default.yaml. Raises ConfigError."""
+    p = Path(path) if path is not None else default_config_path()
+    return config_from_dict(_read_yaml(p), overrides, source=str(p))
+
+
+def _missing_paths(base: dict[str, Any], data: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for k, v in base.items():
+        if k not in data:
+            out.append(prefix + k)
+        elif isinstance(v, dict) and isinstance(data[k], dict):
+            out += _missing_paths(v, data[k], f"{prefix}{k}.")
+    return out
+
+
+# Fields that moved, old dotted path -> new: a recorded config is read in today's shape.
+MOVED_FIELDS = {"emulator.watchdog_periods": "device.watchdog_periods"}
+
+
+def _moved(data: dict[str, Any]) -> dict[str, Any]:
+    data = copy.deepcopy(data)
+    for old, new in MOVED_FIELDS.items():
+        *osec, okey = old.split(".")
+        node = data
+        for k in osec:
+            node = node.get(k) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or okey not in node:
+            continue
+        value = node.pop(okey)
+        *nsec, nkey = new.split(".")
+        target = data
+        for k in nsec:
+            target = target.setdefault(k, {}) if isinstance(target, dict) else target
+        if isinstance(target, dict):
+            target.setdefault(nkey, value)
+    return data
+
+
+def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]:
+    """The config a log recorded. A field that moved since is read at its new place
+    (MOVED_FIELDS). A log written before a field existed lacks it: such fields take
+    today's defaults (configs/default.yaml), and their dotted paths are returned so the
+    reader can say so. Anything else wrong is a ConfigError."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of sections")
+    data = _moved(data)
+    defaults = _read_yaml(default_config_path())
+    filled = _missing_paths(defaults, data)
+    return config_from_dict(_merge(defaults, data) if filled else data, source=source), filled
+
+
+def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:
+    """A validated copy of cfg with dotted-path overrides applied."""
+    return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>")

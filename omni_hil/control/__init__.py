@@ -1,0 +1,1 @@
+"""The control core: what torque one cycle asks for (kinematics, velocity estimate, reference, the laws, safety last) and the run's metrics; pure functions of the config and the inputs, no IO, no clock."""

@@ -1,0 +1,57 @@
+"""The classical baseline: operational-space PD with gravity compensation from a nominal
+model, τ = Jᵀ(Kp e + Kd (ẋ_ref − J θ̇)) + Ĝ(θ). It has no state."""
+
+from __future__ import annotations
+
+import math
+
+from omni_hil.control import kinematics as kin
+from omni_hil.config import KinematicsConfig, PdGravityConfig
+from omni_hil.control.laws.base import NO_ESTIMATES, ZERO3, LawOutput, Vec2, Vec3
+
+NAME = "pd_gravity"
+
+
+def step(cfg: PdGravityConfig, kcfg: KinematicsConfig, q: Vec3, qd: Vec3, e: Vec3, xd_ref: Vec3) -> LawOutput:
+    """J uses the nominal lengths; no inverse."""
+    j = kin.jacobian(q, kcfg.l1_m, kcfg.l2_m)
+    xdot = kin.mat_vec(j, qd)
+    kp, kd = cfg.kp_n_per_m, cfg.kd_n_s_per_m
+    f = tuple(kp[i] * e[i] + kd[i] * (xd_ref[i] - xdot[i]) for i in range(3))
+    t = kin.mat_t_vec(j, f)  # type: ignore[arg-type]
+    g2, g3 = cfg.gravity_nm
+    return LawOutput((t[0], t[1] + g2 * math.cos(q[1]), t[2] + g3 * math.sin(q[2])), ZERO3, math.nan, None)
+
+
+class PdGravity:
+    """The Law interface (laws/base.py)."""
+
+    name = NAME
+
+    def __init__(self, cfg: PdGravityConfig, kcfg: KinematicsConfig):
+        self.cfg, self.kcfg = cfg, kcfg
+
+    def init(self) -> None:
+        return None
+
+    def step(self, state, q, qd, e, xd_ref, dt_s):
+        return None, step(self.cfg, self.kcfg, q, qd, e, xd_ref)
+
+    def hold_integrals(self, old, new, out, command_nm, limited):
+        return new
+
+    def estimates(self, state) -> Vec2:
+        return NO_ESTIMATES
+
+    def estimate_bounds(self) -> None:
+        return None
+
+    def state_to_dict(self, state) -> None:
+        return None
+
+    def state_from_dict(self, d) -> None:
+        return None
+
+
+def make(cfg, kcfg: KinematicsConfig) -> PdGravity:
+    return PdGravity(cfg.pd_gravity, kcfg)

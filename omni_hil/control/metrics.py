@@ -1,0 +1,111 @@
+"""Run metrics, accumulated cycle by cycle from the control step's diagnostics.
+
+One accumulator serves every way of running the loop (sim now; daemon and log analysis
+later), so a figure means the same thing wherever it is printed. Memory is bounded: the
+error window is a ring of the last ``error_window_s`` of cycles.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+from omni_hil.config import OmniConfig
+from omni_hil.control.cycle import Diagnostics
+
+
+class SummaryAccumulator:
+    def __init__(self, cfg: OmniConfig):
+        self.cfg = cfg
+        self.rate_hz = cfg.loop.rate_hz
+        self._window: deque[float] = deque(maxlen=max(1, round(cfg.sim.error_window_s * cfg.loop.rate_hz)))
+        self.cycles = 0
+        self.t_last_s = 0.0
+        self.max_abs_torque_nm = [0.0, 0.0, 0.0]
+        self.after_blend = 0
+        self.saturated_after_blend = 0
+        from omni_hil.control import laws
+
+        self._phi_bounds = laws.make(cfg).estimate_bounds()     # None: a law without estimates
+        self.phi_min = [math.inf, math.inf]
+        self.phi_max = [-math.inf, -math.inf]
+        self.phi_final: tuple[float, float] | None = None
+        self.faults: list[dict[str, Any]] = []
+
+    def add(self, d: Diagnostics) -> None:
+        self.cycles += 1
+        self.t_last_s = d.t_s
+        e = d.e_m
+        self._window.append(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        for i in range(3):
+            a = abs(d.torque_nm[i])
+            if a > self.max_abs_torque_nm[i]:
+                self.max_abs_torque_nm[i] = a
+        if d.t_s >= self.cfg.reference.blend_s:
+            self.after_blend += 1
+            self.saturated_after_blend += d.saturated
+        if self._phi_bounds is not None:
+            for i in range(2):
+                self.phi_min[i] = min(self.phi_min[i], d.phi_hat_m[i])
+                self.phi_max[i] = max(self.phi_max[i], d.phi_hat_m[i])
+            self.phi_final = d.phi_hat_m
+        if d.new_fault is not None:
+            self.faults.append({"cycle": d.cycle, "t_s": d.t_s, "reason": d.new_fault})
+
+    def result(self) -> dict[str, Any]:
+        w = self._window
+        rms = math.sqrt(sum(w) / len(w)) if w else math.nan
+        mx = math.sqrt(max(w)) if w else math.nan
+        adaptive = self.phi_final is not None
+        lo, hi = self._phi_bounds if adaptive else ((0.0, 0.0), (0.0, 0.0))
+        return {
+            "law": self.cfg.controller.law,
+            "duration_s": self.cycles / self.rate_hz,
+            "rate_hz": self.rate_hz,
+            "cycles": self.cycles,
+            "error_window_s": len(w) / self.rate_hz,
+            "rms_error_m": rms,
+            "max_abs_error_m": mx,
+            "max_abs_torque_nm": list(self.max_abs_torque_nm),
+            "saturated_fraction": (self.saturated_after_blend / self.after_blend) if self.after_blend else 0.0,
+            "phi_hat_final": list(self.phi_final) if adaptive else None,
+            "phi_hat_min": list(self.phi_min) if adaptive else None,
+            "phi_hat_max": list(self.phi_max) if adaptive else None,
+            "phi_hat_within_bounds": (all(lo[i] <= self.phi_min[i] and self.phi_max[i] <= hi[i] for i in range(2))
+                                      if adaptive else None),
+            "faults": list(self.faults),
+        }
+
+
+def json_safe(obj: Any) -> Any:
+    """JSON has no NaN or Inf: such floats (percentiles of an empty series, ...) become null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def format_table(s: dict[str, Any]) -> str:
+    """A short human-readable table of a summary."""
+
+    def vec(v: Any, scale: float = 1.0, fmt: str = "{:.4g}") -> str:
+        return "—" if v is None else "[" + ", ".join(fmt.format(x * scale) for x in v) + "]"
+
+    faults = ", ".join(f"{f['reason']} at {f['t_s']:.2f} s" for f in s["faults"]) or "none"
+    rows = [
+        ("law", s["law"]),
+        ("duration", f"{s['duration_s']:g} s, {s['cycles']} cycles at {s['rate_hz']:g} Hz"),
+        (f"rms error (last {s['error_window_s']:g} s)", f"{s['rms_error_m'] * 1e3:.4f} mm"),
+        (f"max error (last {s['error_window_s']:g} s)", f"{s['max_abs_error_m'] * 1e3:.4f} mm"),
+        ("max |torque|", vec(s["max_abs_torque_nm"], 1e3, "{:.1f}") + " mN·m"),
+        ("saturated after blend", f"{s['saturated_fraction'] * 100:.2f} %"),
+        ("phi_hat final", vec(s["phi_hat_final"], 1e3, "{:.3f}") + " mm"),
+        ("phi_hat within bounds", str(s["phi_hat_within_bounds"])),
+        ("faults", faults),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

@@ -1,0 +1,1 @@
+"""The controller daemon: the parts that decide (input order, deadlines and stalls, modes, the supervisor) composed by one core that does no IO, and the runner that wires it to the transport, the journal, status and systemd."""

@@ -1,0 +1,220 @@
+"""``omni-hil run``: the runner that wires the daemon's decisions to the world.
+
+``DaemonCore`` (daemon_core.py) decides everything; this module gives it its inputs and
+carries out its outputs: states from the transport (``transport.DaemonPort``, or
+``memory_port.MemoryPort`` in tests) with their receive time, operator requests, a timer
+for stale input, the clock that stamps commands and measures compute time, the flight
+recorder, the log channel, status, systemd and signals.
+
+Each valid state runs one cycle on the transport's thread that delivered it: the device's
+clock drives the loop. The main thread serves ``ctl``, runs the stale timer, publishes
+status at a low rate (built under the lock, encoded and put outside it) and pings systemd;
+one lock keeps the two apart. Every input that leads to a decision is recorded on
+/omni/io with the decisions, so replay can re-run them (README "Replay").
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from omni_hil.runtime import realtime, security
+from omni_hil.daemon import report
+from omni_hil.control import safety
+from omni_hil.protocol import wire
+from omni_hil.config import OmniConfig
+from omni_hil.daemon.core import DaemonCore
+from omni_hil.daemon.journal import Journal
+from omni_hil.runtime.sdnotify import SdNotify
+from omni_hil.control.metrics import json_safe
+from omni_hil.daemon.supervisor import Mode
+from omni_hil.runtime.transport import DaemonPort
+
+# On stop, the daemon answers states with zero torque for this many periods before it
+# closes its session: a message put just before close may never leave.
+STOP_DRAIN_PERIODS = 3
+
+
+class Daemon:
+    def __init__(self, cfg: OmniConfig, out_dir: Path | None = None, notify: SdNotify | None = None,
+                 live: bool = False, clock: Callable[[], int] = time.monotonic_ns):
+        self.cfg = cfg
+        self.out_dir = out_dir
+        self.notify = notify or SdNotify()
+        self.live = live
+        self.clock = clock
+        self.core = DaemonCore(cfg)
+        self.codec = self.core.codec
+        self.keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+        self.period_ns = cfg.loop.period_ns
+        self._lock = threading.Lock()
+        self._port: Any = None
+        self._closing = False
+        self._stop = False
+        self._bridge_alive = False
+        self._t_start_ns = clock()
+        self._mode_at_stop: Mode | None = None
+        self._recording_error_seen = False
+        self.journal = Journal()
+        self.recording: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def on_state(self, payload: bytes, rx_ns: int) -> None:
+        """The transport's thread: the cycle runs right here, with no hand-off to another
+        thread (a wake-up and a GIL transfer per cycle). The lock keeps it apart from the
+        main thread's ctl, status and timer."""
+        with self._lock:
+            if not self._closing:
+                self._cycle(payload, rx_ns)
+
+    def _on_bridge(self, alive: bool) -> None:
+        self._bridge_alive = alive
+
+    def request_stop(self, *_: object) -> None:
+        self._stop = True
+
+    # ------------------------------------------------------------------ one state
+    def _cycle(self, payload: bytes, rx_ns: int) -> None:
+        core = self.core
+        o = core.on_state(payload, rx_ns)
+        if o.msg is None:
+            self.journal.rejected(rx_ns, payload, o.decisions)
+            return
+        self.notify.ready(status="link up, IDLE")
+        out = self.codec.encode_command(o.msg.seq, self.clock(), o.command)
+        self._port.put_command(out)
+        done_ns = self.clock()
+        self.journal.cycle(o, rx_ns, payload, out, done_ns, o.decisions + core.replied(o.msg.seq, rx_ns, done_ns))
+        rec = self.journal.rec
+        if rec is not None and rec.error is not None and not self._recording_error_seen:
+            self._recording_error_seen = True
+            print(f"omni-hil run: recording failed: {rec.error}", file=sys.stderr)
+            self.journal.log(core.recording_failed(done_ns), done_ns)
+
+    # ------------------------------------------------------------------ the main thread's pass
+    def serve_ctl(self, now_ns: int) -> None:
+        """Answer every pending operator request. Holds the lock."""
+        while (req := self._port.poll_ctl()) is not None:
+            payload, reply = req
+            answer, decisions = self.core.on_ctl(payload, now_ns)
+            self.journal.input("ctl", now_ns, payload, decisions)
+            answer["status"] = self.status(now_ns)
+            reply(json.dumps(json_safe(answer), allow_nan=False).encode())
+
+    def on_timer(self, now_ns: int) -> None:
+        """Stale input between samples. Holds the lock."""
+        self.journal.input("timer", now_ns, b"", self.core.on_timer(now_ns))
+
+    # ------------------------------------------------------------------ status and summary
+    @property
+    def deadline_misses(self) -> int:
+        return self.core.timing.deadline_misses
+
+    def status(self, now_ns: int | None = None) -> dict[str, Any]:
+        """A snapshot; strict JSON once through json_safe (no NaN before the first measurement)."""
+        now_ns = self.clock() if now_ns is None else now_ns
+        return report.status(self.core, self.cfg, now_ns, self._t_start_ns, self._bridge_alive, self.rec)
+
+    def summary(self) -> dict[str, Any]:
+        return report.summary(self.core, self._t_start_ns, self._mode_at_stop, self.rec)
+
+    def write_summary(self) -> Path | None:
+        return None if self.out_dir is None else report.write_summary(self.summary(), self.out_dir)
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def rec(self):
+        """The flight recorder (the journal's), None when not recording."""
+        return self.journal.rec
+
+    @rec.setter
+    def rec(self, rec) -> None:
+        self.journal.rec = rec
+
+    def attach(self, port: Any, prepare: Callable[[], None] = realtime.prepare_loop) -> None:
+        """Wire to a transport (DaemonPort, MemoryPort): from here on states run cycles.
+        ``prepare`` readies the process for the loop (realtime.prepare_loop) in between."""
+        self._port = port.open(self._on_bridge)
+        prepare()
+        port.receive_states(self.on_state)
+
+    def run(self, duration_s: float | None = None) -> int:
+        cfg = self.cfg
+        login = security.login(cfg, "controller")   # a bad password or certificate fails here, nothing open
+        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        # a file-size limit (RLIMIT_FSIZE) must fail the write, not kill the controller
+        old[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        # before the link: an unwritable log path fails here, with nothing open
+        self.journal.open(cfg, self.out_dir, self.live)
+        self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
+        port = DaemonPort(cfg.transport, self.keys, login)
+        try:
+            self.attach(port)
+        except Exception:
+            if self.rec is not None:
+                self.rec.close()
+            port.close()
+            raise
+        try:
+            self.notify.status("waiting for the device")
+            self.serve(duration_s)
+        finally:
+            self._closing = True
+            self.notify.stopping()
+            last = self.core.gate.last_seq
+            if last is not None:
+                try:  # leave the device with zero torque, whatever state we were in
+                    port.put_command(self.codec.encode_command(last, self.clock(), safety.ZERO))
+                except Exception:
+                    pass
+            port.close()
+            for s, h in old.items():
+                signal.signal(s, h)
+            if self.rec is not None:
+                self.recording = self.rec.close()
+            self.write_summary()
+        return 0
+
+    def serve(self, duration_s: float | None = None, sleep: Callable[[float], None] = time.sleep) -> None:
+        """The main thread's loop until stop (or duration_s), then a drain of zero torque."""
+        cfg = self.cfg
+        status_period_ns = round(1e9 / cfg.daemon.status_rate_hz)
+        next_status_ns = self.clock()
+        stale_ns = self.core.stale_ns
+        idle_wait_ns = min(stale_ns, 50_000_000)
+        end_ns = None if duration_s is None else self.clock() + round(duration_s * 1e9)
+        drain_until_ns: int | None = None
+        while True:
+            now_ns = self.clock()
+            st = None
+            with self._lock:
+                if (self._stop or (end_ns is not None and now_ns >= end_ns)) and drain_until_ns is None:
+                    # Stop: disable now, and keep answering every state with zero torque for a
+                    # few periods, so the device has our "disabled" before the session goes.
+                    self._mode_at_stop = self.core.modes.mode
+                    self.journal.input("stop", now_ns, b"", self.core.stop(now_ns))
+                    drain_until_ns = now_ns + STOP_DRAIN_PERIODS * self.period_ns
+                if drain_until_ns is not None and now_ns >= drain_until_ns:
+                    self._closing = True
+                    break
+                self.serve_ctl(now_ns)
+                self.on_timer(now_ns)
+                if now_ns >= next_status_ns:
+                    next_status_ns = now_ns + status_period_ns
+                    st = json_safe(self.status(now_ns))
+                if not self.core.timing.in_a_run_of_misses:
+                    self.notify.watchdog()
+                # wake when the input would turn stale (or a stall end), or to serve ctl and status
+                wake_ns = min(self.core.wake_ns() or now_ns + idle_wait_ns, next_status_ns)
+            if st is not None:       # encoded and put outside the lock
+                self._port.put_status(json.dumps(st, allow_nan=False).encode())
+                if self.rec is not None:
+                    self.rec.status(now_ns, st)
+                self.notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
+                                   + (f" fault={st['fault']}" if st["fault"] else ""))
+            sleep(max(0.0, (wake_ns - self.clock()) * 1e-9))

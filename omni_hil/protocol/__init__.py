@@ -1,0 +1,1 @@
+"""The wire contract with the device: the state and command payloads, their keys, and the device side's rules (which command applies, its watchdog, flags, counts) that the emulator and the bridge share."""

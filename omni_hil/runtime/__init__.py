@@ -1,0 +1,1 @@
+"""What a process needs from its OS and network: the Zenoh transport, logins and access control, realtime settings, pacing, systemd notification, timing statistics, the command-line pieces and the process lifecycle."""

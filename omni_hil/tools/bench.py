@@ -1,0 +1,455 @@
+"""``omni-hil bench``: how close the loop comes to the transport's floor, on this machine.
+
+Sections, all measured in one run:
+  a. transport floor: a bare Zenoh echo between two processes, the loop's payload sizes;
+  b. the full loop: emulator + daemon processes, recording on, at 100 Hz and 1 kHz;
+  c. scheduling: a naive ``sleep(period − elapsed)`` loop against the emulator's Pacer;
+  d. compute: the control step, and lock-step simulation in process and over Zenoh;
+  e. recording cost: the 1 kHz loop with recording off, and bytes per cycle;
+  f. replay: cycles per second on the 1 kHz log;
+  g. tracking: the same law at 100 Hz and at 1 kHz, in simulation;
+  h. omni-bridge on the tests' fake HD library (never a real device) with the daemon, at
+     100 Hz and 1 kHz: the servo callback's duration and the loop's misses.
+``--soak MINUTES`` runs the 100 Hz loop that long and adds the daemon's memory growth.
+The figures are printed as a table (and written with ``--json``); the issue's targets
+are listed with each figure. This is a benchmark, not a test: it asserts nothing.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from omni_hil.tools import ctl, demo, sim
+from omni_hil.runtime import security
+from omni_hil.protocol import wire
+from omni_hil.config import OmniConfig, default_config_dir, load_config, with_overrides
+from omni_hil.runtime.stats import LatencyStats
+from omni_hil.control.cycle import ControlStep
+from omni_hil.runtime.transport import Link, operator_link
+
+
+class Durations:
+    def __init__(self, quick: bool):
+        self.echo_s = 2.0 if quick else 10.0
+        self.loop100_s = 3.0 if quick else 20.0
+        self.loop1k_s = 3.0 if quick else 60.0
+        self.loop1k_norec_s = 3.0 if quick else 30.0
+        self.sched_s = 1.0 if quick else 5.0
+        self.steps = 1000 if quick else 5000
+        self.lockstep_sim_s = 20.0 if quick else 100.0
+        self.lockstep_zenoh_s = 2.0 if quick else 10.0
+        self.tracking_s = 30.0 if quick else 100.0
+        self.bridge_s = 2.0 if quick else 20.0
+
+
+# ----------------------------------------------------------------------- a. echo
+def _echo_child(cfg_path: str) -> None:
+    """The far side of the echo: answer every 96-byte state with a 72-byte command."""
+    from omni_hil.runtime.transport import Link
+
+    cfg = load_config(cfg_path)
+    keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+    reply = b"\0" * wire.COMMAND_SIZE
+    link = Link(cfg.transport, "daemon").open()
+    put = link.publisher(keys.command)
+    link.subscribe(keys.state, lambda payload: put(reply))
+    link.token(keys.alive_controller)
+    from omni_hil.runtime import realtime
+
+    realtime.prepare_loop()
+    try:
+        sys.stdin.read()      # until the parent closes our stdin
+    finally:
+        link.close()
+
+
+def echo_floor(cfg: OmniConfig, rate_hz: float, duration_s: float, tmp: Path) -> dict[str, Any]:
+    from omni_hil.runtime.pacing import Pacer
+
+    from omni_hil.runtime import realtime
+    from omni_hil.runtime.transport import Link
+
+    cfg = demo.loopback_config(with_overrides(cfg, {"loop.rate_hz": rate_hz}))
+    path = demo.write_config(cfg, tmp / f"echo-{rate_hz:g}.yaml")
+    child = subprocess.Popen([sys.executable, "-m", "omni_hil.tools.bench", "echo", str(path)], stdin=subprocess.PIPE)
+    keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+    stats = LatencyStats()
+    sent = {"t": 0}
+    over = [0]                 # round trips longer than one period: a deadline the floor itself misses
+    period_ns = round(1e9 / rate_hz)
+    alive = threading.Event()
+
+    def on_echo(_payload: bytes) -> None:
+        rtt = time.monotonic_ns() - sent["t"]
+        stats.add_ns(rtt)
+        over[0] += rtt > period_ns
+
+    link = Link(cfg.transport, "emulator").open()
+    try:
+        put = link.publisher(keys.state)
+        link.subscribe(keys.command, on_echo)
+        link.watch_liveliness(keys.alive_controller, lambda up: alive.set() if up else None)
+        if not alive.wait(20.0):
+            raise RuntimeError("the echo process did not come up")
+        realtime.prepare_loop()
+        payload = b"\0" * wire.STATE_SIZE
+        pacer = Pacer(period_ns, round(cfg.emulator.spin_s * 1e9))
+        n = 0
+        for _ in range(round(duration_s * rate_hz)):
+            pacer.wait_next()
+            sent["t"] = time.monotonic_ns()
+            put(payload)
+            n += 1
+        time.sleep(0.05)
+    finally:
+        link.close()
+        child.stdin.close()  # type: ignore[union-attr]
+        child.wait(timeout=10)
+    s = stats.summary()
+    s["sent"] = n
+    s["over_period"] = over[0]
+    return s
+
+
+# ------------------------------------------------------------------ b, e. loops
+def _rss_kb(pid: int) -> int | None:
+    """The resident memory of pid and its children (the daemon and its recorder process)."""
+    def one(p: int) -> int:
+        for line in Path(f"/proc/{p}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+        return 0
+
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        total = one(pid)
+    except OSError:
+        return None
+    for c in children:
+        try:
+            total += one(int(c))
+        except OSError:
+            pass          # a child that just exited
+    return total
+
+
+REARM_AFTER_S = 2.0   # the bench's operator waits this long after a fault before reset and enable
+
+
+def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None,
+              device: tuple[str, dict[str, str]] | None = None) -> dict[str, Any]:
+    """The demo's two processes for duration_s. A fault (a stall of a shared machine) is
+    reset and re-armed, as an operator would, so the figures cover the whole duration:
+    the summary's misses and latencies are over every RUNNING cycle, its faults list each."""
+    rss: list[tuple[float, int]] = []
+    t0 = time.monotonic()
+    latest: dict[str, Any] = {}
+    watch: list[Link] = []
+
+    def on_status(payload: bytes) -> None:
+        latest["status"] = json.loads(payload)
+
+    def monitor(daemon, _emulator, run_cfg: OmniConfig) -> None:
+        kb = _rss_kb(daemon.pid)
+        if kb is not None:
+            rss.append((time.monotonic() - t0, kb))
+        if not watch:   # one session for the whole run: a new one each second would load the loop
+            t = run_cfg.transport
+            link = operator_link(t, security.login(run_cfg, "operator")).open()
+            link.subscribe(wire.keys(t.key_prefix, t.device_id).status, on_status)
+            watch.append(link)
+        st = latest.get("status")
+        # re-arm once the arm has settled: after a fault it falls (zero torque), and a
+        # controller started on a falling arm trips joint_velocity, as it should
+        if st is not None and st["mode"] == "FAULT" and time.monotonic() - st["faults"][-1]["t_mono_s"] >= REARM_AFTER_S:
+            latest.pop("status")
+            ctl.request(run_cfg, "reset")
+            ctl.request(run_cfg, "enable")
+
+    try:
+        s = demo.run(cfg, duration_s, out, log=log, monitor=monitor, device=device)
+    finally:
+        for link in watch:
+            link.close()
+    logs = sorted(out.glob("*.mcap"))
+    s["mcap_bytes"] = sum(p.stat().st_size for p in logs)
+    s["mcap"] = str(logs[0]) if logs else None
+    s["rss_kb"] = rss
+    return s
+
+
+# ------------------------------------------------------------ h. the real device side
+def bridge_on_fake(cfg: OmniConfig, duration_s: float, tmp: Path) -> dict[str, Any]:
+    """omni-bridge on the tests' fake HD library (1 kHz servo loop) with the daemon: the
+    servo callback's duration from the bridge's exit report, and the loop's misses."""
+    # built by the bridge's package in a process of its own: omni_hil never imports it
+    res = subprocess.run([sys.executable, "-m", "omni_bridge.fakelib", str(tmp)], capture_output=True, text=True)
+    if res.returncode != 0:
+        return {"skipped": (res.stdout + res.stderr).strip() or f"omni_bridge.fakelib exited {res.returncode}"}
+    lib = res.stdout.strip()
+    out = tmp / f"bridge-{cfg.loop.rate_hz:g}"
+    s = full_loop(with_overrides(cfg, {"bridge.library": str(lib)}), duration_s, out,
+                  device=("omni_bridge.cli", {"FAKEHD_CONTROL": str(tmp / f"fakehd-{cfg.loop.rate_hz:g}.ctl")}))
+    lines = [ln for ln in (out / "emulator.log").read_text().splitlines() if ln.startswith("{")]
+    s["bridge"] = json.loads(lines[-1]) if lines else {}
+    return s
+
+
+# --------------------------------------------------------------- c. scheduling
+def scheduling(period_ns: int, duration_s: float, spin_ns: int) -> dict[str, Any]:
+    from omni_hil.runtime.pacing import Pacer
+
+    n = round(duration_s * 1e9 / period_ns)
+    # naive: sleep for what is left of the period, measured from the top of each iteration
+    late = []
+    start = time.monotonic_ns()
+    top = start
+    for k in range(1, n + 1):
+        elapsed = time.monotonic_ns() - top
+        time.sleep(max(0.0, (period_ns - elapsed) * 1e-9))
+        top = time.monotonic_ns()
+        late.append(top - (start + k * period_ns))
+    naive = {"drift_ms": late[-1] / 1e6, "late_us": _pct([v / 1e3 for v in late])}
+    pacer = Pacer(period_ns, spin_ns)
+    late = []
+    for _ in range(n):
+        pacer.wait_next()
+        late.append(time.monotonic_ns() - (pacer.start_ns + pacer.tick * period_ns))
+    paced = {"drift_ms": late[-1] / 1e6, "late_us": _pct([v / 1e3 for v in late]), "skipped": pacer.skipped}
+    return {"ticks": n, "naive": naive, "pacer": paced}
+
+
+def _pct(values: list[float]) -> dict[str, float]:
+    v = sorted(values)
+    if not v:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    return {"p50": v[len(v) // 2], "p99": v[min(len(v) - 1, int(len(v) * 0.99))], "max": v[-1]}
+
+
+# ------------------------------------------------------------------ d. compute
+def step_time(cfg: OmniConfig, steps: int) -> dict[str, float]:
+    samples = []
+    sim.run(cfg, steps / cfg.loop.rate_hz, on_cycle=lambda s, d: samples.append(s))
+    step, state, times = ControlStep(cfg), None, []
+    for s in samples:
+        t = time.perf_counter_ns()
+        state, _, _ = step.step(state, s)
+        times.append((time.perf_counter_ns() - t) / 1e3)
+    return _pct(times)
+
+
+def lockstep_in_process(cfg: OmniConfig, sim_s: float) -> float:
+    c = with_overrides(cfg, {"recording.enabled": False})
+    t = time.perf_counter()
+    sim.run(c, sim_s)
+    return sim_s / (time.perf_counter() - t)
+
+
+def lockstep_over_zenoh(cfg: OmniConfig, sim_s: float, tmp: Path) -> dict[str, float]:
+    """Speed of the lock-step loop over Zenoh: 'loop' from the emulator's first to its last
+    advance (what the loop sustains), 'end_to_end' from enable to the emulator's exit
+    (adds the ctl session, about 0.3 s, and the emulator's shutdown)."""
+    c = demo.loopback_config(with_overrides(cfg, {"recording.enabled": False, "daemon.stale_after_periods": 1000.0}))
+    path = demo.write_config(c, tmp / "lockstep.yaml")
+    py = sys.executable
+    daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(path)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    emu = subprocess.Popen([py, "-m", "device_emulator.cli", "--config", str(path), "--mode", "lockstep",
+                            "--duration", str(sim_s)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        demo.wait_link(c, daemon, 30.0)
+        t = time.perf_counter()
+        if not ctl.request(c, "enable")["ok"]:
+            raise RuntimeError("lockstep: enable refused")
+        out, _ = emu.communicate(timeout=600)
+        end_to_end = sim_s / (time.perf_counter() - t)
+        report = json.loads(out.strip().splitlines()[-1])
+        periods = report["ticks"] - 1          # advances between the first and the last
+        loop = periods / cfg.loop.rate_hz / report["lockstep_wall_s"]
+        return {"loop": loop, "end_to_end": end_to_end}
+    finally:
+        demo._stop(daemon)
+        demo._stop(emu)
+
+
+# ------------------------------------------------------------------- the bench
+def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | None, log=print) -> dict[str, Any]:
+    d = Durations(quick)
+    r: dict[str, Any] = {"quick": quick}
+    with tempfile.TemporaryDirectory(prefix="omni-bench-") as tmpdir:
+        tmp = Path(tmpdir)
+        log("a. transport floor (bare Zenoh echo between two processes)")
+        r["echo"] = {f"{hz:g}": echo_floor(base, hz, d.echo_s, tmp) for hz in (100.0, 1000.0)}
+        log("b. full loop, recording on: 100 Hz")
+        r["loop_100"] = full_loop(base, d.loop100_s, tmp / "loop100")
+        log("b. full loop, recording on: 1 kHz")
+        r["loop_1k"] = full_loop(one_khz, d.loop1k_s, tmp / "loop1k")
+        log("e. full loop, recording off: 1 kHz")
+        r["loop_1k_norec"] = full_loop(with_overrides(one_khz, {"recording.enabled": False}), d.loop1k_norec_s,
+                                       tmp / "loop1k-norec")
+        log("h. omni-bridge on the fake HD library, with the daemon: 100 Hz and 1 kHz")
+        r["bridge"] = {f"{c.loop.rate_hz:g}": bridge_on_fake(c, d.bridge_s, tmp) for c in (base, one_khz)}
+        log("f. replay of the 1 kHz log")
+        if r["loop_1k"]["mcap"]:
+            from omni_hil.tools.replay import replay
+
+            t = time.perf_counter()
+            rep = replay(Path(r["loop_1k"]["mcap"]))
+            r["replay"] = {"cycles": rep.cycles, "cycles_per_s": rep.cycles / (time.perf_counter() - t),
+                           "identical": rep.divergence is None}
+        log("c. scheduling: naive sleep against the Pacer, 1 kHz")
+        r["scheduling"] = scheduling(1_000_000, d.sched_s, round(base.emulator.spin_s * 1e9))
+        log("d. compute")
+        r["compute"] = {"step_us": step_time(base, d.steps),
+                        "lockstep_in_process_x": lockstep_in_process(base, d.lockstep_sim_s),
+                        "lockstep_over_zenoh_x": lockstep_over_zenoh(base, d.lockstep_zenoh_s, tmp)}
+        log("g. tracking at 100 Hz and 1 kHz (simulation)")
+        off = {"recording.enabled": False}
+        r["tracking"] = {"100": sim.run(with_overrides(base, off), d.tracking_s)["rms_error_m"],
+                         "1000": sim.run(with_overrides(one_khz, off), d.tracking_s)["rms_error_m"]}
+        if soak_min:
+            log(f"soak: 100 Hz loop for {soak_min:g} min")
+            r["soak"] = full_loop(base, soak_min * 60.0, tmp / "soak")
+        for k in ("loop_100", "loop_1k", "loop_1k_norec", "soak"):
+            if k in r:
+                r[k].pop("mcap", None)
+        for b in r["bridge"].values():
+            b.pop("mcap", None)
+    return r
+
+
+def _f(v: Any, fmt: str = "{:.0f}") -> str:
+    return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+
+
+def _lat(d: dict) -> str:
+    return f"{_f(d.get('p50'))} / {_f(d.get('p99'))} / {_f(d.get('max'))}"
+
+
+def _faults(summary: dict) -> str:
+    """'none', or the count of each fault reason: '2 stale_input, 1 deadline_misses'."""
+    counts = collections.Counter(f["reason"] for f in summary["faults"])
+    return ", ".join(f"{n} {reason}" for reason, n in counts.items()) or "none"
+
+
+def _growth_mb(rss: list) -> float | None:
+    if len(rss) < 3:
+        return None
+    first = [kb for t, kb in rss if t >= min(10.0, rss[-1][0] / 2)][:3]
+    return (statistics.mean(kb for _, kb in rss[-3:]) - statistics.mean(first)) / 1024.0 if first else None
+
+
+def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any]]:
+    """Rows (figure, value, target) and the derived figures."""
+    e100, e1k = r["echo"]["100"], r["echo"]["1000"]
+    l100, l1k, l1kn = r["loop_100"], r["loop_1k"], r["loop_1k_norec"]
+    derived: dict[str, Any] = {}
+    rows: list[tuple[str, str, str]] = []
+    rows.append(("a. echo 100 Hz, RTT p50/p99/max µs", _lat(e100), ""))
+    rows.append(("a. echo 1 kHz, RTT p50/p99/max µs", _lat(e1k), ""))
+    floor10k = e1k["over_period"] / max(1, e1k["sent"]) * 10_000
+    derived["echo_over_1ms_per_10k"] = floor10k
+    rows.append(("a. echo 1 kHz: round trips over 1 ms (per 10k)", f"{e1k['over_period']} ({floor10k:.1f})",
+                 "the floor of b's misses"))
+    for name, l, e in (("100 Hz", l100, e100), ("1 kHz", l1k, e1k)):
+        cyc = max(1, l["cycles"])
+        rows.append((f"b. loop {name}: reply latency p50/p99/max µs", _lat(l["latency_us"]),
+                     "p99 ≤ 1000" if name == "1 kHz" else ""))
+        rows.append((f"b. loop {name}: period p50/p99/max µs", _lat(l.get("period_us", {})), ""))
+        per10k = l["deadline_misses"] / cyc * 10_000
+        derived[f"misses_per_10k_{name}"] = per10k
+        rows.append((f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
+                     f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
+                     "≤ 10 per 10k, no fault" if name == "1 kHz" else ""))
+        by_kind = l.get("deadline_misses_by_kind") or {}
+        rows.append((f"b. loop {name}: misses by kind", ", ".join(f"{n} {k}" for k, n in by_kind.items() if n) or "none",
+                     "after_next_tick: the reply came after the device's next tick" if name == "1 kHz" else ""))
+        ratio = (l["latency_us"]["p50"] or math.nan) / (e["p50"] or math.nan)
+        ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
+        derived[f"latency_ratio_p50_{name}"] = ratio
+        rows.append((f"b. loop {name}: latency ÷ echo, p50 and p99", f"{ratio:.2f}×, {ratio99:.2f}×",
+                     "p50 ≤ 1.25×, p99 ≤ 1.5×" if name == "1 kHz" else ""))
+    sc = r["scheduling"]
+    rows.append(("c. naive sleep: drift ms, lateness p50/p99/max µs",
+                 f"{sc['naive']['drift_ms']:.1f}, {_lat(sc['naive']['late_us'])}", ""))
+    rows.append(("c. Pacer: drift ms, lateness p50/p99/max µs, skipped",
+                 f"{sc['pacer']['drift_ms']:.2f}, {_lat(sc['pacer']['late_us'])}, {sc['pacer']['skipped']}", ""))
+    c = r["compute"]
+    rows.append(("d. control step p50/p99/max µs", _lat(c["step_us"]), "p50 ≤ 30"))
+    rows.append(("d. lock-step in process, 100 Hz", f"{c['lockstep_in_process_x']:.0f}× real time", "≥ 100×"))
+    z = c["lockstep_over_zenoh_x"]
+    rows.append(("d. lock-step over Zenoh, 100 Hz: loop (end to end)",
+                 f"{z['loop']:.1f}× ({z['end_to_end']:.1f}×) real time", "≥ 10×"))
+    on, off = l1k["latency_us"]["p99"], l1kn["latency_us"]["p99"]
+    cost = (on - off) / off if on and off else math.nan
+    derived["recording_cost_p99"] = cost
+    rows.append(("e. 1 kHz p99 latency, recording on / off µs", f"{_f(on)} / {_f(off)} ({cost:+.0%})", "≤ +10%"))
+    rows.append(("e. recording, bytes per cycle (1 kHz)", f"{l1k['mcap_bytes'] / max(1, l1k['cycles']):.0f}", ""))
+    if "replay" in r:
+        rows.append(("f. replay", f"{r['replay']['cycles_per_s']:,.0f} cycles/s"
+                     + ("" if r["replay"]["identical"] else " (DIVERGED)"), "≥ 20,000, identical"))
+    tr = r["tracking"]
+    rows.append(("g. tracking rms, 100 Hz / 1 kHz (sim) mm", f"{tr['100'] * 1e3:.4f} / {tr['1000'] * 1e3:.4f}",
+                 "1 kHz lower"))
+    for hz, b in r.get("bridge", {}).items():
+        if "skipped" in b:
+            rows.append((f"h. bridge (fake HD) {hz} Hz", f"not run: {b['skipped']}", ""))
+            continue
+        br = b.get("bridge", {})
+        cb = br.get("callback_us", {})
+        per10k = 1e4 * b["deadline_misses"] / max(1, b["cycles"])
+        rows.append((f"h. bridge {hz} Hz: servo callback p50/p99/max µs, overruns",
+                     f"{_lat(cb)}, {br.get('callback_overruns', '?')} of {br.get('callbacks', '?')}",
+                     "p99 well under 1000"))
+        rows.append((f"h. bridge {hz} Hz: loop cycles, misses (per 10k), gaps, faults re-armed",
+                     f"{b['cycles']}, {b['deadline_misses']} ({per10k:.1f}), {b['seq_gaps']}, {_faults(b)}", ""))
+    if "soak" in r:
+        s = r["soak"]
+        g = _growth_mb(s["rss_kb"])
+        derived["soak_memory_growth_mb"] = g
+        rows.append(("soak 100 Hz: minutes running, misses, faults re-armed",
+                     f"{s['cycles'] / s['rate_hz'] / 60:.1f}, {s['deadline_misses']}, {_faults(s)}", "no fault"))
+        rows.append(("soak: daemon memory growth (with its recorder)", _f(g, "{:.2f} MB"), "≤ 5 MB"))
+    return rows, derived
+
+
+def print_table(rows: list[tuple[str, str, str]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="omni-hil bench")
+    t.add_column("figure")
+    t.add_column("measured", justify="right")
+    t.add_column("target")
+    for row in rows:
+        t.add_row(*row)
+    Console().print(t)
+
+
+def main_bench(quick: bool, soak_min: float | None, json_path: Path | None, overrides: dict) -> int:
+    base = load_config(None, overrides)
+    one_khz = load_config(default_config_dir() / "1khz.yaml", overrides)
+    r = run(base, one_khz, quick, soak_min, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    rows, derived = report(r)
+    r["derived"] = derived
+    print_table(rows)
+    if json_path is not None:
+        from omni_hil.control.metrics import json_safe
+
+        json_path.write_text(json.dumps(json_safe(r), indent=2, sort_keys=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # the echo child process
+    if len(sys.argv) == 3 and sys.argv[1] == "echo":
+        _echo_child(sys.argv[2])
