@@ -18,9 +18,10 @@ from omni_hil.config import OmniConfig
 from omni_hil.control.kinematics import forward
 
 from . import dynamics
+from omni_hil.types import Vec3
 
 
-def print_model(cfg: OmniConfig, q: tuple[float, float, float] | None) -> int:
+def print_model(cfg: OmniConfig, q: Vec3 | None) -> int:
     q = q or cfg.emulator.initial_q_rad
     b = dynamics.body(cfg.emulator.plant, cfg.emulator.mismatch)
     p = cfg.emulator.plant

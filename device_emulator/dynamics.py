@@ -13,8 +13,8 @@ import math
 from typing import Callable, NamedTuple
 
 from omni_hil.config import DeviceConfig, EmulatorConfig, FrictionConfig, HardStopConfig, MismatchConfig, PlantConfig
+from omni_hil.types import Vec3
 
-Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
 
@@ -62,7 +62,7 @@ def mass_matrix(b: Body, q: Vec3) -> Mat3:
     return ((m11, 0.0, 0.0), (0.0, m22, m23), (0.0, m23, m33))
 
 
-def _a2_a3_k(b: Body, q: Vec3) -> tuple[float, float, float]:
+def _a2_a3_k(b: Body, q: Vec3) -> Vec3:
     s2, c2 = math.sin(q[1]), math.cos(q[1])
     s3, c3 = math.sin(q[2]), math.cos(q[2])
     reach3 = b.l1 * c2 + b.lc3 * s3

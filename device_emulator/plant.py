@@ -15,8 +15,7 @@ from omni_hil.config import OmniConfig
 from omni_hil.protocol.device_side import Reading
 
 from . import dynamics
-
-Vec3 = tuple[float, float, float]
+from omni_hil.types import Vec3, ZERO3
 
 
 class Plant:
@@ -32,15 +31,15 @@ class Plant:
         self._rng = random.Random(emu.noise.seed)
         self.t_ns = 0
         self.q: Vec3 = tuple(emu.initial_q_rad)  # type: ignore[assignment]
-        self.qd: Vec3 = (0.0, 0.0, 0.0)
-        self.tau_nm: Vec3 = (0.0, 0.0, 0.0)
+        self.qd: Vec3 = ZERO3
+        self.tau_nm: Vec3 = ZERO3
 
     def apply_torque(self, tau_nm: Vec3) -> Vec3:
         """Hold this torque (clamped to the device limits) until the next call; returns what is applied.
         A non-finite torque is applied as zero, as a device must treat garbage."""
         lim = self.clamp_nm
         if not all(math.isfinite(t) for t in tau_nm):
-            tau_nm = (0.0, 0.0, 0.0)
+            tau_nm = ZERO3
         self.tau_nm = tuple(min(max(t, -l), l) for t, l in zip(tau_nm, lim))  # type: ignore[assignment]
         return self.tau_nm
 
@@ -71,7 +70,7 @@ class Plant:
 
     def hold(self, n_steps: int) -> None:
         """Let time pass with the arm held where it is, at rest (docked in its inkwell)."""
-        self.qd = (0.0, 0.0, 0.0)
+        self.qd = ZERO3
         self.t_ns += n_steps * self.h_ns
 
     def read_counts(self) -> tuple[int, int, int]:

@@ -33,6 +33,7 @@ from omni_hil.runtime.transport import Link
 
 from omni_hil.runtime.pacing import Pacer
 from .plant import Plant
+from omni_hil.types import Vec3
 
 
 class Emulator:
@@ -42,11 +43,11 @@ class Emulator:
         self.cfg = cfg
         self.mode = mode or cfg.emulator.mode
         self.plant = Plant(cfg)
-        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.codec = wire.Codec.from_config(cfg)
         self.keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
         self.period_ns = cfg.loop.period_ns
         self.substeps = cfg.physics_substeps
-        self.side = DeviceSide(self.codec, round(cfg.device.watchdog_periods * self.period_ns),
+        self.side = DeviceSide(self.codec, cfg.watchdog_ns,
                                lockstep=self.mode == "lockstep")
         self.trace = trace
         self._arrived = threading.Condition()
@@ -84,7 +85,7 @@ class Emulator:
         self._last_tx_ns = now = time.monotonic_ns()
         put(self.side.state(self.seq, self.plant.read(), now))
 
-    def _apply_and_advance(self, wanted: tuple[float, float, float], periods: int) -> None:
+    def _apply_and_advance(self, wanted: Vec3, periods: int) -> None:
         """Hold the torque over the period(s) just ended and integrate them."""
         self.side.applied(wanted, self.plant.apply_torque(wanted))
         if self.trace is not None:

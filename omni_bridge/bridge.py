@@ -37,7 +37,8 @@ from typing import Callable
 from omni_hil.runtime import realtime, security
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
-from omni_hil.protocol.device_side import ZERO3, DeviceSide
+from omni_hil.protocol.device_side import DeviceSide
+from omni_hil.types import ZERO3
 from omni_hil.runtime.sdnotify import SdNotify
 from omni_hil.runtime.stats import LatencyStats
 from omni_hil.runtime.transport import Link
@@ -63,8 +64,7 @@ class Served:
     def __init__(self, cfg: OmniConfig, dev: OmniDevice):
         self.dev = dev
         self.keys = wire.keys(cfg.transport.key_prefix, dev.device_id)
-        self.side = DeviceSide(wire.Codec(dev.device_id, cfg.device.counts_per_rev),
-                               round(cfg.device.watchdog_periods * cfg.loop.period_ns))
+        self.side = DeviceSide(wire.Codec.from_config(cfg, dev.device_id), cfg.watchdog_ns)
         self.put: Callable[[bytes], None] = lambda data: None
 
 

@@ -15,8 +15,8 @@ from omni_hil.protocol.device_side import Reading
 
 from . import hd
 from .joint_map import JointMap
+from omni_hil.types import Vec3, ZERO3
 
-Vec3 = tuple[float, float, float]
 
 # HD error codes → the protocol's fault bits. Anything else is fatal (FATAL_ERRORS) or,
 # if unknown, reported as a device fault.
@@ -56,8 +56,8 @@ class OmniDevice:
         self._q = (hd.HDdouble * 3)()
         self._buttons = hd.HDint(0)
         self._torque = (hd.HDdouble * 3)()
-        self.q_hd: Vec3 = (0.0, 0.0, 0.0)
-        self.theta: Vec3 = (0.0, 0.0, 0.0)
+        self.q_hd: Vec3 = ZERO3
+        self.theta: Vec3 = ZERO3
         self.calibration = hd.HD_CALIBRATION_OK
         self.errors: list[str] = []        # HD errors seen, as text (bounded)
 

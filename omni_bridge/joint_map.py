@@ -11,8 +11,7 @@ inverse but ``to_hd`` for the emulated checks."""
 from __future__ import annotations
 
 from typing import NamedTuple
-
-Vec3 = tuple[float, float, float]
+from omni_hil.types import Vec3
 
 
 class JointMap(NamedTuple):

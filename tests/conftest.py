@@ -133,7 +133,7 @@ class StateWatcher:
         from omni_hil.config import EndpointsConfig
         from omni_hil.runtime.transport import Link
 
-        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.codec = wire.Codec.from_config(cfg)
         self.samples: list = []
         self.commands: list = []
         self._lock = _threading.Lock()

@@ -13,10 +13,10 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from omni_hil.types import Vec3
 
 Pos = Annotated[float, Field(gt=0.0)]
 NonNeg = Annotated[float, Field(ge=0.0)]
-Vec3 = tuple[float, float, float]
 PosVec3 = tuple[Pos, Pos, Pos]
 NonNegVec3 = tuple[NonNeg, NonNeg, NonNeg]
 PosVec2 = tuple[Pos, Pos]
@@ -474,6 +474,11 @@ class OmniConfig(_Cfg):
             if not inside or not self.device.elbow_min_rad <= q0[2] - q0[1] <= self.device.elbow_max_rad:
                 raise ValueError(f"{where} {q0} lies outside the joint limits")
         return self
+
+    @property
+    def watchdog_ns(self) -> int:
+        """The device side's watchdog (device.watchdog_periods loop periods) [ns]."""
+        return round(self.device.watchdog_periods * self.loop.period_ns)
 
     @property
     def servo_ticks_per_state(self) -> int:

@@ -13,8 +13,7 @@ from typing import Any, NamedTuple
 
 from omni_hil.control import estimator, kinematics, laws, reference, safety
 from omni_hil.config import OmniConfig
-
-Vec3 = tuple[float, float, float]
+from omni_hil.types import Vec3, ZERO3
 
 
 class Sample(NamedTuple):
@@ -74,7 +73,7 @@ class ControlStep:
     def from_zero(state: "CycleState") -> "CycleState":
         """The same state, with the last command taken as zero: the device applied zero (its
         watchdog), so the slew limit ramps the torque up from there, with no step."""
-        return state._replace(safety=state.safety._replace(last_nm=safety.ZERO3))
+        return state._replace(safety=state.safety._replace(last_nm=ZERO3))
 
     def q_from_counts(self, counts: tuple[int, int, int]) -> Vec3:
         s = self.rad_per_count

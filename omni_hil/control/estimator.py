@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import math
 from typing import NamedTuple
-
-Vec3 = tuple[float, float, float]
+from omni_hil.types import Vec3, ZERO3
 
 
 class EstimatorState(NamedTuple):
@@ -18,12 +17,11 @@ class EstimatorState(NamedTuple):
     stage1_rad_s: Vec3      # output of the first stage (equal to qd_rad_s with one stage)
 
 
-_ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
 def initial(q_rad: Vec3) -> EstimatorState:
     """At the first sample the velocity is taken as zero (the arm starts at rest)."""
-    return EstimatorState(q_rad, _ZERO, _ZERO)
+    return EstimatorState(q_rad, ZERO3, ZERO3)
 
 
 def update(state: EstimatorState, q_rad: Vec3, dt_s: float, cutoff_hz: float, stages: int = 1) -> EstimatorState:

@@ -8,8 +8,8 @@ times faster than numpy and bit-reproducible, which the replay relies on.
 from __future__ import annotations
 
 import math
+from omni_hil.types import Vec3
 
-Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
 

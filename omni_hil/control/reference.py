@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 
 from omni_hil.config import ReferenceConfig
-
-Vec3 = tuple[float, float, float]
+from omni_hil.types import Vec3
 
 
 def paper_trajectory(cfg: ReferenceConfig, t_s: float) -> tuple[Vec3, Vec3]:

@@ -19,9 +19,7 @@ import math
 from typing import NamedTuple
 
 from omni_hil.config import SafetyConfig
-
-Vec3 = tuple[float, float, float]
-ZERO3: Vec3 = (0.0, 0.0, 0.0)
+from omni_hil.types import Vec3, ZERO3
 
 
 class Command(NamedTuple):

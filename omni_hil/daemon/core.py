@@ -55,7 +55,7 @@ class Outcome(NamedTuple):
 class DaemonCore:
     def __init__(self, cfg: OmniConfig):
         self.cfg = cfg
-        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.codec = wire.Codec.from_config(cfg)
         self.step = ControlStep(cfg)
         self.gate = InputGate(self.codec, cfg.daemon.max_out_of_order_samples)
         self.timing = DeadlineMonitor(cfg)

@@ -89,7 +89,7 @@ class DeadlineMonitor:
         self.period_ns = period_ns
         # A stall: a gap past the stale rule, or past the device's watchdog (then the device
         # zeroed our torque, whatever the stale rule says), whichever is shorter.
-        self.watchdog_ns = round(cfg.device.watchdog_periods * period_ns)
+        self.watchdog_ns = cfg.watchdog_ns
         self.stall_ns = min(self.stale_ns, self.watchdog_ns)
         self.max_stalls = cfg.daemon.max_stalls
         self.stall_window_ns = round(cfg.daemon.stall_window_s * 1e9)

@@ -30,9 +30,8 @@ from __future__ import annotations
 from typing import NamedTuple, Protocol
 
 from omni_hil.protocol import wire
+from omni_hil.types import Vec3, ZERO3
 
-Vec3 = tuple[float, float, float]
-ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 # How many published states a command may answer: a ring of their send times. A command
 # answering a state older than this is rejected like one answering no state at all.

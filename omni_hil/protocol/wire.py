@@ -23,9 +23,13 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from omni_hil.control.safety import Command
+from omni_hil.types import Vec3
+
+if TYPE_CHECKING:
+    from omni_hil.config import OmniConfig
 
 MAGIC = b"OMNI"
 VERSION = 1
@@ -87,7 +91,7 @@ class StateMsg(NamedTuple):
 class CommandMsg(NamedTuple):
     answers_seq: int
     daemon_time_ns: int
-    torque_nm: tuple[float, float, float]
+    torque_nm: Vec3
     enable: bool
 
 
@@ -104,6 +108,12 @@ class Codec:
     def __init__(self, device_id: str, counts_per_rev: int):
         self.device_id = _device_id_bytes(device_id)
         self.max_abs_counts = counts_per_rev
+
+    @classmethod
+    def from_config(cls, cfg: "OmniConfig", device_id: str | None = None) -> "Codec":
+        """The codec of the configured device (transport.device_id), or of ``device_id``
+        (one of a bridge's several devices)."""
+        return cls(device_id or cfg.transport.device_id, cfg.device.counts_per_rev)
 
     # ------------------------------------------------------------------ header check
     def _check(self, data: bytes, size: int, kind: int) -> None:

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 
 from omni_hil.config import OmniConfig
 from omni_hil.control.cycle import CycleState, Diagnostics
+from omni_hil.types import Vec3
 
 TOPIC_IO = "/omni/io"
 TOPIC_CYCLE = "/omni/cycle"
@@ -214,7 +215,7 @@ class ArmGeometry(NamedTuple):
     lz_m: float
 
 
-def _quat_axis(axis: tuple[float, float, float], angle: float) -> dict[str, float]:
+def _quat_axis(axis: Vec3, angle: float) -> dict[str, float]:
     s = math.sin(angle / 2)
     return {"x": axis[0] * s, "y": axis[1] * s, "z": axis[2] * s, "w": math.cos(angle / 2)}
 

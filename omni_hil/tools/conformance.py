@@ -19,6 +19,7 @@ from omni_hil.control import safety
 from omni_hil.runtime import security
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
+from omni_hil.types import ZERO3
 from omni_hil.runtime.transport import Link
 
 
@@ -44,7 +45,7 @@ class Tester:
 
     def __init__(self, cfg: OmniConfig):
         self.cfg = cfg
-        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.codec = wire.Codec.from_config(cfg)
         self.keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
         self.period_ns = cfg.loop.period_ns
         self.rx: list[Rx] = []
@@ -85,7 +86,7 @@ class Tester:
         self._put(data)
 
     def command(self, answers_seq: int, enable: bool) -> bytes:
-        cmd = safety.ZERO if not enable else safety.Command(safety.ZERO3, True)
+        cmd = safety.ZERO if not enable else safety.Command(ZERO3, True)
         return self.codec.encode_command(answers_seq, time.monotonic_ns(), cmd)
 
     def collect(self, seconds: float, policy: Policy | None = None) -> list[Rx]:
@@ -122,7 +123,7 @@ def malformed_commands(t: Tester, seq: int) -> list[tuple[str, bytes]]:
     good = t.command(seq, False)
     nan = t.codec.encode_command(seq, 0, safety.ZERO)
     nan = nan[:40] + struct.pack("<d", float("nan")) + nan[48:]
-    other = wire.Codec("not-" + t.cfg.transport.device_id[:12], t.cfg.device.counts_per_rev).encode_command(
+    other = wire.Codec.from_config(t.cfg, "not-" + t.cfg.transport.device_id[:12]).encode_command(
         seq, 0, safety.ZERO)
     return [
         ("short", good[:-1]), ("long", good + b"\0"), ("magic", b"XMNI" + good[4:]),

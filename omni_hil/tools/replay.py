@@ -57,7 +57,7 @@ def replay(path: Path, config: OmniConfig | None = None, recorder=None,
            progress: Callable[[int], None] | None = None) -> ReplayResult:
     info = read_info(path)
     cfg = config or info.config
-    codec = wire.Codec(info.config.transport.device_id, info.config.device.counts_per_rev)
+    codec = wire.Codec.from_config(info.config)
     step = ControlStep(cfg)
     compare = config is None
     state: CycleState | None = None

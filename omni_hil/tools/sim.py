@@ -27,6 +27,7 @@ from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
 from omni_hil.control.cycle import ControlStep, Diagnostics, Sample
 from omni_hil.control.metrics import SummaryAccumulator
+from omni_hil.types import Vec3, ZERO3
 
 
 class SimPlant(Protocol):
@@ -36,7 +37,7 @@ class SimPlant(Protocol):
 
     def read_counts(self) -> tuple[int, int, int]: ...
 
-    def apply_torque(self, tau_nm: tuple[float, float, float]) -> tuple[float, float, float]: ...
+    def apply_torque(self, tau_nm: Vec3) -> Vec3: ...
 
     def advance(self, n_steps: int) -> None: ...
 
@@ -78,11 +79,11 @@ def run(cfg: OmniConfig, duration_s: float,
     step = ControlStep(cfg)
     plant = plant if plant is not None else make_plant(cfg)
     acc = SummaryAccumulator(cfg)
-    codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+    codec = wire.Codec.from_config(cfg)
     substeps = cfg.physics_substeps
     rate = cfg.loop.rate_hz
     stalled = {k for s in stalls for k in range(round(s.at_s * rate), round((s.at_s + s.duration_s) * rate))}
-    watchdog_ns = round(cfg.device.watchdog_periods * cfg.loop.period_ns)
+    watchdog_ns = cfg.watchdog_ns
     answered_ns = 0           # device time of the state the last command answered
     zeroed = False            # the device applied zero at this tick (its watchdog)
     stall_log: list[dict] = []
@@ -93,7 +94,7 @@ def run(cfg: OmniConfig, duration_s: float,
                 stall_log.append({"at_s": seq / rate, "seq": seq, "end_seq": seq, "watchdog_zeroed": False})
             stall_log[-1]["end_seq"] = seq + 1
             if not fresh(plant.t_ns, answered_ns, watchdog_ns):
-                plant.apply_torque((0.0, 0.0, 0.0))
+                plant.apply_torque(ZERO3)
                 zeroed = stall_log[-1]["watchdog_zeroed"] = True
             plant.advance(substeps)
             continue

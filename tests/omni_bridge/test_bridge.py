@@ -31,7 +31,7 @@ def _sent_torques(h) -> set:
     """Every enabled torque the daemon sent, from its MCAP log (/omni/io)."""
     from omni_hil.recording import logs, schemas
 
-    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    codec = wire.Codec.from_config(h.cfg)
     (path,) = sorted((h.tmp / "out").glob("*.mcap"))
     out = set()
     for _, _, data in logs.iter_messages(logs.read_info(path), [schemas.TOPIC_IO]):

@@ -28,7 +28,7 @@ class Rig:
         self.d = Daemon(cfg, clock=lambda: self.now)
         self.port = port or MemoryPort()
         self.d.attach(self.port, prepare=lambda: None)
-        self.codec = wire.Codec(cfg.transport.device_id, cfg.device.counts_per_rev)
+        self.codec = wire.Codec.from_config(cfg)
         self.seq = -1
         self.answered = wire.NO_SEQ
 

@@ -194,7 +194,7 @@ def _running_with_a_second_state_publisher(h):
     watcher = h.watch_states()
     _running(h)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
-    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    codec = wire.Codec.from_config(h.cfg)
     return watcher, h.publisher(keys.state, h.cfg.transport.daemon.listen), codec
 
 

@@ -37,7 +37,7 @@ def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
 
     h = loop(**TOLERANT)
 
-    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    codec = wire.Codec.from_config(h.cfg)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     states: set[int] = set()
     commands: list[wire.CommandMsg] = []
@@ -88,7 +88,7 @@ def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_ra
 
     watcher = h.watch_states()
     _running(h)
-    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    codec = wire.Codec.from_config(h.cfg)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     put = h.publisher(keys.command, h.cfg.transport.emulator.listen)
     before = watcher.samples[-1][1].rejected_commands

@@ -223,7 +223,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
     # 2. known users, wrong keys: the operator forges both; the bridge's identity puts
     #    commands, the controller's puts states
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
-    codec = wire.Codec(h.cfg.transport.device_id, h.cfg.device.counts_per_rev)
+    codec = wire.Codec.from_config(h.cfg)
     rogues = {r: h.client(getattr(h.cfg.security, r).user, PASSWORDS[r]) for r in security.ROLES}
     mallory_heard: list[bytes] = []
     if tls:   # a certificate of the lab's CA, but not the operator's, with the operator's password

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import math
 from typing import Any, NamedTuple, Protocol
+from omni_hil.types import Vec3
 
-Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
-ZERO3: Vec3 = (0.0, 0.0, 0.0)
 NO_ESTIMATES: Vec2 = (math.nan, math.nan)
 
 

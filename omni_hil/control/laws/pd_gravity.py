@@ -7,7 +7,8 @@ import math
 
 from omni_hil.control import kinematics as kin
 from omni_hil.config import KinematicsConfig, PdGravityConfig
-from omni_hil.control.laws.base import NO_ESTIMATES, ZERO3, LawOutput, Vec2, Vec3
+from omni_hil.control.laws.base import NO_ESTIMATES, LawOutput, Vec2
+from omni_hil.types import Vec3, ZERO3
 
 NAME = "pd_gravity"
 

@@ -7,7 +7,8 @@ from typing import NamedTuple
 
 from omni_hil.control import kinematics as kin
 from omni_hil.config import KinematicsConfig, RobustAdaptiveConfig
-from omni_hil.control.laws.base import ZERO3, LawOutput, Vec2, Vec3
+from omni_hil.control.laws.base import LawOutput, Vec2
+from omni_hil.types import Vec3, ZERO3
 
 NAME = "robust_adaptive"
 
