@@ -144,12 +144,12 @@ def cmd_check_config(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from omni_hil.daemon.runner import Daemon
+    from omni_hil.daemon.runner import Daemon, run
     from omni_hil.runtime.transport import TransportError
 
     cfg = _load(args)
     try:
-        return Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove).run(args.duration)
+        return run(Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove), args.duration)
     except TransportError as exc:
         print(f"omni-hil run: {exc}", file=sys.stderr)
         return EXIT_FAIL

@@ -16,7 +16,6 @@ one lock keeps the two apart. Every input that leads to a decision is recorded o
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import threading
 import time
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from omni_hil.runtime import realtime, security
+from omni_hil.runtime.lifecycle import Process
 from omni_hil.daemon import report
 from omni_hil.control import safety
 from omni_hil.protocol import wire
@@ -75,7 +75,7 @@ class Daemon:
     def _on_bridge(self, alive: bool) -> None:
         self._bridge_alive = alive
 
-    def request_stop(self, *_: object) -> None:
+    def request_stop(self) -> None:
         self._stop = True
 
     # ------------------------------------------------------------------ one state
@@ -143,42 +143,22 @@ class Daemon:
         prepare()
         port.receive_states(self.on_state)
 
-    def run(self, duration_s: float | None = None) -> int:
-        cfg = self.cfg
-        login = security.login(cfg, "controller")   # a bad password or certificate fails here, nothing open
-        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
-        # a file-size limit (RLIMIT_FSIZE) must fail the write, not kill the controller
-        old[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        # before the link: an unwritable log path fails here, with nothing open
-        self.journal.open(cfg, self.out_dir, self.live)
-        self.os_settings = realtime.apply_os_settings(cfg.realtime, cfg.realtime.daemon_cpus, "omni-hil run")
-        port = DaemonPort(cfg.transport, self.keys, login)
-        try:
-            self.attach(port)
-        except Exception:
-            if self.rec is not None:
-                self.rec.close()
-            port.close()
-            raise
-        try:
-            self.notify.status("waiting for the device")
-            self.serve(duration_s)
-        finally:
-            self._closing = True
-            self.notify.stopping()
-            last = self.core.gate.last_seq
-            if last is not None:
-                try:  # leave the device with zero torque, whatever state we were in
-                    port.put_command(self.codec.encode_command(last, self.clock(), safety.ZERO))
-                except Exception:
-                    pass
-            port.close()
-            for s, h in old.items():
-                signal.signal(s, h)
-            if self.rec is not None:
-                self.recording = self.rec.close()
+    def leave_at_zero(self) -> None:
+        """On the way out, whatever state we were in: the device is left with zero torque."""
+        self._closing = True
+        self.notify.stopping()
+        last = self.core.gate.last_seq
+        if last is not None:
+            try:
+                self._port.put_command(self.codec.encode_command(last, self.clock(), safety.ZERO))
+            except Exception:
+                pass
+
+    def close_journal(self) -> None:
+        """The recorder's file finished, and the run's summary written (once the link came up)."""
+        self.recording = self.rec.close() if self.rec is not None else None
+        if self._port is not None:      # the link came up: the run has a summary
             self.write_summary()
-        return 0
 
     def serve(self, duration_s: float | None = None, sleep: Callable[[float], None] = time.sleep) -> None:
         """The main thread's loop until stop (or duration_s), then a drain of zero torque."""
@@ -212,9 +192,33 @@ class Daemon:
                 # wake when the input would turn stale (or a stall end), or to serve ctl and status
                 wake_ns = min(self.core.wake_ns() or now_ns + idle_wait_ns, next_status_ns)
             if st is not None:       # encoded and put outside the lock
-                self._port.put_status(json.dumps(st, allow_nan=False).encode())
-                if self.rec is not None:
-                    self.rec.status(now_ns, st)
-                self.notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
-                                   + (f" fault={st['fault']}" if st["fault"] else ""))
+                publish_status(st, now_ns, self._port, self.rec, self.notify)
             sleep(max(0.0, (wake_ns - self.clock()) * 1e-9))
+
+
+def publish_status(st: dict[str, Any], now_ns: int, port: Any, rec: Any, notify: SdNotify) -> None:
+    """A status snapshot out: on the status channel, in the log, and as systemd's line."""
+    port.put_status(json.dumps(st, allow_nan=False).encode())
+    if rec is not None:
+        rec.status(now_ns, st)
+    notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"
+                  + (f" fault={st['fault']}" if st["fault"] else ""))
+
+
+def run(d: Daemon, duration_s: float | None = None) -> int:
+    """``omni-hil run``: the daemon in the process lifecycle, until a signal or duration_s."""
+    cfg = d.cfg
+    with Process("omni-hil run") as proc:
+        login = security.login(cfg, "controller")   # a bad password or certificate fails here, nothing open
+        proc.catch_signals(on_stop=d.request_stop, file_size_fails_writes=True)
+        # before the link: an unwritable log path fails here, with nothing open
+        d.journal.open(cfg, d.out_dir, d.live)
+        proc.on_exit(d.close_journal)
+        d.os_settings = proc.os_settings(cfg, cfg.realtime.daemon_cpus)
+        port = DaemonPort(cfg.transport, d.keys, login)
+        proc.on_exit(port.close)
+        d.attach(port)
+        proc.on_exit(d.leave_at_zero)
+        d.notify.status("waiting for the device")
+        d.serve(duration_s)
+    return 0
