@@ -27,9 +27,6 @@ report line.
 from __future__ import annotations
 
 import ctypes
-import json
-import signal
-import sys
 import threading
 import time
 from typing import Callable
@@ -41,7 +38,7 @@ from omni_hil.protocol.device_side import DeviceSide
 from omni_hil.types import ZERO3
 from omni_hil.runtime.sdnotify import SdNotify
 from omni_hil.runtime.stats import LatencyStats
-from omni_hil.runtime.transport import Link
+from omni_hil.runtime.lifecycle import Process
 
 from . import hd
 from .device import OmniDevice, classify
@@ -227,55 +224,49 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
     HD error (exit 1), or ``duration_s``."""
     login = security.login(cfg, "bridge")   # a bad password or certificate fails here, nothing open
     bridge = Bridge(cfg, lib)
-    stop = threading.Event()
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        bridge.wake.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-    realtime.apply_os_settings(cfg.realtime, cfg.realtime.emulator_cpus, "omni-bridge")
-    link = Link(cfg.transport, "emulator", login=login).open()
-    code = 0
-    try:
+    with Process("omni-bridge") as proc:
+        proc.catch_signals(on_stop=bridge.wake.set)
+        proc.os_settings(cfg, cfg.realtime.emulator_cpus)
+        link = proc.link(cfg.transport, "emulator", login)
+        proc.report(bridge.report)
         for s in bridge.served:
             s.put = link.publisher(s.keys.state)
             link.subscribe(s.keys.command, lambda payload, side=s.side: side.on_command(payload, time.monotonic_ns()))
             link.token(s.keys.alive_bridge)
-        realtime.prepare_loop()
+        code = 1
         try:
-            bridge.start()
-        except Exception as exc:
-            print(f"omni-bridge: {exc}", file=sys.stderr, flush=True)
-            code = 1
-            return code
-        end = None if duration_s is None else time.monotonic() + duration_s
-        last_callbacks = -1
-        while not stop.is_set() and not bridge.fatal_published and not bridge.stopped.is_set():
-            timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
-            bridge.wake.wait(timeout)
-            bridge.wake.clear()
-            if end is not None and time.monotonic() >= end:
-                break
-            if bridge.fatal is not None and bridge.callbacks_done:
-                break                          # the callback ended (an exception): nothing will publish
-            if bridge.callbacks != last_callbacks:   # the servo loop runs: tell systemd's watchdog
-                last_callbacks = bridge.callbacks
-                bridge.notify.watchdog()
-        if bridge.fatal is not None:
-            print(f"omni-bridge: {bridge.fatal}: zero torque, stopping", file=sys.stderr, flush=True)
-            code = 1
-    finally:
-        bridge.notify.stopping()
-        try:
-            bridge.stop()
-            if code == 0:
-                why = "on a signal" if stop.is_set() else "at the end of --duration"
-                print(f"omni-bridge: stopped {why}: zero torque, scheduler stopped, devices disabled",
-                      file=sys.stderr, flush=True)
+            code = _serve(bridge, proc, duration_s)
         finally:
-            link.close()
-            for s, h in old.items():
-                signal.signal(s, h)
-            print(json.dumps(bridge.report()), flush=True)
+            bridge.notify.stopping()
+            bridge.stop()
+        if code == 0:
+            why = "on a signal" if proc.stop.is_set() else "at the end of --duration"
+            proc.say(f"stopped {why}: zero torque, scheduler stopped, devices disabled")
     return code
+
+
+def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
+    """Start the servo loop and watch it until a stop, the end, or a fatal error."""
+    realtime.prepare_loop()
+    try:
+        bridge.start()
+    except Exception as exc:
+        proc.say(str(exc))
+        return 1
+    end = None if duration_s is None else time.monotonic() + duration_s
+    last_callbacks = -1
+    while not proc.stop.is_set() and not bridge.fatal_published and not bridge.stopped.is_set():
+        timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
+        bridge.wake.wait(timeout)
+        bridge.wake.clear()
+        if end is not None and time.monotonic() >= end:
+            break
+        if bridge.fatal is not None and bridge.callbacks_done:
+            break                          # the callback ended (an exception): nothing will publish
+        if bridge.callbacks != last_callbacks:   # the servo loop runs: tell systemd's watchdog
+            last_callbacks = bridge.callbacks
+            bridge.notify.watchdog()
+    if bridge.fatal is not None:
+        proc.say(f"{bridge.fatal}: zero torque, stopping")
+        return 1
+    return 0

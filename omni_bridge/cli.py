@@ -10,15 +10,15 @@
 from __future__ import annotations
 
 import argparse
-import math
-import signal
 import sys
 import time
 
 from omni_hil.runtime import cli_args
 from omni_hil.runtime.cli_args import add_config_args, positive_seconds
 from omni_hil.config import OmniConfig
+from omni_hil.runtime.lifecycle import Process
 from omni_hil.control.kinematics import forward
+from omni_hil.control.laws import pd_gravity
 
 from . import hd
 
@@ -29,37 +29,33 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
     from .bridge import Bridge
 
     bridge = Bridge(cfg, lib, force=False)
-    stop = []
-    old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGTERM, signal.SIGINT)}
-    k, g = cfg.kinematics, cfg.controller.pd_gravity.gravity_nm
-    print("force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
-          f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does, "
-          "then check two or three known poses.", flush=True)
-    try:
-        bridge.start()
-    except Exception as exc:
-        print(f"omni-bridge: {exc}", file=sys.stderr)
-        bridge.stop()
-        return 1
-    n = 0
-    try:
-        while not stop and (count is None or n < count) and bridge.fatal is None:
+    k, pd = cfg.kinematics, cfg.controller.pd_gravity
+    with Process("omni-bridge") as proc:
+        proc.catch_signals()
+        print("force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
+              f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does, "
+              "then check two or three known poses.", flush=True)
+        proc.on_exit(bridge.stop)
+        try:
+            bridge.start()
+        except Exception as exc:
+            proc.say(str(exc))
+            return 1
+        n = 0
+        while not proc.stop.is_set() and (count is None or n < count) and bridge.fatal is None:
             time.sleep(1.0 / cfg.bridge.check_pose_rate_hz)
             for s in bridge.served:
                 d = s.dev
                 q, th = d.q_hd, d.theta
                 x = forward(th, k.l1_m, k.l2_m, k.ly_m, k.lz_m)
-                grav = (0.0, g[0] * math.cos(th[1]), g[1] * math.sin(th[2]))
+                # the nominal gravity of the PD baseline's model, where the config has one
+                grav = "" if pd is None else "  gravity_mNm [" + ", ".join(
+                    f"{v * 1e3:+.1f}" for v in pd_gravity.gravity_nm(pd.gravity_nm, th)) + "]"
                 cal = "" if d.calibration == hd.HD_CALIBRATION_OK else "  CALIBRATION NEEDED: stylus into the inkwell"
                 print(f"{d.device_id}: hd_rad [{', '.join(f'{v:+.4f}' for v in q)}]  "
                       f"theta_rad [{', '.join(f'{v:+.4f}' for v in th)}]  "
-                      f"x_mm [{', '.join(f'{v * 1e3:+.1f}' for v in x)}]  "
-                      f"gravity_mNm [{', '.join(f'{v * 1e3:+.1f}' for v in grav)}]{cal}", flush=True)
+                      f"x_mm [{', '.join(f'{v * 1e3:+.1f}' for v in x)}]{grav}{cal}", flush=True)
             n += 1
-    finally:
-        bridge.stop()
-        for s, h in old.items():
-            signal.signal(s, h)
     if bridge.fatal is not None:
         print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
         return 1

@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import sys
-import threading
 
 from omni_hil.runtime import security
 from omni_hil.config import OmniConfig
+from omni_hil.runtime.lifecycle import Process
 from omni_hil.runtime.sdnotify import SdNotify
 from omni_hil.runtime.transport import TransportError, open_router
 
@@ -36,24 +34,20 @@ def run(cfg: OmniConfig, audit: bool = False) -> int:
     conf = security.router_config(cfg)     # a missing or bad users file fails here
     if audit:
         os.environ["RUST_LOG"] = AUDIT_LOG
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
-    notify = SdNotify()
-    try:
-        session = open_router(conf)
-    except TransportError as exc:
-        print(f"omni-hil router: {exc}", file=sys.stderr)
-        return 1
-    try:
+    with Process("omni-hil router") as proc:
+        proc.catch_signals()
+        try:
+            session = open_router(conf)
+        except TransportError as exc:
+            proc.say(str(exc))
+            return 1
+        proc.on_exit(session.close)
+        notify = SdNotify()
+        proc.on_exit(notify.stopping)
         users = ", ".join(f"{r}={getattr(cfg.security, r).user}" for r in security.ROLES)
-        print(f"omni-hil router: listening on {', '.join(cfg.security.router.listen)}; {users}; "
-              f"access control: deny by default{'; audit on' if audit else ''}", file=sys.stderr, flush=True)
+        proc.say(f"listening on {', '.join(cfg.security.router.listen)}; {users}; "
+                 f"access control: deny by default{'; audit on' if audit else ''}")
         notify.ready(status="routing")
-        while not stop.wait(1.0):
+        while not proc.stop.wait(1.0):
             notify.watchdog()
-    finally:
-        notify.stopping()
-        session.close()
-        for s, h in old.items():
-            signal.signal(s, h)
     return 0

@@ -13,6 +13,12 @@ from omni_hil.types import Vec3, ZERO3
 NAME = "pd_gravity"
 
 
+def gravity_nm(coeffs: tuple[float, float], q: Vec3) -> Vec3:
+    """The nominal model's gravity torque Ĝ(θ) = (0, g2 cos θ2, g3 sin θ3) [N·m]."""
+    g2, g3 = coeffs
+    return (0.0, g2 * math.cos(q[1]), g3 * math.sin(q[2]))
+
+
 def step(cfg: PdGravityConfig, kcfg: KinematicsConfig, q: Vec3, qd: Vec3, e: Vec3, xd_ref: Vec3) -> LawOutput:
     """J uses the nominal lengths; no inverse."""
     j = kin.jacobian(q, kcfg.l1_m, kcfg.l2_m)
@@ -20,8 +26,8 @@ def step(cfg: PdGravityConfig, kcfg: KinematicsConfig, q: Vec3, qd: Vec3, e: Vec
     kp, kd = cfg.kp_n_per_m, cfg.kd_n_s_per_m
     f = tuple(kp[i] * e[i] + kd[i] * (xd_ref[i] - xdot[i]) for i in range(3))
     t = kin.mat_t_vec(j, f)  # type: ignore[arg-type]
-    g2, g3 = cfg.gravity_nm
-    return LawOutput((t[0], t[1] + g2 * math.cos(q[1]), t[2] + g3 * math.sin(q[2])), ZERO3, math.nan, None)
+    g = gravity_nm(cfg.gravity_nm, q)
+    return LawOutput((t[0], t[1] + g[1], t[2] + g[2]), ZERO3, math.nan, None)
 
 
 class PdGravity:
