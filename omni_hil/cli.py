@@ -10,23 +10,26 @@ from datetime import datetime
 from pathlib import Path
 
 from omni_hil import __version__
-from omni_hil.runtime.cli_args import add_config_args, positive_seconds
+from omni_hil.runtime import cli_args
+from omni_hil.runtime.cli_args import add_config_args, positive_hz, positive_seconds
 from omni_hil.control.metrics import format_table
-from omni_hil.config import ConfigError, OmniConfig, load_config, parse_overrides, with_overrides
+from omni_hil.config import ConfigError, parse_overrides, with_overrides
 from omni_hil.runtime.security import SecurityError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
-
-
-def _load(args: argparse.Namespace) -> OmniConfig:
-    return load_config(args.config, parse_overrides(args.overrides))
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="omni-hil", description="PHANToM Omni hardware-in-the-loop controller")
     parser.add_argument("--version", action="version", version=f"omni-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in (_sim_parser, _run_parser, _ctl_parser, _demo_parser, _replay_parser, _analyze_parser,
+                _bench_parser, _router_parser, _check_config_parser, _conformance_parser):
+        add(sub)
+    return parser
 
+
+def _sim_parser(sub) -> None:
     p = sub.add_parser("sim", help="lock-step simulation of the paper's experiment in simulated time")
     add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=130.0, metavar="S",
@@ -37,24 +40,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop the controller at AT s for S s, as an OS stall stops the daemon (the device "
                         "keeps its watchdog's rule); repeatable, e.g. --stall 7.3:0.1")
 
+
+def _run_parser(sub) -> None:
     p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
     add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
     p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
 
+
+def _ctl_parser(sub) -> None:
     p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset")
     p.add_argument("request", choices=["status", "enable", "disable", "reset"])
     add_config_args(p)
     p.add_argument("--timeout", type=positive_seconds, metavar="S", help="wait at most S seconds for the answer")
 
+
+def _demo_parser(sub) -> None:
     p = sub.add_parser("demo", help="emulator and daemon as two real processes on loopback, in real time")
     add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
-    p.add_argument("--rate", type=positive_seconds, metavar="HZ", help="loop rate (default: loop.rate_hz)")
+    p.add_argument("--rate", type=positive_hz, metavar="HZ", help="loop rate (default: loop.rate_hz)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/demo-<time>)")
     p.add_argument("--foxglove", action="store_true", help="the daemon streams its channels live to Foxglove")
 
+
+def _replay_parser(sub) -> None:
     p = sub.add_parser("replay", help="run a log's recorded inputs through the controller again, compare bit for bit")
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--check", action="store_true", help="only compare (the default); exit 1 on a divergence")
@@ -62,30 +73,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="what-if override of one field")
     p.add_argument("--out", metavar="DIR", help="where the what-if MCAP goes (default: beside the log)")
 
+
+def _analyze_parser(sub) -> None:
     p = sub.add_parser("analyze", help="metrics.json and the paper's figures from a log")
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--out", metavar="DIR", help="output directory (default: <log>-analysis beside the log)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+
+def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="measure the loop against the transport's floor on this machine")
     p.add_argument("--quick", action="store_true", help="short runs (about a minute in all)")
     p.add_argument("--soak", type=positive_seconds, metavar="MINUTES", help="also run the 100 Hz loop this long; adds memory growth")
     p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field (both rates)")
 
+
+def _router_parser(sub) -> None:
     p = sub.add_parser("router", help="the Zenoh router with users, passwords and access control (security.enabled)")
     add_config_args(p)
     p.add_argument("--print-config", action="store_true", help="print the router's Zenoh config (JSON, for zenohd -c) and exit")
     p.add_argument("--audit", action="store_true",
                    help="log every access-control decision, denied ones with the user (verbose: every message)")
 
-    p = sub.add_parser("check-config", help="validate a config file and print it as resolved")
-    add_config_args(p)
 
-    p = sub.add_parser("conformance", help=(
-        "play the controller against a running device side (emulator or bridge, no daemon): one row per clause of the contract"))
-    add_config_args(p)
-    return parser
+def _check_config_parser(sub) -> None:
+    add_config_args(sub.add_parser("check-config", help="validate a config file and print it as resolved"))
+
+
+def _conformance_parser(sub) -> None:
+    add_config_args(sub.add_parser("conformance", help=(
+        "play the controller against a running device side (emulator or bridge, no daemon): one row per clause of the contract")))
 
 
 def _stall_arg(text: str):
@@ -100,7 +118,7 @@ def _stall_arg(text: str):
 def cmd_sim(args: argparse.Namespace) -> int:
     from omni_hil.tools import sim
 
-    cfg = _load(args)
+    cfg = cli_args.config(args)
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("sim-%Y%m%d-%H%M%S")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -138,7 +156,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def cmd_check_config(args: argparse.Namespace) -> int:
     import yaml
 
-    cfg = _load(args)
+    cfg = cli_args.config(args)
     print(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False), end="")
     return EXIT_OK
 
@@ -147,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from omni_hil.daemon.runner import Daemon, run
     from omni_hil.runtime.transport import TransportError
 
-    cfg = _load(args)
+    cfg = cli_args.config(args)
     try:
         return run(Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove), args.duration)
     except TransportError as exc:
@@ -161,7 +179,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from omni_hil.tools import router
 
-    cfg = _load(args)
+    cfg = cli_args.config(args)
     if args.print_config:
         print(router.zenohd_config_text(cfg))
         return EXIT_OK
@@ -172,7 +190,7 @@ def cmd_conformance(args: argparse.Namespace) -> int:
     from omni_hil.tools import conformance
     from omni_hil.runtime.transport import TransportError
 
-    cfg = _load(args)
+    cfg = cli_args.config(args)
     print(f"conformance of the device side {cfg.transport.device_id} at {cfg.loop.rate_hz:g} Hz "
           f"(zero torques only; no daemon may serve this device meanwhile)", flush=True)
     try:
@@ -188,7 +206,7 @@ def cmd_conformance(args: argparse.Namespace) -> int:
 def cmd_ctl(args: argparse.Namespace) -> int:
     from omni_hil.tools import ctl
 
-    cfg = _load(args)
+    cfg = cli_args.config(args)
     try:
         reply = ctl.request(cfg, args.request, args.timeout)
     except ctl.NoDaemon as exc:
@@ -201,11 +219,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from omni_hil.tools import demo
 
-    overrides = parse_overrides(args.overrides)
-    if args.rate is not None:
-        overrides["loop.rate_hz"] = args.rate
-    cfg = load_config(args.config, overrides)
-    cfg.require("emulator")
+    cfg = cli_args.config(args, "emulator", None if args.rate is None else {"loop.rate_hz": args.rate})
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("demo-%Y%m%d-%H%M%S")
     try:
         s = demo.run(cfg, args.duration, out, foxglove=args.foxglove)
@@ -234,8 +248,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         info = read_info(log)
         what_if = None
         if args.config or args.overrides:
-            base = load_config(args.config, parse_overrides(args.overrides)) if args.config else info.config
-            what_if = base if args.config else with_overrides(base, parse_overrides(args.overrides))
+            what_if = (cli_args.config(args) if args.config
+                       else with_overrides(info.config, parse_overrides(args.overrides)))
     except LogError as exc:
         print(f"omni-hil replay: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -329,9 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except ConfigError as exc:
-        print(f"omni-hil {args.command}: config error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    except ConfigError as exc:   # cli_args.config, and past it: --set on a log (replay), bench, derived configs
+        return cli_args.config_error(f"omni-hil {args.command}", exc)
     except SecurityError as exc:
         print(f"omni-hil {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -3,12 +3,14 @@
 Encoding a cycle record and, above all, compressing an MCAP chunk hold the GIL: in the
 loop's process a zstd chunk took 0.6-0.9 ms about every 60 records, so at 1 kHz the
 state callback waited for the recorder's thread and its reply missed the device's next
-tick (measured: 244 misses per 10,000 cycles with recording, 94 without). Here the loop
-pays a pickle and one non-blocking write to a pipe (about 10 µs, after the command has
-left); the child process runs the same ``Recorder`` under SCHED_IDLE
-(``recording.writer_sched``), so it takes only CPU time the loop does not want: on this
-2-core VM a niced child still cost the loop misses (about 280 per 10,000 cycles against
-about 230 under SCHED_IDLE and about 200 with recording off, three 15 s runs each).
+tick. Here the loop pays a pickle and one non-blocking write to a pipe (about 10 µs,
+after the command has left); the child process runs the same ``Recorder`` under
+SCHED_IDLE (``recording.writer_sched``), so it takes only CPU time the loop does not
+want. Measured on this 2-core VM at 1 kHz, three 15 s runs each, deadline misses per
+10,000 cycles: 367-1288 with the recorder in the loop's process, 255-586 with a niced
+child, 161-592 under SCHED_IDLE, 157-500 with recording off (commit c4569c9). The runs
+of a shared VM vary widely; the worst run with the child is under half the worst with the
+recorder in process.
 
 The loop side never waits: a full pipe drops the record and counts it, as the in-process
 queue does. The child reports its counters, its files and a write error about five times

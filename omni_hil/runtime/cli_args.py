@@ -1,23 +1,35 @@
 """Command-line pieces every command of the project shares (omni-hil, omni-emulator,
-omni-bridge): argument types and the config options."""
+omni-bridge): argument types, the config options, the config they name and the one way a
+bad config ends a command (``config_error``)."""
 
 from __future__ import annotations
 
 import argparse
 import math
 import sys
-from typing import Callable
+from typing import Any, Callable
+
+EXIT_USAGE = 2      # bad usage or a bad config
 
 
-def positive_seconds(text: str) -> float:
-    """argparse type: a finite number > 0 (seconds, or a rate)."""
+def _positive(text: str, what: str) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
     return v
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    return _positive(text, "a positive number of seconds")
+
+
+def positive_hz(text: str) -> float:
+    """argparse type: a finite rate > 0, in Hz."""
+    return _positive(text, "a positive rate in Hz")
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
@@ -26,19 +38,33 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
                    help="override one config field, e.g. --set loop.rate_hz=1000 (repeatable)")
 
 
+def config(args: argparse.Namespace, section: str | None = None, extra: dict[str, Any] | None = None):
+    """The config of --config and --set, then ``extra`` (a command's own options, e.g. demo's
+    --rate), with the section a command needs. Raises ConfigError."""
+    from omni_hil.config import load_config, parse_overrides
+
+    cfg = load_config(args.config, {**parse_overrides(args.overrides), **(extra or {})})
+    if section is not None:
+        cfg.require(section)
+    return cfg
+
+
+def config_error(prog: str, exc: Exception) -> int:
+    """Every command's answer to a bad config (omni-hil, omni-emulator, omni-bridge): one
+    line on stderr, and the exit code, 2."""
+    print(f"{prog}: config error: {exc}", file=sys.stderr)
+    return EXIT_USAGE
+
+
 def load(prog: str, args: argparse.Namespace, section: str | None = None):
-    """The config of --config and --set, with the section a command needs; None after
-    printing the one-line error (the caller exits 2)."""
-    from omni_hil.config import ConfigError, load_config, parse_overrides
+    """``config``; None after ``config_error`` (the caller exits 2)."""
+    from omni_hil.config import ConfigError
 
     try:
-        cfg = load_config(args.config, parse_overrides(args.overrides))
-        if section is not None:
-            cfg.require(section)
+        return config(args, section)
     except ConfigError as exc:
-        print(f"{prog}: config error: {exc}", file=sys.stderr)
+        config_error(prog, exc)
         return None
-    return cfg
 
 
 def serve(prog: str, run: Callable[[], int]) -> int:

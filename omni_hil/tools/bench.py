@@ -349,52 +349,17 @@ def _growth_mb(rss: list) -> float | None:
     return (statistics.mean(kb for _, kb in rss[-3:]) - statistics.mean(first)) / 1024.0 if first else None
 
 
-def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any]]:
+Row = tuple[str, str, str]     # figure, measured value, target
+
+
+def report(r: dict[str, Any]) -> tuple[list[Row], dict[str, Any]]:
     """Rows (figure, value, target) and the derived figures."""
-    e100, e1k = r["echo"]["100"], r["echo"]["1000"]
-    l100, l1k, l1kn = r["loop_100"], r["loop_1k"], r["loop_1k_norec"]
     derived: dict[str, Any] = {}
-    rows: list[tuple[str, str, str]] = []
-    rows.append(("a. echo 100 Hz, RTT p50/p99/max µs", _lat(e100), ""))
-    rows.append(("a. echo 1 kHz, RTT p50/p99/max µs", _lat(e1k), ""))
-    floor10k = e1k["over_period"] / max(1, e1k["sent"]) * 10_000
-    derived["echo_over_1ms_per_10k"] = floor10k
-    rows.append(("a. echo 1 kHz: round trips over 1 ms (per 10k)", f"{e1k['over_period']} ({floor10k:.1f})",
-                 "the floor of b's misses"))
-    for name, l, e in (("100 Hz", l100, e100), ("1 kHz", l1k, e1k)):
-        cyc = max(1, l["cycles"])
-        rows.append((f"b. loop {name}: reply latency p50/p99/max µs", _lat(l["latency_us"]),
-                     "p99 ≤ 1000" if name == "1 kHz" else ""))
-        rows.append((f"b. loop {name}: period p50/p99/max µs", _lat(l.get("period_us", {})), ""))
-        per10k = l["deadline_misses"] / cyc * 10_000
-        derived[f"misses_per_10k_{name}"] = per10k
-        rows.append((f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
-                     f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
-                     "≤ 10 per 10k, no fault" if name == "1 kHz" else ""))
-        by_kind = l.get("deadline_misses_by_kind") or {}
-        rows.append((f"b. loop {name}: misses by kind", ", ".join(f"{n} {k}" for k, n in by_kind.items() if n) or "none",
-                     "after_next_tick: the reply came after the device's next tick" if name == "1 kHz" else ""))
-        ratio = (l["latency_us"]["p50"] or math.nan) / (e["p50"] or math.nan)
-        ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
-        derived[f"latency_ratio_p50_{name}"] = ratio
-        rows.append((f"b. loop {name}: latency ÷ echo, p50 and p99", f"{ratio:.2f}×, {ratio99:.2f}×",
-                     "p50 ≤ 1.25×, p99 ≤ 1.5×" if name == "1 kHz" else ""))
-    sc = r["scheduling"]
-    rows.append(("c. naive sleep: drift ms, lateness p50/p99/max µs",
-                 f"{sc['naive']['drift_ms']:.1f}, {_lat(sc['naive']['late_us'])}", ""))
-    rows.append(("c. Pacer: drift ms, lateness p50/p99/max µs, skipped",
-                 f"{sc['pacer']['drift_ms']:.2f}, {_lat(sc['pacer']['late_us'])}, {sc['pacer']['skipped']}", ""))
-    c = r["compute"]
-    rows.append(("d. control step p50/p99/max µs", _lat(c["step_us"]), "p50 ≤ 30"))
-    rows.append(("d. lock-step in process, 100 Hz", f"{c['lockstep_in_process_x']:.0f}× real time", "≥ 100×"))
-    z = c["lockstep_over_zenoh_x"]
-    rows.append(("d. lock-step over Zenoh, 100 Hz: loop (end to end)",
-                 f"{z['loop']:.1f}× ({z['end_to_end']:.1f}×) real time", "≥ 10×"))
-    on, off = l1k["latency_us"]["p99"], l1kn["latency_us"]["p99"]
-    cost = (on - off) / off if on and off else math.nan
-    derived["recording_cost_p99"] = cost
-    rows.append(("e. 1 kHz p99 latency, recording on / off µs", f"{_f(on)} / {_f(off)} ({cost:+.0%})", "≤ +10%"))
-    rows.append(("e. recording, bytes per cycle (1 kHz)", f"{l1k['mcap_bytes'] / max(1, l1k['cycles']):.0f}", ""))
+    rows = _echo_rows(r["echo"]["100"], r["echo"]["1000"], derived)
+    for name, loop, echo in (("100 Hz", r["loop_100"], r["echo"]["100"]), ("1 kHz", r["loop_1k"], r["echo"]["1000"])):
+        rows += _loop_rows(name, loop, echo, derived)
+    rows += _scheduling_rows(r["scheduling"]) + _compute_rows(r["compute"])
+    rows += _recording_rows(r["loop_1k"], r["loop_1k_norec"], derived)
     if "replay" in r:
         rows.append(("f. replay", f"{r['replay']['cycles_per_s']:,.0f} cycles/s"
                      + ("" if r["replay"]["identical"] else " (DIVERGED)"), "≥ 20,000, identical"))
@@ -402,28 +367,85 @@ def report(r: dict[str, Any]) -> tuple[list[tuple[str, str, str]], dict[str, Any
     rows.append(("g. tracking rms, 100 Hz / 1 kHz (sim) mm", f"{tr['100'] * 1e3:.4f} / {tr['1000'] * 1e3:.4f}",
                  "1 kHz lower"))
     for hz, b in r.get("bridge", {}).items():
-        if "skipped" in b:
-            rows.append((f"h. bridge (fake HD) {hz} Hz", f"not run: {b['skipped']}", ""))
-            continue
-        br = b.get("bridge", {})
-        cb = br.get("callback_us", {})
-        per10k = 1e4 * b["deadline_misses"] / max(1, b["cycles"])
-        rows.append((f"h. bridge {hz} Hz: servo callback p50/p99/max µs, overruns",
-                     f"{_lat(cb)}, {br.get('callback_overruns', '?')} of {br.get('callbacks', '?')}",
-                     "p99 well under 1000"))
-        rows.append((f"h. bridge {hz} Hz: loop cycles, misses (per 10k), gaps, faults re-armed",
-                     f"{b['cycles']}, {b['deadline_misses']} ({per10k:.1f}), {b['seq_gaps']}, {_faults(b)}", ""))
+        rows += _bridge_rows(hz, b)
     if "soak" in r:
-        s = r["soak"]
-        g = _growth_mb(s["rss_kb"])
-        derived["soak_memory_growth_mb"] = g
-        rows.append(("soak 100 Hz: minutes running, misses, faults re-armed",
-                     f"{s['cycles'] / s['rate_hz'] / 60:.1f}, {s['deadline_misses']}, {_faults(s)}", "no fault"))
-        rows.append(("soak: daemon memory growth (with its recorder)", _f(g, "{:.2f} MB"), "≤ 5 MB"))
+        rows += _soak_rows(r["soak"], derived)
     return rows, derived
 
 
-def print_table(rows: list[tuple[str, str, str]]) -> None:
+def _echo_rows(e100: dict, e1k: dict, derived: dict[str, Any]) -> list[Row]:
+    floor10k = e1k["over_period"] / max(1, e1k["sent"]) * 10_000
+    derived["echo_over_1ms_per_10k"] = floor10k
+    return [("a. echo 100 Hz, RTT p50/p99/max µs", _lat(e100), ""),
+            ("a. echo 1 kHz, RTT p50/p99/max µs", _lat(e1k), ""),
+            ("a. echo 1 kHz: round trips over 1 ms (per 10k)", f"{e1k['over_period']} ({floor10k:.1f})",
+             "the floor of b's misses")]
+
+
+def _loop_rows(name: str, l: dict, e: dict, derived: dict[str, Any]) -> list[Row]:
+    """One full loop (b) against the echo at its rate; the targets are the 1 kHz loop's."""
+    target = name == "1 kHz"
+    per10k = l["deadline_misses"] / max(1, l["cycles"]) * 10_000
+    derived[f"misses_per_10k_{name}"] = per10k
+    by_kind = l.get("deadline_misses_by_kind") or {}
+    ratio = (l["latency_us"]["p50"] or math.nan) / (e["p50"] or math.nan)
+    ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
+    derived[f"latency_ratio_p50_{name}"] = ratio
+    return [(f"b. loop {name}: reply latency p50/p99/max µs", _lat(l["latency_us"]), "p99 ≤ 1000" if target else ""),
+            (f"b. loop {name}: period p50/p99/max µs", _lat(l.get("period_us", {})), ""),
+            (f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
+             f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
+             "≤ 10 per 10k, no fault" if target else ""),
+            (f"b. loop {name}: misses by kind", ", ".join(f"{n} {k}" for k, n in by_kind.items() if n) or "none",
+             "after_next_tick: the reply came after the device's next tick" if target else ""),
+            (f"b. loop {name}: latency ÷ echo, p50 and p99", f"{ratio:.2f}×, {ratio99:.2f}×",
+             "p50 ≤ 1.25×, p99 ≤ 1.5×" if target else "")]
+
+
+def _scheduling_rows(sc: dict) -> list[Row]:
+    return [("c. naive sleep: drift ms, lateness p50/p99/max µs",
+             f"{sc['naive']['drift_ms']:.1f}, {_lat(sc['naive']['late_us'])}", ""),
+            ("c. Pacer: drift ms, lateness p50/p99/max µs, skipped",
+             f"{sc['pacer']['drift_ms']:.2f}, {_lat(sc['pacer']['late_us'])}, {sc['pacer']['skipped']}", "")]
+
+
+def _compute_rows(c: dict) -> list[Row]:
+    z = c["lockstep_over_zenoh_x"]
+    return [("d. control step p50/p99/max µs", _lat(c["step_us"]), "p50 ≤ 30"),
+            ("d. lock-step in process, 100 Hz", f"{c['lockstep_in_process_x']:.0f}× real time", "≥ 100×"),
+            ("d. lock-step over Zenoh, 100 Hz: loop (end to end)",
+             f"{z['loop']:.1f}× ({z['end_to_end']:.1f}×) real time", "≥ 10×")]
+
+
+def _recording_rows(l1k: dict, l1kn: dict, derived: dict[str, Any]) -> list[Row]:
+    on, off = l1k["latency_us"]["p99"], l1kn["latency_us"]["p99"]
+    cost = (on - off) / off if on and off else math.nan
+    derived["recording_cost_p99"] = cost
+    return [("e. 1 kHz p99 latency, recording on / off µs", f"{_f(on)} / {_f(off)} ({cost:+.0%})", "≤ +10%"),
+            ("e. recording, bytes per cycle (1 kHz)", f"{l1k['mcap_bytes'] / max(1, l1k['cycles']):.0f}", "")]
+
+
+def _bridge_rows(hz: str, b: dict) -> list[Row]:
+    if "skipped" in b:
+        return [(f"h. bridge (fake HD) {hz} Hz", f"not run: {b['skipped']}", "")]
+    br = b.get("bridge", {})
+    per10k = 1e4 * b["deadline_misses"] / max(1, b["cycles"])
+    return [(f"h. bridge {hz} Hz: servo callback p50/p99/max µs, overruns",
+             f"{_lat(br.get('callback_us', {}))}, {br.get('callback_overruns', '?')} of {br.get('callbacks', '?')}",
+             "p99 well under 1000"),
+            (f"h. bridge {hz} Hz: loop cycles, misses (per 10k), gaps, faults re-armed",
+             f"{b['cycles']}, {b['deadline_misses']} ({per10k:.1f}), {b['seq_gaps']}, {_faults(b)}", "")]
+
+
+def _soak_rows(s: dict, derived: dict[str, Any]) -> list[Row]:
+    g = _growth_mb(s["rss_kb"])
+    derived["soak_memory_growth_mb"] = g
+    return [("soak 100 Hz: minutes running, misses, faults re-armed",
+             f"{s['cycles'] / s['rate_hz'] / 60:.1f}, {s['deadline_misses']}, {_faults(s)}", "no fault"),
+            ("soak: daemon memory growth (with its recorder)", _f(g, "{:.2f} MB"), "≤ 5 MB")]
+
+
+def print_table(rows: list[Row]) -> None:
     from rich.console import Console
     from rich.table import Table
 
