@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 
 from omni_hil.control import estimator, kinematics, laws, reference, safety
 from omni_hil.config import OmniConfig
+from omni_hil.control.faults import Fault, Reason
 from omni_hil.types import Vec3, ZERO3
 
 
@@ -52,8 +53,8 @@ class Diagnostics(NamedTuple):
     phi_hat_m: tuple[float, float]
     saturated: bool
     condition: float
-    fault: str | None                  # the latched fault, if any
-    new_fault: str | None              # set on the cycle it latched
+    fault: Reason | None               # the latched fault, if any
+    new_fault: Reason | None           # set on the cycle it latched
 
 
 class ControlStep:
@@ -83,7 +84,7 @@ class ControlStep:
         cfg = self.cfg
         q = self.q_from_counts(sample.counts)
         x = kinematics.forward(q, *self._fk_args)
-        upstream_fault: str | None = None
+        upstream_fault: Reason | None = None
 
         if state is not None and sample.device_zeroed:
             # the device applies zero (its watchdog, after a stall ridden through): the torque
@@ -101,9 +102,9 @@ class ControlStep:
             # stands still, runs back or jumps would be integrated and differentiated as it is
             expected = (sample.seq - state.seq_prev) * self.period_s
             if dt <= 0.0:
-                upstream_fault = "non_monotonic_device_time"
+                upstream_fault = Fault.NON_MONOTONIC_DEVICE_TIME
             elif abs(dt - expected) > self.time_tolerance_s:
-                upstream_fault = "device_time_jump"
+                upstream_fault = Fault.DEVICE_TIME_JUMP
             if upstream_fault is None:
                 est = estimator.update(state.est, q, dt, cfg.estimator.cutoff_hz, cfg.estimator.stages)
             else:

@@ -19,6 +19,7 @@ import math
 from typing import NamedTuple
 
 from omni_hil.config import SafetyConfig
+from omni_hil.control.faults import Fault, Reason
 from omni_hil.types import Vec3, ZERO3
 
 
@@ -33,7 +34,7 @@ ZERO = Command(ZERO3, False)
 
 
 class SafetyState(NamedTuple):
-    fault: str | None = None     # latched: zero torque until reset
+    fault: Reason | None = None  # latched: zero torque until reset
     fault_cycle: int = -1
     last_nm: Vec3 = ZERO3        # the previous command, for the slew limit
 
@@ -42,26 +43,26 @@ class SafetyOutput(NamedTuple):
     command: Command
     limited: tuple[bool, bool, bool]  # per joint: slew or saturation changed the raw torque
     saturated: bool                   # some joint is at its torque limit
-    new_fault: str | None             # set on the cycle a fault latches
+    new_fault: Reason | None          # set on the cycle a fault latches
 
 
 _NOT_LIMITED = (False, False, False)
 
 
-def _trip(cfg: SafetyConfig, torque_nm: Vec3, qd: Vec3, x: Vec3) -> str | None:
+def _trip(cfg: SafetyConfig, torque_nm: Vec3, qd: Vec3, x: Vec3) -> Fault | None:
     if not (math.isfinite(torque_nm[0]) and math.isfinite(torque_nm[1]) and math.isfinite(torque_nm[2])):
-        return "non_finite_torque"
+        return Fault.NON_FINITE_TORQUE
     vmax = cfg.max_joint_velocity_rad_s
     if not (abs(qd[0]) <= vmax and abs(qd[1]) <= vmax and abs(qd[2]) <= vmax):
-        return "joint_velocity"
+        return Fault.JOINT_VELOCITY
     lo, hi = cfg.workspace_min_m, cfg.workspace_max_m
     if not (lo[0] <= x[0] <= hi[0] and lo[1] <= x[1] <= hi[1] and lo[2] <= x[2] <= hi[2]):
-        return "workspace"
+        return Fault.WORKSPACE
     return None
 
 
 def apply(cfg: SafetyConfig, state: SafetyState, cycle: int, dt_s: float, torque_nm: Vec3,
-          qd: Vec3, x: Vec3, upstream_fault: str | None) -> tuple[SafetyState, SafetyOutput]:
+          qd: Vec3, x: Vec3, upstream_fault: Reason | None) -> tuple[SafetyState, SafetyOutput]:
     if state.fault is not None:
         return state, SafetyOutput(ZERO, _NOT_LIMITED, False, None)
     fault = upstream_fault or _trip(cfg, torque_nm, qd, x)

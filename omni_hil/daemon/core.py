@@ -2,23 +2,27 @@
 
 ``DaemonCore`` holds every decision of ``omni-hil run`` and no IO: it is given the
 payload and the time it arrived, and returns the command to send and the decisions it
-made (``Decision``: a rejection, a missed deadline, a mode transition), in order. The
-runner (``daemon.py``) wires it to the transport, the clock, the recorder and systemd;
-replay (``replay.py``) feeds it a log's recorded inputs and compares its decisions with
-the recorded ones. The parts it composes decide one thing each: ``InputGate`` (order),
-``DeadlineMonitor`` (timing), ``ModeController`` (modes and the run), ``ControlStep``
-(the torque, through safety).
+made (``Decision``: a rejection, a missed deadline, a stall, a mode transition), in
+order. The runner (``runner.py``) wires it to the transport, the clock, the recorder and
+systemd; replay (``replay.py``) feeds it a log's recorded inputs and compares its
+decisions with the recorded ones. The parts it composes decide one thing each:
+``InputGate`` (order), ``DeadlineMonitor`` (timing, misses, stalls), ``ModeController``
+(modes and the run), ``ControlStep`` (the torque, through safety: ``self.control``).
 """
 
 from __future__ import annotations
 
 import json
+from enum import Enum
 from typing import Any, NamedTuple
 
 from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
-from omni_hil.daemon.deadlines import DeadlineMonitor
+from omni_hil.control.faults import DeviceFault, Fault, Reason
+from omni_hil.daemon.deadlines import DeadlineMonitor, Verdict
+from omni_hil.daemon.misses import Miss
+from omni_hil.daemon.stalls import StallReport
 from omni_hil.daemon.input_gate import InputGate
 from omni_hil.daemon.mode_controller import ModeController
 from omni_hil.control.cycle import ControlStep, CycleState, Diagnostics, Sample
@@ -26,19 +30,58 @@ from omni_hil.control.metrics import SummaryAccumulator
 from omni_hil.daemon.supervisor import Event, Mode
 
 
-class Decision(NamedTuple):
-    """One decision, as recorded on /omni/io: ``kind`` is reject, miss, stall or mode."""
+class DecisionKind(str, Enum):
+    REJECT = "reject"
+    MISS = "miss"
+    STALL = "stall"
+    MODE = "mode"
 
-    kind: str
-    what: str          # reject: the reason; miss: the kind; stall: begin, ridden, recovered, not_recovered; mode: "OLD->NEW"
-    detail: str        # reject: ""; miss: the cycle's seq and what happened; stall: how long; mode: the reason
+    def __str__(self) -> str:
+        return self.value
+
+
+class Decision(NamedTuple):
+    """One decision, as recorded on /omni/io (``text``): a rejection, a missed deadline, a
+    stall's note or a mode transition, by ``kind``; the field of that kind says what."""
+
+    kind: DecisionKind
+    reject: str | None = None            # reject: the reason
+    miss: Miss | None = None             # miss: the cycle's seq, the kind, what happened
+    stall: StallReport | None = None     # stall: begin, ridden, recovered, not_recovered, and how long
+    event: Event | None = None           # mode: the transition and its reason
+
+    @classmethod
+    def rejected(cls, reason: str) -> "Decision":
+        return cls(DecisionKind.REJECT, reject=reason)
+
+    @classmethod
+    def missed(cls, m: Miss) -> "Decision":
+        return cls(DecisionKind.MISS, miss=m)
+
+    @classmethod
+    def stalled(cls, s: StallReport) -> "Decision":
+        return cls(DecisionKind.STALL, stall=s)
+
+    @classmethod
+    def moved(cls, e: Event) -> "Decision":
+        return cls(DecisionKind.MODE, event=e)
+
+    @property
+    def new_mode(self) -> Mode | None:
+        """A mode decision's new mode (None for the other kinds)."""
+        return self.event.new if self.event is not None else None
 
     def text(self) -> str:
-        return f"{self.kind}:{self.what}:{self.detail}" if self.detail else f"{self.kind}:{self.what}"
-
-
-def _mode(e: Event) -> Decision:
-    return Decision("mode", f"{e.old.value}->{e.new.value}", e.reason)
+        """KIND:WHAT[:DETAIL], as /omni/io records it (replay compares these)."""
+        if self.miss is not None:
+            what, detail = self.miss.kind.value, f"seq {self.miss.seq}: {self.miss.what}"
+        elif self.stall is not None:
+            what, detail = self.stall.note.value, self.stall.detail
+        elif self.event is not None:
+            what, detail = f"{self.event.old.value}->{self.event.new.value}", str(self.event.reason)
+        else:
+            what, detail = str(self.reject), ""
+        return f"{self.kind.value}:{what}:{detail}" if detail else f"{self.kind.value}:{what}"
 
 
 class Outcome(NamedTuple):
@@ -56,35 +99,34 @@ class DaemonCore:
     def __init__(self, cfg: OmniConfig):
         self.cfg = cfg
         self.codec = wire.Codec.from_config(cfg)
-        self.step = ControlStep(cfg)
+        self.control = ControlStep(cfg)
         self.gate = InputGate(self.codec, cfg.daemon.max_out_of_order_samples)
         self.timing = DeadlineMonitor(cfg)
-        self.modes = ModeController(cfg, self.step.rad_per_count)
+        self.modes = ModeController(cfg, self.control.rad_per_count)
         self.acc = SummaryAccumulator(cfg)
         self.stale_ns = self.timing.stale_ns
         self.samples_handled = 0             # every admitted state, answered
         self.rejected: dict[str, int] = {}
-        self.faults: list[tuple[int, str]] = []   # (t_ns, reason) of every latched fault
+        self.faults: list[tuple[int, Reason]] = []   # (t_ns, reason) of every latched fault
 
     # ------------------------------------------------------------------ helpers
     def link_up(self, now_ns: int) -> bool:
         return self.gate.link_up(now_ns, self.stale_ns)
 
-    def _fault(self, t_ns: int, reason: str, out: list[Decision]) -> None:
+    def _fault(self, t_ns: int, reason: Reason, out: list[Decision]) -> None:
         e = self.modes.fault(t_ns, reason)
         if e is not None:
             self.faults.append((t_ns, reason))
-            out.append(_mode(e))
+            out.append(Decision.moved(e))
 
     def _reject(self, reason: str, out: list[Decision]) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
-        out.append(Decision("reject", reason, ""))
+        out.append(Decision.rejected(reason))
 
-    def _timing(self, verdict, t_ns: int, out: list[Decision]) -> None:
-        for m in verdict.misses:
-            out.append(Decision("miss", m.kind, f"seq {m.seq}: {m.what}"))
+    def _timing(self, verdict: Verdict, t_ns: int, out: list[Decision]) -> None:
+        out.extend(Decision.missed(m) for m in verdict.misses)
         if verdict.stall is not None:
-            out.append(Decision("stall", *verdict.stall))
+            out.append(Decision.stalled(verdict.stall))
         if verdict.fault is not None:
             self._fault(t_ns, verdict.fault, out)
 
@@ -94,7 +136,7 @@ class DaemonCore:
         if e is not None:
             self.gate.new_run()
             self.timing.new_run()
-            out.append(_mode(e))
+            out.append(Decision.moved(e))
 
     # ------------------------------------------------------------------ one state
     def on_state(self, payload: bytes, rx_ns: int) -> Outcome:
@@ -104,14 +146,14 @@ class DaemonCore:
         if a.msg is None:
             self._reject(a.reject, out)                      # type: ignore[arg-type]
             if a.out_of_order_fault:
-                self._fault(rx_ns, "out_of_order_samples", out)   # two publishers, or a link replaying
+                self._fault(rx_ns, Fault.OUT_OF_ORDER_SAMPLES, out)   # two publishers, or a link replaying
             return Outcome(None, safety.ZERO, None, None, None, out)
         m = a.msg
         self.samples_handled += 1
         self._timing(self.timing.on_sample(m, rx_ns, a.gap, a.interval_ns, running, self.modes.running_cycles > 0),
                      rx_ns, out)
         if m.faults and self.modes.mode in (Mode.ARMED, Mode.RUNNING):
-            self._fault(rx_ns, f"device_fault_0x{m.faults:x}", out)
+            self._fault(rx_ns, DeviceFault(m.faults), out)
 
         if self.modes.mode is Mode.ARMED:
             if a.gap:
@@ -120,12 +162,12 @@ class DaemonCore:
             if started:
                 self._start_run(rx_ns, out)
             elif e is not None:
-                out.append(_mode(e))
+                out.append(Decision.moved(e))
 
         if self.modes.mode is not Mode.RUNNING:
             return Outcome(m, safety.ZERO, None, None, None, out)
-        ctrl, command, diag = self.step.step(self.modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts,
-                                                                     bool(m.flags & wire.FLAG_WATCHDOG)))
+        ctrl, command, diag = self.control.step(self.modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts,
+                                                                        bool(m.flags & wire.FLAG_WATCHDOG)))
         self.modes.ran(ctrl)
         self.acc.add(diag)
         run = self.modes.run_index
@@ -158,7 +200,7 @@ class DaemonCore:
             return {"ok": True, "message": self.modes.mode.value}, []
         else:
             return {"ok": False, "message": "unknown request: expected {\"cmd\": status|enable|disable|reset}"}, []
-        return {"ok": r.ok, "message": r.message}, [_mode(r.event)] if r.event is not None else []
+        return {"ok": r.ok, "message": r.message}, [Decision.moved(r.event)] if r.event is not None else []
 
     def on_timer(self, now_ns: int) -> list[Decision]:
         """Between samples: no sample for stale_after_periods while RUNNING (a stall, FAULT past
@@ -180,11 +222,11 @@ class DaemonCore:
 
     def stop(self, now_ns: int) -> list[Decision]:
         r = self.modes.disable(now_ns, reason="stop")
-        return [_mode(r.event)] if r.event is not None else []
+        return [Decision.moved(r.event)] if r.event is not None else []
 
     def recording_failed(self, t_ns: int) -> list[Decision]:
         """The recorder's writer failed: recording.on_write_error decides."""
         out: list[Decision] = []
         if self.cfg.recording.on_write_error == "stop":
-            self._fault(t_ns, "recording_failed", out)
+            self._fault(t_ns, Fault.RECORDING_FAILED, out)
         return out

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from omni_hil.config import OmniConfig
 from omni_hil.daemon.core import Decision, Outcome
+from omni_hil.daemon.supervisor import Mode
 from omni_hil.recording.recorder import RecordIntake
 from omni_hil.recording.recorder_process import RecorderProcess
 from omni_hil.recording.schemas import LOG_ERROR, LOG_INFO, LOG_WARNING
@@ -39,22 +40,23 @@ class Journal:
         self.rec = RecorderProcess(cfg, out_dir, stem, "daemon", log_time_offset_ns=offset, live=live)
 
     def log(self, decisions: list[Decision], t_ns: int) -> None:
-        """Transitions and misses on /omni/log."""
+        """Transitions, misses and stalls on /omni/log."""
         if self.rec is None:
             return
         for d in decisions:
-            if d.kind == "mode":
-                self.rec.event(t_ns, LOG_ERROR if d.what.endswith("->FAULT") else LOG_INFO,
-                               f"{d.what.replace('->', ' -> ')}: {d.detail}")
-            elif d.kind == "miss":
-                self.rec.event(t_ns, LOG_WARNING, f"deadline miss: {d.detail.partition(': ')[2]}")
-            elif d.kind == "stall":
-                self.rec.event(t_ns, LOG_WARNING, f"stall {d.what}: {d.detail}")
+            if d.event is not None:
+                e = d.event
+                self.rec.event(t_ns, LOG_ERROR if e.new is Mode.FAULT else LOG_INFO,
+                               f"{e.old.value} -> {e.new.value}: {e.reason}")
+            elif d.miss is not None:
+                self.rec.event(t_ns, LOG_WARNING, f"deadline miss: {d.miss.what}")
+            elif d.stall is not None:
+                self.rec.event(t_ns, LOG_WARNING, f"stall {d.stall.note.value}: {d.stall.detail}")
 
     def rejected(self, rx_ns: int, payload: bytes, decisions: list[Decision]) -> None:
         self.log(decisions, rx_ns)
         if self.rec is not None:
-            self.rec.rejected(rx_ns, payload, decisions[0].what, _texts(decisions))
+            self.rec.rejected(rx_ns, payload, decisions[0].reject, _texts(decisions))
 
     def cycle(self, o: Outcome, rx_ns: int, payload: bytes, command: bytes, done_ns: int,
               decisions: list[Decision]) -> None:

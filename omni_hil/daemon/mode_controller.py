@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from omni_hil.config import OmniConfig
 from omni_hil.control.cycle import CycleState
+from omni_hil.control.faults import Reason
 from omni_hil.daemon.supervisor import Event, Mode, Reply, StillnessGate, Supervisor
 
 
@@ -29,7 +30,7 @@ class ModeController:
         return self.sup.mode
 
     @property
-    def fault_reason(self) -> str | None:
+    def fault_reason(self) -> Reason | None:
         return self.sup.fault_reason
 
     @property
@@ -75,7 +76,7 @@ class ModeController:
         self.ctrl = ctrl
         self.running_cycles += 1
 
-    def fault(self, t_ns: int, reason: str) -> Event | None:
+    def fault(self, t_ns: int, reason: Reason) -> Event | None:
         e = self.sup.fault(t_ns, reason)
         if e is not None:
             self.ctrl = None

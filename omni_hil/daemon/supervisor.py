@@ -17,6 +17,8 @@ from collections import deque
 from enum import Enum
 from typing import NamedTuple
 
+from omni_hil.control.faults import Reason
+
 
 class Mode(str, Enum):
     IDLE = "IDLE"
@@ -29,7 +31,7 @@ class Event(NamedTuple):
     t_ns: int
     old: Mode
     new: Mode
-    reason: str
+    reason: str          # the request ("enable", ...), "arm still", a timeout's text, or the fault's Reason
 
 
 class Reply(NamedTuple):
@@ -43,7 +45,7 @@ class Reply(NamedTuple):
 class Supervisor:
     def __init__(self) -> None:
         self.mode = Mode.IDLE
-        self.fault_reason: str | None = None
+        self.fault_reason: Reason | None = None
         self.events: list[Event] = []
         self.armed_ns = 0                    # when the operator last enabled
 
@@ -78,7 +80,7 @@ class Supervisor:
         """ARMED → RUNNING, on the first healthy sample after enable with the arm still."""
         return self._go(t_ns, Mode.RUNNING, "arm still") if self.mode is Mode.ARMED else None
 
-    def fault(self, t_ns: int, reason: str) -> Event | None:
+    def fault(self, t_ns: int, reason: Reason) -> Event | None:
         """Latch a fault while ARMED or RUNNING; returns the transition, None if none was made."""
         if self.mode in (Mode.ARMED, Mode.RUNNING):
             self.fault_reason = reason

@@ -22,7 +22,7 @@ from typing import Callable, NamedTuple, Protocol, Sequence
 from omni_hil import plugins
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
-from omni_hil.daemon.deadlines import Stalls
+from omni_hil.daemon.stalls import Stalls
 from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
 from omni_hil.control.cycle import ControlStep, Diagnostics, Sample
@@ -114,7 +114,7 @@ def run(cfg: OmniConfig, duration_s: float,
             recorder.cycle(seq, sample.t_ns, 0, state_bytes, codec.encode_command(seq, sample.t_ns, command),
                            diag, state, None, None)
     result = acc.result()
-    if stall_log:           # the daemon's summary fields (deadlines.Stalls), and each stall
+    if stall_log:           # the daemon's summary fields (stalls.Stalls), and each stall
         st = Stalls()
         events = []
         for s in stall_log:

@@ -103,7 +103,7 @@ def test_the_run_starts_only_after_a_still_window_and_then_sends_enabled_torque(
 def test_a_moving_arm_stays_armed_and_disarms_at_the_timeout(rig, cfg):
     rig.state()
     rig.ctl("enable")
-    step = round(3 * cfg.daemon.start_at_rest_motion_rad / rig.d.core.step.rad_per_count)
+    step = round(3 * cfg.daemon.start_at_rest_motion_rad / rig.d.core.control.rad_per_count)
     n = round(cfg.daemon.start_at_rest_timeout_s * cfg.loop.rate_hz)
     for k in range(n):
         rig.state((0, -620 + (k % 2) * step, -1194))
