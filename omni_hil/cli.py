@@ -12,6 +12,7 @@ from pathlib import Path
 from omni_hil import __version__
 from omni_hil.runtime import cli_args
 from omni_hil.runtime.cli_args import add_config_args, positive_hz, positive_seconds
+from omni_hil.control.faults import Fault
 from omni_hil.control.metrics import format_table
 from omni_hil.config import ConfigError, parse_overrides, with_overrides
 from omni_hil.runtime.security import SecurityError
@@ -229,7 +230,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"omni-hil demo: emulator and daemon over Zenoh, {s['duration_s']:g} s running")
     print(format_table(s))
     print(format_timing(s))
-    if any(f["reason"] == "stale_input" for f in s["faults"]):
+    if any(f["reason"] == Fault.STALE_INPUT for f in s["faults"]):
         print(f"note: the largest gap between device samples was {s['max_sample_gap_ms']:.1f} ms, longer than "
               f"daemon.ride_through_s: see README, \"Timing on shared machines\"")
     print(f"wrote {out / 'summary.json'}")

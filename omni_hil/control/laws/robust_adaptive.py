@@ -8,6 +8,7 @@ from typing import NamedTuple
 from omni_hil.control import kinematics as kin
 from omni_hil.config import KinematicsConfig, RobustAdaptiveConfig
 from omni_hil.control.laws.base import LawOutput, Vec2
+from omni_hil.control.faults import Fault
 from omni_hil.types import Vec3, ZERO3
 
 NAME = "robust_adaptive"
@@ -45,7 +46,7 @@ def step(cfg: RobustAdaptiveConfig, kcfg: KinematicsConfig, state: RobustAdaptiv
     j_inv, _det = kin.inverse(j_hat)
     cond = kin.condition_frobenius(j_hat, j_inv)
     if not (cond <= kcfg.max_condition_number):  # also catches inf and NaN
-        return state, LawOutput(ZERO3, ZERO3, cond, "singular_jacobian")
+        return state, LawOutput(ZERO3, ZERO3, cond, Fault.SINGULAR_JACOBIAN)
 
     al = cfg.alpha_per_s
     v = (xd_ref[0] + al[0] * e[0], xd_ref[1] + al[1] * e[1], xd_ref[2] + al[2] * e[2])
