@@ -1,11 +1,12 @@
 # The two commands a new user needs: `make demo` and `make test`. Both create the
 # virtual environment from pyproject.toml when it is missing or older than pyproject.toml.
+# `make test-fast`: only the in-process tests (not marked `process`), in seconds.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test install clean
+.PHONY: demo test test-fast install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +21,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not process"
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -1,181 +1,58 @@
-"""Shared fixtures: the default config, and running the real console scripts."""
+"""Fixtures only (what tests share besides fixtures is in tests/support): the default
+config and a factory of variants, real emulator and daemon processes, and the guard that
+keeps the ``process`` marker honest."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
-from omni_hil.config import OmniConfig, load_config, with_overrides
+from omni_hil.config import OmniConfig
+from tests.support import guard
+from tests.support.config import make_config
+from tests.support.harness import LoopHarness
 
-REPO = Path(__file__).resolve().parent.parent
-CONFIGS = REPO / "configs"
+
+@pytest.fixture(autouse=True)
+def process_guard(request, monkeypatch):
+    """A test without the ``process`` mark may not start a process nor open a Zenoh
+    session (tests/support/guard.py): each attempt raises, and fails the test at teardown
+    even if caught. Yields the Guard (None for a process test)."""
+    if request.node.get_closest_marker("process") is not None:
+        yield None
+        return
+    uses = sorted(guard.PROCESS_FIXTURES.intersection(request.fixturenames))
+    if uses:
+        pytest.fail(f"{request.node.nodeid} uses {', '.join(uses)} (fixtures that start processes): mark it process",
+                    pytrace=False)
+    g = guard.Guard(request.node.nodeid)
+    g.install(monkeypatch)
+    yield g
+    if g.refused:
+        pytest.fail(f"{request.node.nodeid}: {guard.MESSAGE}; refused: {'; '.join(g.refused)}", pytrace=False)
 
 
 @pytest.fixture(scope="session")
 def cfg() -> OmniConfig:
-    return load_config(CONFIGS / "default.yaml")
+    return make_config()
 
 
 @pytest.fixture
 def cfg_with(cfg):
+    """make(**dotted): the default config with overrides, ``section__field=value``."""
     def make(**dotted) -> OmniConfig:
-        return with_overrides(cfg, {k.replace("__", "."): v for k, v in dotted.items()})
+        return make_config(cfg, **dotted)
     return make
 
 
-def run_cli(module: str, *args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    """Run `python -m module args` as a real process."""
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd or REPO, env=env,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-# ------------------------------------------------------------- real-process harness
-import threading as _threading
-import time as _time
-
-
-class LoopHarness:
-    """Real emulator and daemon processes on free loopback ports, multicast off, and a
-    ctl client and state watcher in the test process. Everything is killed and every
-    session closed at teardown."""
-
-    def __init__(self, tmp_path: Path, overrides: dict | None = None):
-        from omni_hil.tools.demo import loopback_config, write_config
-
-        self.tmp = tmp_path
-        base = load_config(CONFIGS / "default.yaml")
-        self.cfg = loopback_config(with_overrides(base, overrides or {}))
-        self.cfg_path = write_config(self.cfg, tmp_path / "config.yaml")
-        self.procs: list[subprocess.Popen] = []
-        self.links: list = []
-        self.period_s = 1.0 / self.cfg.loop.rate_hz
-
-    def _env(self, extra: dict | None = None) -> dict:
-        env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        env.update(extra or {})
-        return env
-
-    def start_emulator(self, *args: str, name: str = "emulator") -> subprocess.Popen:
-        log = open(self.tmp / f"{name}.log", "a")
-        p = subprocess.Popen([sys.executable, "-m", "device_emulator.cli", "--config", str(self.cfg_path), *args],
-                             env=self._env(), stdout=log, stderr=subprocess.STDOUT)
-        self.procs.append(p)
-        return p
-
-    def start_daemon(self, *args: str, env: dict | None = None, preexec_fn=None) -> subprocess.Popen:
-        log = open(self.tmp / "daemon.log", "a")
-        p = subprocess.Popen([sys.executable, "-m", "omni_hil.cli", "run", "--config", str(self.cfg_path),
-                              "--out", str(self.tmp / "out"), *args],
-                             env=self._env(env), stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec_fn)
-        self.procs.append(p)
-        return p
-
-    def ctl(self, cmd: str) -> dict:
-        from omni_hil.tools import ctl
-
-        return ctl.request(self.cfg, cmd, timeout_s=2.0)
-
-    def status(self) -> dict:
-        return self.ctl("status")["status"]
-
-    def wait_status(self, pred, timeout_s: float = 20.0, what: str = "") -> dict:
-        from omni_hil.tools import ctl
-
-        end = _time.monotonic() + timeout_s
-        last = None
-        while _time.monotonic() < end:
-            try:
-                last = self.status()
-                if pred(last):
-                    return last
-            except ctl.NoDaemon:
-                pass
-            _time.sleep(0.05)
-        raise AssertionError(f"timed out waiting for {what or pred}: last status {last}")
-
-    def publisher(self, key: str, connect: list[str]):
-        """A second publisher on `key`, in a session of the test's connected to `connect`
-        (one side's listener): what puts injected or malformed payloads in. Returns put."""
-        from omni_hil.config import EndpointsConfig
-        from omni_hil.runtime.transport import Link
-
-        link = Link(self.cfg.transport, "daemon", EndpointsConfig(connect=list(connect), listen=[])).open()
-        self.links.append(link)
-        _time.sleep(0.3)   # let the session come up before publishing
-        return link.publisher(key, realtime=False)
-
-    def watch_states(self) -> "StateWatcher":
-        w = StateWatcher(self.cfg)
-        self.links.append(w)
-        return w
-
-    def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(timeout=10)
-        for link in self.links:
-            link.close()
-
-
-class StateWatcher:
-    """Subscribes to the device's state key and the daemon's command key (connected to
-    both sides' listeners) and keeps (rx monotonic time, message) for each; states that
-    do not decode (a test's own forgeries) are left out."""
-
-    def __init__(self, cfg, endpoints=None, login=None):
-        from omni_hil.protocol import wire
-        from omni_hil.config import EndpointsConfig
-        from omni_hil.runtime.transport import Link
-
-        self.codec = wire.Codec.from_config(cfg)
-        self.samples: list = []
-        self.commands: list = []
-        self._lock = _threading.Lock()
-        connect = list(cfg.transport.emulator.listen) + list(cfg.transport.daemon.listen)
-        self.link = Link(cfg.transport, "daemon", endpoints or EndpointsConfig(connect=connect, listen=[]), login).open()
-        keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
-        self.link.subscribe(keys.state, self._on)
-        self.link.subscribe(keys.command, self._on_command)
-
-    def _on(self, payload: bytes) -> None:
-        from omni_hil.protocol import wire
-
-        try:
-            m = self.codec.decode_state(payload)
-        except wire.WireError:
-            return
-        with self._lock:
-            self.samples.append((_time.monotonic(), m))
-
-    def _on_command(self, payload: bytes) -> None:
-        m = self.codec.decode_command(payload)
-        with self._lock:
-            self.commands.append((_time.monotonic(), m))
-
-    def since(self, t: float) -> list:
-        with self._lock:
-            return [(ts, m) for ts, m in self.samples if ts >= t]
-
-    def commands_since(self, t: float) -> list:
-        with self._lock:
-            return [(ts, m) for ts, m in self.commands if ts >= t]
-
-    def close(self) -> None:
-        self.link.close()
-
-
 @pytest.fixture
+@guard.process_fixture
 def loop(tmp_path):
+    """make(**dotted): a LoopHarness on the default config with those overrides; all of
+    them closed at teardown."""
     harnesses: list[LoopHarness] = []
 
     def make(**dotted) -> LoopHarness:
-        h = LoopHarness(tmp_path, {k.replace("__", "."): v for k, v in dotted.items()})
+        h = LoopHarness(tmp_path, make_config(**dotted))
         harnesses.append(h)
         return h
 

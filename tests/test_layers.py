@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
+from tests.support import REPO
+
 PACKAGES = ("omni_hil", "device_emulator", "omni_bridge")
 
 # omni_hil's layers, bottom first: a module may import its own layer and those below.

@@ -141,7 +141,9 @@ def mujoco_model(p):
     return mujoco, mujoco.MjModel.from_xml_string(xml)
 
 
-def test_forward_dynamics_agree_with_mujoco(cfg):
+def test_forward_dynamics_agree_with_mujoco(cfg, monkeypatch):
+    # physics only: no GL backend (loading glfw, mujoco's default, runs a process to read its version)
+    monkeypatch.setenv("MUJOCO_GL", "disable")
     p = cfg.emulator.plant.model_copy(update={"rotor_inertia_kgm2": (0.0, 0.0, 0.0)})
     b = dyn.body(p, cfg.emulator.mismatch)
     free = dyn.forces(cfg.emulator.friction.model_copy(update={

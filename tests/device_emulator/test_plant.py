@@ -4,7 +4,7 @@ import pytest
 
 from device_emulator.plant import Plant
 from omni_hil.config import with_overrides
-from tests.conftest import run_cli
+from tests.support.cli import run_cli
 
 
 def frictionless(cfg):
@@ -75,6 +75,7 @@ def test_unpowered_arm_falls_onto_its_hard_stops(cfg):
     assert p.t_ns == 3_000_000_000
 
 
+@pytest.mark.process
 def test_model_command_prints_the_model():
     res = run_cli("device_emulator.cli", "--print-model", "--q", "0", "-0.26", "-0.5")
     assert res.returncode == 0, res.stderr

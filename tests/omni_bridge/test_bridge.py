@@ -12,10 +12,13 @@ import pytest
 
 from omni_bridge.bridge import joint_map
 from omni_hil.protocol import wire
-from tests.conftest import REPO
-from tests.omni_hil.test_daemon import TOLERANT
+from tests.support import REPO, fakehd
+from tests.support.conformance import conformance, rows
+from tests.support.config import TOLERANT
+from tests.support.net import free_port
+from tests.support.notify import NotifyListener
 
-from . import fakehd
+pytestmark = pytest.mark.process
 
 # the fake arm's start pose: HD angles whose paper-frame image is the paper's θ(0)
 Q0_HD = (0.0, -0.26, -0.5)
@@ -222,7 +225,7 @@ def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_pa
     opened by name, under its own device id, driven by its own daemon."""
     from omni_hil.tools import ctl
     from omni_hil.config import with_overrides
-    from omni_hil.tools.demo import free_port, write_config
+    from omni_hil.tools.demo import write_config
 
     dmap = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute"}
     h = bridge_loop(**TOLERANT, **{"bridge.devices": [
@@ -262,8 +265,6 @@ def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_pa
 
 
 def test_conformance_passes_against_the_bridge(bridge_loop):
-    from tests.omni_hil.test_conformance import conformance, rows
-
     h = bridge_loop()
     h.fake.set_angles(Q0_HD, hold=True)     # nobody drives it: zero torques only
     h.start_bridge()
@@ -274,8 +275,6 @@ def test_conformance_passes_against_the_bridge(bridge_loop):
 
 
 def test_the_bridge_tells_systemd_ready_once_the_servo_loop_runs_and_pings_the_watchdog(bridge_loop, tmp_path):
-    from tests.omni_hil.test_daemon import NotifyListener
-
     h = bridge_loop()
     h.fake.c.fail_init = 1            # first: a device that does not open is never READY
     notify = NotifyListener(str(tmp_path / "notify.sock"))

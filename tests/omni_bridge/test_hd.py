@@ -7,10 +7,10 @@ import ctypes.util
 import pytest
 
 from omni_bridge import hd
+from tests.support.fakehd import Control
 
-from .fakehd import Control
 
-
+@pytest.mark.process
 def test_every_symbol_is_declared_with_its_types(fake_hd_lib):
     lib = hd.load(str(fake_hd_lib))
     for name, (restype, argtypes) in hd.SIGNATURES.items():
@@ -21,6 +21,7 @@ def test_every_symbol_is_declared_with_its_types(fake_hd_lib):
     assert ctypes.sizeof(hd.HDErrorInfo) == 12
 
 
+@pytest.mark.process
 def test_a_scheduler_handle_above_32_bits_survives(fake_hd_lib, tmp_path, monkeypatch):
     """The fake hands out handles above 2^32, as a 64-bit unsigned long may be: a restype
     of int would truncate them and hdUnschedule would miss."""
@@ -37,6 +38,7 @@ def test_a_scheduler_handle_above_32_bits_survives(fake_hd_lib, tmp_path, monkey
     ctl.close()
 
 
+@pytest.mark.process
 def test_errors_drain_most_recent_first(fake_hd_lib, tmp_path, monkeypatch):
     monkeypatch.setenv("FAKEHD_CONTROL", str(tmp_path / "c"))
     ctl = Control(tmp_path / "c")
@@ -49,6 +51,7 @@ def test_errors_drain_most_recent_first(fake_hd_lib, tmp_path, monkeypatch):
     ctl.close()
 
 
+@pytest.mark.process      # ctypes.util.find_library runs ldconfig (or cc) to find libm
 def test_a_library_without_hd_symbols_is_refused(tmp_path):
     with pytest.raises(hd.HDLibraryError, match="not an OpenHaptics HD library"):
         hd.load(ctypes.util.find_library("m") or "libm.so.6")

@@ -5,7 +5,11 @@ targets are read from the bench on a quiet machine, not asserted in tests."""
 import json
 import math
 
-from tests.conftest import run_cli
+import pytest
+
+from tests.support.cli import run_cli
+
+pytestmark = pytest.mark.process
 
 
 def test_bench_quick_reports_every_section(tmp_path):

@@ -3,7 +3,8 @@ import math
 import pytest
 
 from omni_hil.config import ConfigError, config_from_dict, load_config, parse_overrides, with_overrides
-from tests.conftest import CONFIGS, run_cli
+from tests.support import CONFIGS
+from tests.support.cli import run_cli
 
 
 def write(tmp_path, text, name="c.yaml"):
@@ -97,6 +98,7 @@ def test_overrides_parse_as_yaml():
         parse_overrides(["loop.rate_hz"])
 
 
+@pytest.mark.process
 def test_cli_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path):
     bad = write(tmp_path, f"extends: {CONFIGS / 'default.yaml'}\nloop:\n  rate_hz: -5\n")
     out = tmp_path / "out"
@@ -107,6 +109,7 @@ def test_cli_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.process
 def test_cli_bad_usage_is_clear(tmp_path):
     res = run_cli("omni_hil.cli", "sim", "--duration", "-3")
     assert res.returncode == 2 and "positive number of seconds" in res.stderr
@@ -114,6 +117,7 @@ def test_cli_bad_usage_is_clear(tmp_path):
     assert res.returncode == 2 and "KEY=VALUE" in res.stderr
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("module,args,says", [
     ("omni_hil.cli", ["frobnicate"], "invalid choice: 'frobnicate'"),
     ("omni_hil.cli", ["ctl", "frobnicate"], "invalid choice: 'frobnicate'"),
@@ -133,6 +137,7 @@ def test_bad_command_lines_exit_2_with_the_reason_and_no_traceback(module, args,
     assert "Traceback" not in res.stderr
 
 
+@pytest.mark.process
 def test_check_config_prints_resolved_tree():
     res = run_cli("omni_hil.cli", "check-config", "--set", "loop.rate_hz=250")
     assert res.returncode == 0 and "rate_hz: 250.0" in res.stdout
@@ -284,6 +289,7 @@ def test_a_config_names_only_the_law_it_uses(cfg):
         config_from_dict(data)
 
 
+@pytest.mark.process
 def test_a_real_device_config_has_no_emulator_section_and_only_its_consumers_mind():
     real = load_config(CONFIGS / "real-omni.yaml")
     assert real.emulator is None and real.bridge is not None

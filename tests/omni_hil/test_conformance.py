@@ -7,21 +7,10 @@ import sys
 
 import pytest
 
-from tests.conftest import REPO
+from tests.support import REPO
+from tests.support.conformance import conformance, rows
 
-
-def conformance(h) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "omni_hil.cli", "conformance", "--config", str(h.cfg_path)],
-                          cwd=REPO, env=h._env(), capture_output=True, text=True, timeout=120)
-
-
-def rows(res) -> dict[str, bool]:
-    out = {}
-    for line in res.stdout.splitlines():
-        verdict, _, rest = line.partition("  ")
-        if verdict in ("PASS", "FAIL"):
-            out[rest.partition(" — ")[0]] = verdict == "PASS"
-    return out
+pytestmark = pytest.mark.process
 
 
 def test_the_emulator_passes_every_clause(loop):
@@ -40,7 +29,7 @@ def test_the_emulator_passes_every_clause(loop):
 def test_a_broken_device_side_fails_its_clause(loop, flaw, clause):
     h = loop()
     log = open(h.tmp / "broken.log", "w")
-    h.procs.append(subprocess.Popen([sys.executable, "-m", "tests.omni_hil.broken_device", flaw, "--config",
+    h.procs.append(subprocess.Popen([sys.executable, "-m", "tests.support.broken_device", flaw, "--config",
                                      str(h.cfg_path)], cwd=REPO, env=h._env(), stdout=log, stderr=subprocess.STDOUT))
     res = conformance(h)
     r = rows(res)

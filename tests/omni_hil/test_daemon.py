@@ -9,14 +9,20 @@ import math
 import os
 import signal
 import socket
-import threading
 import time
 
 import pytest
 
 from omni_hil.tools import sim
 from omni_hil.protocol import wire
-from tests.conftest import CONFIGS, run_cli
+from tests.support import CONFIGS
+from tests.support.cli import run_cli
+from tests.support.config import TOLERANT
+from tests.support.harness import start_running
+from tests.support.net import free_port
+from tests.support.notify import NotifyListener
+
+pytestmark = pytest.mark.process
 
 
 def test_lockstep_over_zenoh_gives_the_sims_torques_bit_for_bit(loop, tmp_path):
@@ -76,61 +82,6 @@ def test_daemon_started_first_waits_idle_not_ready_and_arms_only_on_enable(loop,
         notify.close()
 
 
-class NotifyListener:
-    """A stand-in for systemd's notify socket: reads every datagram as systemd does."""
-
-    def __init__(self, path: str):
-        self.path = path
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(path)
-        self.sock.settimeout(0.1)
-        self.messages: list[str] = []
-        self._run = True
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self) -> None:
-        while self._run:
-            try:
-                self.messages.append(self.sock.recv(4096).decode())
-            except socket.timeout:
-                pass
-
-    def text(self) -> str:
-        return "\n".join(self.messages)
-
-    def close(self) -> None:
-        self._run = False
-        self._thread.join()
-        self.sock.close()
-
-
-# This shared test machine stalls a vCPU for 10-40 ms about once a minute (measured with
-# bare sleep loops; neither SCHED_FIFO nor mlockall helps). Tests whose subject is not
-# staleness run with a threshold above such stalls; the stale test keeps the default.
-# For tests whose subject is not timing: this VM's stalls (tens of ms) must not fault them,
-# on either side: the daemon's staleness and miss count, and the device's watchdog (a stall
-# makes the newest command answer a state older than watchdog_periods).
-TOLERANT = {"daemon__stale_after_periods": 20.0, "daemon__max_consecutive_misses": 1000,
-            "device__watchdog_periods": 20.0}
-
-
-def _running(h, attempts: int = 3):
-    """Daemon and emulator up, enabled and RUNNING for 50 cycles. A fault during the
-    run-up (a stall of this machine) is reset and re-armed, up to ``attempts`` times."""
-    h.start_daemon()
-    emu = h.start_emulator()
-    h.wait_status(lambda s: s["link_up"], what="link up")
-    for _ in range(attempts):
-        assert h.ctl("enable")["ok"]
-        st = h.wait_status(lambda s: s["mode"] == "FAULT" or (s["mode"] == "RUNNING" and s["cycles_this_run"] > 50),
-                           what="running")
-        if st["mode"] == "RUNNING":
-            return emu
-        h.ctl("reset")
-    raise AssertionError(f"could not run without a fault in {attempts} attempts: {st['faults']}")
-
-
 def _span(counts: list) -> int:
     return max(max(c[i] for c in counts) - min(c[i] for c in counts) for i in range(3))
 
@@ -138,7 +89,7 @@ def _span(counts: list) -> int:
 def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
     h = loop(**TOLERANT)
     watcher = h.watch_states()
-    _running(h)
+    start_running(h)
     time.sleep(0.3)
     t_off = time.monotonic()
     assert h.ctl("disable")["ok"]              # zero torque: the arm falls
@@ -163,7 +114,7 @@ def test_enable_on_a_falling_arm_waits_until_it_is_still(loop):
 
 def test_kill_9_of_the_emulator_faults_the_daemon_stale_past_the_ride_through(loop):
     h = loop()
-    emu = _running(h)
+    emu = start_running(h)
     t_kill = time.monotonic()
     emu.send_signal(signal.SIGKILL)
     emu.wait()
@@ -183,7 +134,7 @@ def test_kill_9_of_the_emulator_faults_the_daemon_stale_past_the_ride_through(lo
 def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(loop):
     h = loop(**TOLERANT)
     watcher = h.watch_states()
-    _running(h)
+    start_running(h)
     daemon = h.procs[0]
     time.sleep(0.3)
     before = watcher.since(time.monotonic() - 0.2)
@@ -203,7 +154,7 @@ def test_kill_9_of_the_daemon_zeroes_the_torque_within_the_watchdog(loop):
 def test_restarted_emulator_gets_no_torque_until_reset_and_enable(loop):
     h = loop(**TOLERANT)  # a kill stops the samples for good: it faults at any threshold
     watcher = h.watch_states()
-    emu = _running(h)
+    emu = start_running(h)
     emu.send_signal(signal.SIGKILL)
     emu.wait()
     h.wait_status(lambda s: s["mode"] == "FAULT", what="FAULT")
@@ -227,7 +178,7 @@ def test_restarted_emulator_gets_no_torque_until_reset_and_enable(loop):
 def test_sigterm_leaves_zero_torque_writes_the_summary_and_exits_0(loop, tmp_path):
     h = loop(**TOLERANT)
     watcher = h.watch_states()
-    _running(h)
+    start_running(h)
     daemon = h.procs[0]
     t_term = time.monotonic()
     daemon.send_signal(signal.SIGTERM)
@@ -254,7 +205,7 @@ def test_sigterm_leaves_zero_torque_writes_the_summary_and_exits_0(loop, tmp_pat
 
 
 def test_run_with_an_invalid_config_exits_2_and_opens_nothing(tmp_path):
-    port = _free_port()
+    port = free_port()
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"extends: {CONFIGS / 'default.yaml'}\n"
                    f"transport:\n  daemon:\n    listen: ['tcp/127.0.0.1:{port}']\n"
@@ -270,14 +221,8 @@ def test_run_with_an_invalid_config_exits_2_and_opens_nothing(tmp_path):
 
 def test_ctl_without_a_daemon_says_so(tmp_path):
     res = run_cli("omni_hil.cli", "ctl", "status", "--timeout", "0.5",
-                  "--set", f"transport.daemon.listen=['tcp/127.0.0.1:{_free_port()}']")
+                  "--set", f"transport.daemon.listen=['tcp/127.0.0.1:{free_port()}']")
     assert res.returncode == 1 and "no daemon answered" in res.stderr
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.skipif(os.environ.get("OMNI_HIL_SKIP_DEMO") == "1", reason="demo disabled")

@@ -375,7 +375,7 @@ def test_the_main_loop_serves_ctl_publishes_strict_status_and_stops_with_a_drain
 
 def test_the_daemon_runs_on_a_real_device_config_without_an_emulator_section():
     from omni_hil.config import load_config
-    from tests.conftest import CONFIGS
+    from tests.support import CONFIGS
 
     real = load_config(CONFIGS / "real-omni.yaml")
     r = Rig(real)

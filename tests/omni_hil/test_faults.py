@@ -5,8 +5,9 @@ filling while recording, SIGTERM at random moments. For each fault:
 - the emulator applies zero torque once commands go stale;
 - after the cause is gone nothing moves until reset and enable, and the re-armed run starts
   from zero torque, within the slew limit (no torque step);
-- the log is complete up to the fault and holds it.
-The router faults (killed, restarted) are in test_security.py, next to the router."""
+- the log is complete up to the fault and holds it
+(tests/support/faults.py checks these). The router faults (killed, restarted) are in
+test_security.py, next to the router."""
 
 from __future__ import annotations
 
@@ -21,24 +22,12 @@ import pytest
 
 from omni_hil.recording import logs, schemas
 from omni_hil.protocol import wire
-from tests.conftest import run_cli
-from tests.omni_hil.test_daemon import TOLERANT as STALE   # this VM's stalls; the faults below are longer
-from tests.omni_hil.test_daemon import _running
+from tests.support.cli import run_cli
+from tests.support.config import TOLERANT as STALE   # this VM's stalls; the faults below are longer
+from tests.support.faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log, torque_on
+from tests.support.harness import start_running
 
-
-def _torque_on(m: wire.StateMsg) -> bool:
-    return bool(m.flags & wire.FLAG_TORQUE_ON)
-
-
-def assert_zero_after(watcher, t_fault_mono: float, settle_s: float) -> None:
-    """Every command the daemon sent after the fault is zero and disabled; the device
-    applies no torque once settle_s has passed (waits until there are states that late)."""
-    time.sleep(max(0.0, t_fault_mono + settle_s + 0.3 - time.monotonic()))
-    cmds = [m for _, m in watcher.commands_since(0.0) if m.daemon_time_ns * 1e-9 > t_fault_mono]
-    assert cmds, "no command seen after the fault"
-    assert all(not m.enable and m.torque_nm == (0.0, 0.0, 0.0) for m in cmds)
-    late = watcher.since(t_fault_mono + settle_s)
-    assert late and not any(_torque_on(m) for _, m in late), "the device kept applying torque"
+pytestmark = pytest.mark.process
 
 
 def _latched_at(status: dict) -> float:
@@ -47,59 +36,16 @@ def _latched_at(status: dict) -> float:
     return status["faults"][-1]["t_mono_s"] + 0.001
 
 
-def assert_rearm_without_a_step(h, watcher) -> None:
-    """Stays FAULT until reset; after reset and enable the first enabled command is zero
-    and each next one within the slew limit of the one before."""
-    time.sleep(0.3)
-    assert h.status()["mode"] == "FAULT"
-    assert h.ctl("enable")["ok"] is False
-    assert h.ctl("reset")["ok"]
-    t_arm = time.monotonic()
-    assert h.ctl("enable")["ok"]
-    h.wait_status(lambda s: s["mode"] in ("RUNNING", "FAULT") and s["cycles_this_run"] > 20, what="re-armed")
-    enabled = [m for ts, m in watcher.commands_since(t_arm) if m.enable]
-    assert len(enabled) > 10
-    assert enabled[0].torque_nm == (0.0, 0.0, 0.0), "re-arming gave a torque step"
-    slew = h.cfg.safety.slew_limit_nm_per_s
-    for a, b in zip(enabled, enabled[1:]):
-        dt = (b.answers_seq - a.answers_seq) * h.period_s
-        assert all(abs(tb - ta) <= s * dt + 1e-12 for ta, tb, s in zip(a.torque_nm, b.torque_nm, slew))
-
-
-def stop_and_read_log(h, fault_reason: str, daemon=None, fault_expected: bool = True) -> dict:
-    """SIGTERM the daemon (default: the first process started); its log is finished, holds
-    the fault as an event, and has a record for every sample the daemon handled, none dropped."""
-    daemon = daemon or h.procs[0]
-    daemon.send_signal(signal.SIGTERM)
-    assert daemon.wait(timeout=15) == 0
-    summary = json.loads((h.tmp / "out" / "summary.json").read_text())
-    (path,) = sorted((h.tmp / "out").glob("*.mcap"))
-    info = logs.read_info(path)
-    events, io_seqs = [], []
-    for topic, _, data in logs.iter_messages(info, [schemas.TOPIC_LOG, schemas.TOPIC_IO]):
-        if topic == schemas.TOPIC_LOG:
-            events.append(json.loads(data)["message"])
-        else:
-            rec = json.loads(data)
-            if rec["input"] == "sample" and rec["rejected"] is None:    # not a ctl request, the timer, the stop
-                io_seqs.append(rec["seq"])
-    assert not info.truncated, info.end_note
-    assert summary["recording"]["records_dropped"] == 0
-    assert not fault_expected or any("-> FAULT" in e and fault_reason in e for e in events), events
-    assert len(io_seqs) == summary["samples_handled"], "a handled sample is missing from the log"
-    return summary
-
-
 def test_sigstop_of_the_daemon_past_the_ride_through_zeroes_the_device_and_faults_on_sigcont(loop):
     h = loop(**STALE)
     watcher = h.watch_states()
-    _running(h)
+    start_running(h)
     daemon = h.procs[0]
     t_stop = time.monotonic()
     daemon.send_signal(signal.SIGSTOP)
     time.sleep(0.4)                                   # past daemon.ride_through_s (0.25 s)
     during = watcher.since(t_stop + h.cfg.device.watchdog_periods * h.period_s + 0.1)
-    assert during and all(m.flags & wire.FLAG_WATCHDOG and not _torque_on(m) for _, m in during)
+    assert during and all(m.flags & wire.FLAG_WATCHDOG and not torque_on(m) for _, m in during)
     daemon.send_signal(signal.SIGCONT)
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT after SIGCONT")
     reason = st["fault"]
@@ -112,7 +58,7 @@ def test_sigstop_of_the_daemon_past_the_ride_through_zeroes_the_device_and_fault
 def test_sigstop_of_the_emulator_past_the_ride_through_faults_the_daemon_and_the_resumed_device_gets_no_torque(loop):
     h = loop(**STALE)
     watcher = h.watch_states()
-    emu = _running(h)
+    emu = start_running(h)
     emu.send_signal(signal.SIGSTOP)
     st = h.wait_status(lambda s: s["mode"] == "FAULT", timeout_s=5.0, what="FAULT")
     assert st["fault"] == "stale_input"
@@ -131,7 +77,7 @@ def test_sigstop_of_the_emulator_past_the_ride_through_faults_the_daemon_and_the
     resumed = states[jump:]
     assert len(resumed) > 10
     # its last command went stale while it was stopped: the device's own watchdog zeroes it
-    assert not any(_torque_on(m) for _, m in resumed)
+    assert not any(torque_on(m) for _, m in resumed)
     t_fault = _latched_at(st)
     assert_zero_after(watcher, t_fault, settle_s=max(0.3, resumed[0][0] - t_fault))
     assert_rearm_without_a_step(h, watcher)
@@ -148,7 +94,7 @@ def test_a_short_stop_is_ridden_through(loop, who, stop_s):
     (README "Stalls"; in-process, test_sim.py)."""
     h = loop()
     watcher = h.watch_states()
-    emu = _running(h)
+    emu = start_running(h)
     proc = h.procs[0] if who == "daemon" else emu
     time.sleep(2.0)
     t_stop = time.monotonic()
@@ -163,12 +109,12 @@ def test_a_short_stop_is_ridden_through(loop, who, stop_s):
     states = [m for ts, m in watcher.since(t_stop - 1.0)]
     watchdog = h.cfg.device.watchdog_periods
     # a torque applied answers a state at most the watchdog old (seq steps are periods)
-    assert all(m.seq - m.applied_cmd_seq <= watchdog + 1 for m in states if _torque_on(m)), "a stale torque"
+    assert all(m.seq - m.applied_cmd_seq <= watchdog + 1 for m in states if torque_on(m)), "a stale torque"
     # the torque the device applied, state by state: never a step up beyond the slew limit
     cmds = {m.answers_seq: m for _, m in watcher.commands_since(t_stop - 1.0)}
     slew = [s * period * 1e-9 for s in h.cfg.safety.slew_limit_nm_per_s]
     # (zero under WATCHDOG; unknown: a command this test did not see)
-    applied = [(cmds[m.applied_cmd_seq].torque_nm if m.applied_cmd_seq in cmds else None) if _torque_on(m)
+    applied = [(cmds[m.applied_cmd_seq].torque_nm if m.applied_cmd_seq in cmds else None) if torque_on(m)
                else (0.0, 0.0, 0.0) for m in states]
     steps = [max(abs(b[i] - a[i]) - slew[i] for i in range(3))
              for a, b in zip(applied, applied[1:]) if a is not None and b is not None and any(b)]
@@ -192,7 +138,7 @@ def _running_with_a_second_state_publisher(h):
     """The loop RUNNING, a watcher, and a second publisher on the state key (connected to
     the daemon's listener): what puts the injected samples in. Returns (watcher, put, codec)."""
     watcher = h.watch_states()
-    _running(h)
+    start_running(h)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     codec = wire.Codec.from_config(h.cfg)
     return watcher, h.publisher(keys.state, h.cfg.transport.daemon.listen), codec
@@ -242,7 +188,7 @@ def test_a_full_disk_while_recording_follows_the_policy_and_never_hangs(loop, po
         assert_zero_after(watcher, t_fault, settle_s=0.3)
     else:
         assert st["mode"] == "RUNNING", st["faults"]    # the arm is controlled, unrecorded
-        assert any(_torque_on(m) for _, m in watcher.since(time.monotonic() - 0.3))
+        assert any(torque_on(m) for _, m in watcher.since(time.monotonic() - 0.3))
     daemon = h.procs[0]
     daemon.send_signal(signal.SIGTERM)
     assert daemon.wait(timeout=15) == 0                 # no hang on the failed writer

@@ -9,10 +9,16 @@ import random
 import struct
 import time
 
+import pytest
+
 from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.config import EndpointsConfig
 from omni_hil.runtime.transport import Link
+from tests.support.config import TOLERANT
+from tests.support.harness import start_running
+
+pytestmark = pytest.mark.process
 
 
 def malformed_states(codec: wire.Codec, n: int, seed: int = 11):
@@ -33,8 +39,6 @@ def malformed_states(codec: wire.Codec, n: int, seed: int = 11):
 
 
 def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
-    from tests.omni_hil.test_daemon import TOLERANT, _running
-
     h = loop(**TOLERANT)
 
     codec = wire.Codec.from_config(h.cfg)
@@ -45,7 +49,7 @@ def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
     h.links.append(watch)
     watch.subscribe(keys.state, lambda b: states.add(codec.decode_state(b).seq) if len(b) == wire.STATE_SIZE and b[8:13] == b"omni0" else None)
     watch.subscribe(keys.command, lambda b: commands.append(codec.decode_command(b)))
-    _running(h)
+    start_running(h)
     before = sum(h.status()["rejected"].values())
     put = h.publisher(keys.state, h.cfg.transport.daemon.listen)
     payloads = malformed_states(codec, 10_000)
@@ -82,12 +86,10 @@ def malformed_commands(codec: wire.Codec, n: int, seed: int = 12):
 
 
 def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_rate(loop):
-    from tests.omni_hil.test_daemon import TOLERANT, _running
-
     h = loop(**TOLERANT)
 
     watcher = h.watch_states()
-    _running(h)
+    start_running(h)
     codec = wire.Codec.from_config(h.cfg)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     put = h.publisher(keys.command, h.cfg.transport.emulator.listen)

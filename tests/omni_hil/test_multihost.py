@@ -16,11 +16,14 @@ import time
 
 import pytest
 
-from omni_hil.config import load_config, with_overrides
+from omni_hil.config import load_config
 from omni_hil.tools.demo import write_config
-from tests.conftest import CONFIGS, REPO
-from tests.omni_hil.test_security import write_credentials
-from tests.omni_hil.test_daemon import TOLERANT
+from tests.support import CONFIGS, REPO
+from tests.support.config import TOLERANT, make_config
+from tests.support.credentials import write_credentials
+from tests.support.guard import process_fixture
+
+pytestmark = pytest.mark.process
 
 PASSWORDS = {"controller": "mh-c", "bridge": "mh-b", "operator": "mh-o"}
 
@@ -30,6 +33,7 @@ def _ip(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture
+@process_fixture
 def hosts():
     if shutil.which("ip") is None:
         pytest.skip("no iproute2 'ip' command: cannot make network namespaces")
@@ -71,10 +75,10 @@ class TwoHosts:
         ep = f"tcp/{hosts['dev_ip']}:7449"
         base = load_config(CONFIGS / "secure.yaml")
         credentials = write_credentials(tmp, base.security, PASSWORDS)
-        self.cfg = with_overrides(base, {
+        self.cfg = make_config(base, **{
             "transport.daemon.connect": [ep], "transport.emulator.connect": [ep],
             "security.router.listen": [ep], **credentials,
-            **{k.replace("__", "."): v for k, v in TOLERANT.items()},   # this VM's stalls; the cut below is 1.5 s
+            **TOLERANT,   # this VM's stalls; the cut below is 1.5 s
         })
         self.path = write_config(self.cfg, tmp / "config.yaml")
         self.procs: dict[str, subprocess.Popen] = {}

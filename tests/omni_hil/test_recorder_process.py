@@ -13,6 +13,8 @@ from omni_hil.recording import logs, schemas
 from omni_hil.tools import sim
 from omni_hil.recording.recorder_process import RecorderProcess
 
+pytestmark = pytest.mark.process
+
 
 def _records(cfg, n_s: float = 1.0) -> list[tuple]:
     """Real cycle records, as the sim hands them to a recorder."""

@@ -22,7 +22,11 @@ from omni_hil.tools import sim
 from omni_hil.config import with_overrides
 from omni_hil.recording.recorder import Recorder
 from omni_hil.tools.replay import replay
-from tests.conftest import REPO, run_cli
+from tests.support import REPO
+from tests.support.cli import run_cli
+from tests.support.guard import process_fixture
+from tests.support.harness import start_running
+from tests.support.net import free_port
 
 
 def read_all_and_validate(path: Path) -> dict[str, int]:
@@ -44,6 +48,7 @@ def read_all_and_validate(path: Path) -> dict[str, int]:
 
 
 @pytest.fixture(scope="module")
+@process_fixture
 def sim_log(tmp_path_factory):
     out = tmp_path_factory.mktemp("simlog")
     res = run_cli("omni_hil.cli", "sim", "--duration", "60", "--out", str(out))
@@ -51,6 +56,7 @@ def sim_log(tmp_path_factory):
     return out / "sim.mcap", json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.process
 def test_sim_log_reads_back_whole_with_an_independent_reader(sim_log):
     path, summary = sim_log
     counts = read_all_and_validate(path)
@@ -63,6 +69,7 @@ def _library_messages(path: Path, topics=None) -> list[tuple[str, int, bytes]]:
         return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(topics, log_time_order=False)]
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 def test_the_fast_reader_yields_what_the_library_reads(tmp_path, compression):
     """logs.iter_messages splits chunks itself (for replay's speed): the same messages, in
@@ -84,6 +91,7 @@ def _short_sim_log(tmp_path: Path, *args: str) -> Path:
     return path
 
 
+@pytest.mark.process
 def test_a_chunk_damaged_inside_is_reported_not_read_past(tmp_path):
     path = _short_sim_log(tmp_path)
     data = bytearray(path.read_bytes())
@@ -107,6 +115,7 @@ def test_channels_and_schemas_are_documented():
         assert f"`{topic}`" in readme and f"`{schema['title']}`" in readme
 
 
+@pytest.mark.process
 def test_replay_of_a_sim_log_is_identical(sim_log):
     path, _ = sim_log
     res = run_cli("omni_hil.cli", "replay", str(path), "--check")
@@ -166,6 +175,7 @@ def _edit_recorded_config(src: Path, dst: Path, edit) -> None:
     _copy_log(src, dst, edit_metadata=md)
 
 
+@pytest.mark.process
 def test_a_log_older_than_a_config_field_replays_with_its_default_and_says_so(sim_log, tmp_path):
     path, _ = sim_log
     old = tmp_path / "old.mcap"
@@ -178,6 +188,7 @@ def test_a_log_older_than_a_config_field_replays_with_its_default_and_says_so(si
     assert sorted(note.split(", ")) == ["daemon.start_at_rest_window_s", "safety.device_time_tolerance_periods"], res.stderr
 
 
+@pytest.mark.process
 def test_a_log_whose_config_does_not_fit_is_a_clear_error(sim_log, tmp_path):
     path, _ = sim_log
     bad = tmp_path / "bad.mcap"
@@ -188,6 +199,7 @@ def test_a_log_whose_config_does_not_fit_is_a_clear_error(sim_log, tmp_path):
     assert "loop.from_the_future" in res.stderr
 
 
+@pytest.mark.process
 def test_replay_catches_a_log_altered_in_one_torque(sim_log, tmp_path):
     path, _ = sim_log
     bad = tmp_path / "altered.mcap"
@@ -197,6 +209,7 @@ def test_replay_catches_a_log_altered_in_one_torque(sim_log, tmp_path):
     assert "first divergence at seq 4321" in res.stdout and "torque_nm[1]" in res.stdout
 
 
+@pytest.mark.process
 def test_analyze_matches_the_run_and_draws_the_figures(sim_log, tmp_path):
     path, summary = sim_log
     res = run_cli("omni_hil.cli", "analyze", str(path), "--out", str(tmp_path / "a"), "--no-progress")
@@ -248,6 +261,7 @@ def test_rotation_keeps_each_file_self_describing_and_replayable(cfg, tmp_path):
     assert total == 6000
 
 
+@pytest.mark.process
 def test_unwritable_log_path_fails_clearly_before_anything_opens(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
@@ -255,6 +269,7 @@ def test_unwritable_log_path_fails_clearly_before_anything_opens(tmp_path):
     assert res.returncode == 1 and "cannot record" in res.stderr
 
 
+@pytest.mark.process
 def test_demo_log_replays_identical_and_reads_back(tmp_path):
     res = run_cli("omni_hil.cli", "demo", "--duration", "5", "--out", str(tmp_path / "d"),
                   "--set", "daemon.stale_after_periods=20", "--set", "device.watchdog_periods=20", timeout=120)
@@ -300,6 +315,7 @@ def _children(pid: int) -> list[int]:
     return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("killed", ["daemon", "daemon and recorder"])
 def test_kill_9_leaves_a_log_analyze_and_replay_read_to_its_end(loop, tmp_path, killed):
     """kill -9 of the daemon: its recorder process sees the pipe close, drains and finishes
@@ -307,9 +323,7 @@ def test_kill_9_leaves_a_log_analyze_and_replay_read_to_its_end(loop, tmp_path, 
     of both (an OOM kill of the cgroup): the file is truncated, readable up to its last
     chunk (recording.chunk_interval_s)."""
     h = loop(daemon__stale_after_periods=20.0)
-    from tests.omni_hil.test_daemon import _running
-
-    _running(h)
+    start_running(h)
     time.sleep(2.0)
     st = h.status()
     daemon = h.procs[0]
@@ -382,12 +396,9 @@ def _ws_messages(port: int, want: int, timeout_s: float = 10.0) -> list[dict]:
     return msgs
 
 
+@pytest.mark.process
 def test_foxglove_live_view_advertises_the_recorded_channels(loop):
-    import socket as _s
-
-    with _s.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     h = loop(recording__foxglove_port=port)
     h.start_emulator()
     h.start_daemon("--foxglove")

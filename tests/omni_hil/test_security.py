@@ -18,11 +18,17 @@ import pytest
 from omni_hil.runtime import security
 from omni_hil.protocol import wire
 from omni_hil.config import ConfigError, EndpointsConfig, with_overrides
-from omni_hil.tools.demo import free_port, write_config
+from omni_hil.tools.demo import write_config
 from omni_hil.runtime.transport import Link, TransportError
-from tests.conftest import LoopHarness, StateWatcher, run_cli
-from tests.omni_hil.test_faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log
-from tests.omni_hil.test_daemon import TOLERANT
+from tests.support.cli import run_cli
+from tests.support.config import TOLERANT, make_config
+from tests.support.credentials import write_credentials
+from tests.support.faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log
+from tests.support.guard import process_fixture
+from tests.support.harness import LoopHarness, StateWatcher
+from tests.support.net import free_port
+
+pytestmark = pytest.mark.process
 
 PASSWORDS = {"controller": "c0ntr0l-pw", "bridge": "br1dge-pw", "operator": "0perat0r-pw"}
 FORGED_NM = (0.123456789, -0.123456789, 0.0987654321)
@@ -45,22 +51,12 @@ def make_certificates(d, names, ca_name: str = "ca") -> None:
             "-out", str(d / f"{n}.pem"))
 
 
-def write_credentials(d, sec, passwords: dict[str, str]) -> dict:
-    """The router's users file and each role's password file in d; returns the config
-    overrides that point at them."""
-    (d / "users.txt").write_text("".join(f"{getattr(sec, r).user}:{passwords[r]}\n" for r in security.ROLES))
-    for r in security.ROLES:
-        (d / f"{r}.password").write_text(passwords[r] + "\n")
-    return {"security.router.users_file": str(d / "users.txt"),
-            **{f"security.{r}.password_file": str(d / f"{r}.password") for r in security.ROLES}}
-
-
 class SecureHarness(LoopHarness):
     """LoopHarness behind a router: both sides clients of it, neither listening; users
     file, password files and (with tls) certificates written here; the router is procs[0]."""
 
-    def __init__(self, tmp_path, overrides: dict | None = None, audit: bool = False, tls: bool = False):
-        super().__init__(tmp_path, overrides)
+    def __init__(self, tmp_path, cfg, audit: bool = False, tls: bool = False):
+        super().__init__(tmp_path, cfg)
         self.tls = tls
         self.router_ep = f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_port()}"
         sec = self.cfg.security
@@ -131,11 +127,12 @@ class SecureHarness(LoopHarness):
 
 
 @pytest.fixture
+@process_fixture
 def secure(tmp_path):
     made: list[SecureHarness] = []
 
     def make(audit: bool = False, tls: bool = False, **dotted) -> SecureHarness:
-        h = SecureHarness(tmp_path, {k.replace("__", "."): v for k, v in dotted.items()}, audit, tls)
+        h = SecureHarness(tmp_path, make_config(**dotted), audit, tls)
         made.append(h)
         return h
 

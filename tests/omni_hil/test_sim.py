@@ -5,12 +5,14 @@ import json
 import pytest
 
 from omni_hil.tools import sim
-from tests.conftest import CONFIGS, run_cli
+from tests.support import CONFIGS
+from tests.support.cli import run_cli
 
 FIELDS = {"duration_s", "rate_hz", "cycles", "rms_error_m", "max_abs_error_m", "max_abs_torque_nm",
           "saturated_fraction", "phi_hat_final", "faults"}
 
 
+@pytest.mark.process
 def test_default_run_meets_the_acceptance_figures_and_is_byte_identical(tmp_path, cfg):
     outs = []
     for name in ("a", "b"):
@@ -32,6 +34,7 @@ def test_default_run_meets_the_acceptance_figures_and_is_byte_identical(tmp_path
     assert all(t <= lim for t, lim in zip(s["max_abs_torque_nm"], cfg.safety.torque_limit_nm))
 
 
+@pytest.mark.process
 def test_paper_preset_runs_to_the_end_and_says_what_happened(tmp_path):
     res = run_cli("omni_hil.cli", "sim", "--config", str(CONFIGS / "paper.yaml"), "--duration", "30",
                   "--out", str(tmp_path))
@@ -57,6 +60,7 @@ def test_paper_law_tolerates_noise_and_unmodelled_payload(cfg_with, overrides):
     assert s["faults"] == [] and s["rms_error_m"] < 2e-4 and s["saturated_fraction"] <= 0.01
 
 
+@pytest.mark.process
 def test_default_out_dir_is_named(tmp_path):
     res = run_cli("omni_hil.cli", "sim", "--duration", "0.5", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -116,6 +120,7 @@ def test_a_stall_the_arm_cannot_survive_faults_safe():
     assert s["stalls"]["watchdog_zeroed"] == 1
 
 
+@pytest.mark.process
 def test_a_stalled_sim_log_replays_exactly(tmp_path):
     """The sim's log of a stalled run says WATCHDOG where the device zeroed, so replay
     resumes from zero as the run did, bit for bit."""
@@ -128,6 +133,7 @@ def test_a_stalled_sim_log_replays_exactly(tmp_path):
     assert rep.returncode == 0 and "identical" in rep.stdout, rep.stdout + rep.stderr
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("bad", ["7.3", "x:0.1", "7.3:0", "-1:0.1", "7.3:-0.1", "7.3:nan"])
 def test_a_bad_stall_is_refused_with_the_form_expected(tmp_path, bad):
     with pytest.raises(ValueError, match="AT_S:DURATION_S"):

@@ -1,5 +1,6 @@
-"""The test side of the fake HD library (fakehd.c): its control file mapped as a ctypes
-structure (the same layout as struct fake_control). omni_bridge.fakelib builds it."""
+"""The test side of the fake HD library (omni_bridge/fakehd.c): its control file mapped as
+a ctypes structure (the same layout as struct fake_control). omni_bridge.fakelib builds
+the library (the fake_hd_lib fixture of tests/omni_bridge/conftest.py)."""
 
 from __future__ import annotations
 

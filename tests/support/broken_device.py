@@ -1,5 +1,5 @@
 """A deliberately broken device side, for the conformance test: the emulator with one
-clause of the contract broken. ``python -m tests.omni_hil.broken_device FLAW --config C``."""
+clause of the contract broken. ``python -m tests.support.broken_device FLAW --config C``."""
 
 import sys
 

@@ -1,0 +1,67 @@
+"""What keeps the ``process`` marker honest. A test is ``process`` when it starts a real
+process or opens a real Zenoh session; tests/conftest.py's autouse fixture refuses both to
+every other test, so a test that does either without the mark fails, and says why, and
+``pytest -m "not process"`` (``make test-fast``) runs nothing that does.
+
+A session- or module-scoped fixture that starts processes (the fake HD library's build
+with cc, a module's sim log) is set up before the guard, a function-scoped fixture: such
+fixtures are declared with ``@process_fixture``, and an unmarked test that asks for one
+fails at once."""
+
+from __future__ import annotations
+
+import platform
+import subprocess
+
+import zenoh
+
+# The standard library's own: platform.platform() (the recorder's metadata) reads the
+# processor with `uname -p` once per interpreter and keeps it. Read it now, before any
+# guard, so that an in-process recording is not taken for a test that starts a process.
+platform.uname().processor
+
+MESSAGE = "this test starts a process / opens a Zenoh session: mark it process (@pytest.mark.process)"
+
+PROCESS_FIXTURES: set[str] = set()
+
+_Popen = subprocess.Popen
+
+
+class ProcessNotMarked(RuntimeError):
+    """Raised in a test without the process mark that starts a process or opens a session."""
+
+
+def process_fixture(fn):
+    """Declare a fixture that starts processes (apply under @pytest.fixture)."""
+    PROCESS_FIXTURES.add(fn.__name__)
+    return fn
+
+
+class Guard:
+    """Refuses subprocess.Popen (which subprocess.run and the rest go through) and
+    zenoh.open while installed, and keeps what it refused: an error a test caught (or code
+    under test swallowed) still fails the test at teardown."""
+
+    def __init__(self, nodeid: str):
+        self.nodeid = nodeid
+        self.refused: list[str] = []
+
+    def _refuse(self, what: str) -> ProcessNotMarked:
+        self.refused.append(what)
+        return ProcessNotMarked(f"{self.nodeid}: {MESSAGE} ({what})")
+
+    def install(self, monkeypatch) -> None:
+        guard = self
+
+        class RefusedPopen(_Popen):
+            def __init__(self, args, *rest, **kw):
+                raise guard._refuse(f"subprocess.Popen({args!r})")
+
+            def __del__(self):       # never started: nothing to reap
+                pass
+
+        def refused_open(*args, **kw):
+            raise guard._refuse("zenoh.open")
+
+        monkeypatch.setattr(subprocess, "Popen", RefusedPopen)
+        monkeypatch.setattr(zenoh, "open", refused_open)
