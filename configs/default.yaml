@@ -87,7 +87,7 @@ transport:
   daemon:                               # the controller connects to the device side,
     connect: ["tcp/127.0.0.1:7447"]
     listen: ["tcp/127.0.0.1:7448"]      # and listens for omni-hil ctl
-  emulator:                             # ... to the device side, which listens
+  device:                               # ... to the device side, which listens
     connect: []
     listen: ["tcp/127.0.0.1:7447"]
 
@@ -102,7 +102,7 @@ security:                               # off: peers on loopback. configs/secure
     key_file: router.key
   controller: {user: omni-controller, password_file: controller.password,
                cert_file: omni-controller.pem, key_file: omni-controller.key}
-  bridge: {user: omni-bridge, password_file: bridge.password,
+  device: {user: omni-bridge, password_file: bridge.password,
            cert_file: omni-bridge.pem, key_file: omni-bridge.key}
   operator: {user: omni-operator, password_file: operator.password,
              cert_file: omni-operator.pem, key_file: omni-operator.key}

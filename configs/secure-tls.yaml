@@ -7,7 +7,7 @@ extends: secure.yaml
 transport:
   daemon:
     connect: ["tls/127.0.0.1:7449"]
-  emulator:
+  device:
     connect: ["tls/127.0.0.1:7449"]
 
 security:

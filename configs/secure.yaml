@@ -8,7 +8,7 @@ transport:
   daemon:
     connect: ["tcp/127.0.0.1:7449"]
     listen: []                          # no listener: nobody reaches the daemon past the router
-  emulator:
+  device:
     connect: ["tcp/127.0.0.1:7449"]
     listen: []
 

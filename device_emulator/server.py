@@ -209,17 +209,17 @@ class Emulator:
     def run(self, duration_s: float | None = None) -> int:
         cfg = self.cfg
         with Process("omni-emulator") as proc:
-            login = security.login(cfg, "bridge")   # a bad password or certificate fails here, nothing open
+            login = security.login(cfg, "device")   # a bad password or certificate fails here, nothing open
             proc.catch_signals(on_stop=self.request_stop)
             proc.os_settings(cfg, cfg.realtime.emulator_cpus)
-            link = proc.link(cfg.transport, "emulator", login)
+            link = proc.link(cfg.transport, "device", login)
             proc.report(self.report)
             if self.dev.trace is not None:
                 proc.on_exit(self.dev.trace.flush)
             put = link.publisher(self.keys.state)
             link.subscribe(self.keys.command, self._on_command)
             link.watch_liveliness(self.keys.alive_controller, self._on_controller)
-            link.token(self.keys.alive_bridge)
+            link.token(self.keys.alive_device)
             realtime.prepare_loop()
             self.loop.run(put, duration_s, self.stop)
         return 0

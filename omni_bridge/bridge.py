@@ -222,17 +222,17 @@ class Bridge:
 def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> int:
     """omni-bridge: serve every configured device until SIGTERM/SIGINT (exit 0), a fatal
     HD error (exit 1), or ``duration_s``."""
-    login = security.login(cfg, "bridge")   # a bad password or certificate fails here, nothing open
+    login = security.login(cfg, "device")   # a bad password or certificate fails here, nothing open
     bridge = Bridge(cfg, lib)
     with Process("omni-bridge") as proc:
         proc.catch_signals(on_stop=bridge.wake.set)
         proc.os_settings(cfg, cfg.realtime.emulator_cpus)
-        link = proc.link(cfg.transport, "emulator", login)
+        link = proc.link(cfg.transport, "device", login)
         proc.report(bridge.report)
         for s in bridge.served:
             s.put = link.publisher(s.keys.state)
             link.subscribe(s.keys.command, lambda payload, side=s.side: side.on_command(payload, time.monotonic_ns()))
-            link.token(s.keys.alive_bridge)
+            link.token(s.keys.alive_device)
         code = 1
         try:
             code = _serve(bridge, proc, duration_s)

@@ -4,7 +4,7 @@
  * rate, a simple arm per device, and test hooks in a shared control file.
  *
  * The control file (path in $FAKEHD_CONTROL) holds struct fake_control; the test process
- * maps the same file (tests/omni_bridge/fakehd.py mirrors the layout) to set joint
+ * maps the same file (tests/support/fakehd.py mirrors the layout) to set joint
  * angles, calibration states and injected errors, and to read back every joint torque the
  * bridge set. Built by a fixture with the system C compiler: cc -shared -fPIC -pthread.
  *

@@ -73,7 +73,9 @@ def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source:
         raise ConfigError(f"{source}: the top level must be a mapping of sections")
     data = copy.deepcopy(data)
     for dotted, value in (overrides or {}).items():
-        _set_path(data, dotted, value)
+        if moved_path(dotted) != dotted:
+            print(f"--set {dotted}: now {moved_path(dotted)}; set there", file=sys.stderr)
+        _set_path(data, moved_path(dotted), value)
     try:
         return OmniConfig.model_validate(data)
     except ValidationError as err:
@@ -102,6 +104,8 @@ def _read_yaml(p: Path, chain: tuple[Path, ...] = ()) -> Any:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}: not valid YAML{where}") from None
+    if isinstance(data, dict):
+        data = _moved(data, str(p), say=True)      # before the merge: this file's old name wins over its base's
     if isinstance(data, dict) and "extends" in data:
         data = dict(data)
         parent = data.pop("extends")
@@ -130,11 +134,25 @@ def _missing_paths(base: dict[str, Any], data: dict[str, Any], prefix: str = "")
     return out
 
 
-# Fields that moved, old dotted path -> new: a recorded config is read in today's shape.
-MOVED_FIELDS = {"emulator.watchdog_periods": "device.watchdog_periods"}
+# Fields that moved, old dotted path -> new: a recorded config, a user's file and a --set
+# are read in today's shape (a file or a --set with an old name says so on stderr).
+MOVED_FIELDS = {
+    "emulator.watchdog_periods": "device.watchdog_periods",
+    "transport.emulator": "transport.device",     # the device side's endpoints, emulator or bridge
+    "security.bridge": "security.device",         # the device side's identity, emulator or bridge
+}
 
 
-def _moved(data: dict[str, Any]) -> dict[str, Any]:
+def moved_path(dotted: str) -> str:
+    """Today's path of a dotted path that may name a moved field (or lie under one)."""
+    for old, new in MOVED_FIELDS.items():
+        if dotted == old or dotted.startswith(old + "."):
+            return new + dotted[len(old):]
+    return dotted
+
+
+def _moved(data: dict[str, Any], source: str, say: bool = False) -> dict[str, Any]:
+    """data with every moved field at its new place; a file that names both is refused."""
     data = copy.deepcopy(data)
     for old, new in MOVED_FIELDS.items():
         *osec, okey = old.split(".")
@@ -148,8 +166,13 @@ def _moved(data: dict[str, Any]) -> dict[str, Any]:
         target = data
         for k in nsec:
             target = target.setdefault(k, {}) if isinstance(target, dict) else target
-        if isinstance(target, dict):
-            target.setdefault(nkey, value)
+        if not isinstance(target, dict):
+            continue
+        if nkey in target:
+            raise ConfigError(f"{source}: {old} and {new} are the same field (it moved): keep only {new}")
+        target[nkey] = value
+        if say:
+            print(f"{source}: {old} is now {new}; read there (rename it in the file)", file=sys.stderr)
     return data
 
 
@@ -160,7 +183,7 @@ def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]
     reader can say so. Anything else wrong is a ConfigError."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of sections")
-    data = _moved(data)
+    data = _moved(data, source)
     defaults = _read_yaml(default_config_path())
     filled = _missing_paths(defaults, data)
     return config_from_dict(_merge(defaults, data) if filled else data, source=source), filled

@@ -184,7 +184,7 @@ class TransportConfig(_Cfg):
     reconnect_initial_s: Pos = Field(description="first retry period of a lost connect endpoint [s]")
     reconnect_max_s: Pos = Field(description="longest retry period of a lost connect endpoint [s]")
     daemon: EndpointsConfig
-    emulator: EndpointsConfig
+    device: EndpointsConfig = Field(description="the device side's endpoints (omni-emulator or omni-bridge)")
 
 
 class DaemonConfig(_Cfg):
@@ -366,12 +366,12 @@ class SecurityConfig(_Cfg):
     ca_file: str = Field(min_length=1, description=f"with tls: the CA that signs every certificate (PEM) {_CRED}")
     router: RouterConfig
     controller: IdentityConfig
-    bridge: IdentityConfig
+    device: IdentityConfig = Field(description="the device side's identity (omni-emulator or omni-bridge)")
     operator: IdentityConfig
 
     @model_validator(mode="after")
     def _distinct(self) -> "SecurityConfig":
-        users = [self.controller.user, self.bridge.user, self.operator.user]
+        users = [self.controller.user, self.device.user, self.operator.user]
         if len(set(users)) != len(users):
             raise ValueError(f"controller, bridge and operator need distinct users, got {users}")
         return self
@@ -448,13 +448,13 @@ class OmniConfig(_Cfg):
                 f"estimator.cutoff_hz ({self.estimator.cutoff_hz}) must be below the Nyquist rate ({self.loop.rate_hz / 2} Hz)")
         if self.security.enabled:
             t = self.transport
-            if t.mode != "client" or t.daemon.listen or t.emulator.listen or not (t.daemon.connect and t.emulator.connect):
+            if t.mode != "client" or t.daemon.listen or t.device.listen or not (t.daemon.connect and t.device.connect):
                 raise ValueError("security.enabled needs transport.mode: client, both sides connecting to the router "
                                  "and neither listening (a listener would let anyone in past the router)")
             if t.multicast_scouting:
                 raise ValueError("security.enabled needs transport.multicast_scouting: false")
             if self.security.tls:
-                eps = list(t.daemon.connect) + list(t.emulator.connect) + list(self.security.router.listen)
+                eps = list(t.daemon.connect) + list(t.device.connect) + list(self.security.router.listen)
                 plain = [e for e in eps if not e.startswith("tls/")]
                 if plain:
                     raise ValueError(f"security.tls needs tls/ endpoints everywhere, not {plain}")

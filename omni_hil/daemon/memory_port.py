@@ -14,12 +14,12 @@ class MemoryPort:
         self.statuses: list[dict] = []
         self._requests: list[tuple[bytes, Callable[[bytes], None]]] = []
         self._on_state: Callable[[bytes, int], None] | None = None
-        self._on_bridge: Callable[[bool], None] = lambda alive: None
+        self._on_device: Callable[[bool], None] = lambda alive: None
         self.closed = False
 
     # ------------------------------------------------------------ the daemon's side
-    def open(self, on_bridge: Callable[[bool], None]) -> "MemoryPort":
-        self._on_bridge = on_bridge
+    def open(self, on_device: Callable[[bool], None]) -> "MemoryPort":
+        self._on_device = on_device
         return self
 
     def receive_states(self, on_state: Callable[[bytes, int], None]) -> None:
@@ -50,4 +50,4 @@ class MemoryPort:
         return replies
 
     def bridge(self, alive: bool) -> None:
-        self._on_bridge(alive)
+        self._on_device(alive)

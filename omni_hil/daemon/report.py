@@ -23,7 +23,7 @@ def faults(core: DaemonCore, start_ns: int) -> list[dict[str, Any]]:
     return [{"t_s": round(_uptime_s(t, start_ns), 6), "t_mono_s": t * 1e-9, "reason": r} for t, r in core.faults]
 
 
-def status(core: DaemonCore, cfg: OmniConfig, now_ns: int, start_ns: int, bridge_alive: bool, rec) -> dict[str, Any]:
+def status(core: DaemonCore, cfg: OmniConfig, now_ns: int, start_ns: int, device_alive: bool, rec) -> dict[str, Any]:
     t, m = core.timing, core.modes
     return {
         "version": 1,
@@ -32,7 +32,7 @@ def status(core: DaemonCore, cfg: OmniConfig, now_ns: int, start_ns: int, bridge
         "mode": m.mode.value,
         "fault": m.fault_reason,
         "link_up": core.link_up(now_ns),
-        "bridge_alive": bridge_alive,
+        "bridge_alive": device_alive,     # the status name, kept: the device side (emulator or bridge) is up
         "rate_hz": cfg.loop.rate_hz,
         "samples_handled": core.samples_handled,
         "cycles": core.acc.cycles,

@@ -56,7 +56,7 @@ class Daemon:
         self._port: Any = None
         self._closing = False
         self._stop = False
-        self._bridge_alive = False
+        self._device_alive = False
         self._t_start_ns = clock()
         self._mode_at_stop: Mode | None = None
         self._recording_error_seen = False
@@ -72,8 +72,8 @@ class Daemon:
             if not self._closing:
                 self._cycle(payload, rx_ns)
 
-    def _on_bridge(self, alive: bool) -> None:
-        self._bridge_alive = alive
+    def _on_device(self, alive: bool) -> None:
+        self._device_alive = alive
 
     def request_stop(self) -> None:
         self._stop = True
@@ -118,7 +118,7 @@ class Daemon:
     def status(self, now_ns: int | None = None) -> dict[str, Any]:
         """A snapshot; strict JSON once through json_safe (no NaN before the first measurement)."""
         now_ns = self.clock() if now_ns is None else now_ns
-        return report.status(self.core, self.cfg, now_ns, self._t_start_ns, self._bridge_alive, self.rec)
+        return report.status(self.core, self.cfg, now_ns, self._t_start_ns, self._device_alive, self.rec)
 
     def summary(self) -> dict[str, Any]:
         return report.summary(self.core, self._t_start_ns, self._mode_at_stop, self.rec)
@@ -139,7 +139,7 @@ class Daemon:
     def attach(self, port: Any, prepare: Callable[[], None] = realtime.prepare_loop) -> None:
         """Wire to a transport (DaemonPort, MemoryPort): from here on states run cycles.
         ``prepare`` readies the process for the loop (realtime.prepare_loop) in between."""
-        self._port = port.open(self._on_bridge)
+        self._port = port.open(self._on_device)
         prepare()
         port.receive_states(self.on_state)
 

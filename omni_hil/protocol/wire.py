@@ -174,7 +174,7 @@ class Keys(NamedTuple):
     command: str
     status: str
     ctl: str
-    alive_bridge: str
+    alive_device: str      # the key's last chunk is "bridge" whichever process plays the device (the contract's name)
     alive_controller: str
 
 

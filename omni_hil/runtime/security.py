@@ -28,7 +28,7 @@ from typing import Any
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
 
-ROLES = ("controller", "bridge", "operator")
+ROLES = ("controller", "device", "operator")
 
 
 class SecurityError(RuntimeError):
@@ -116,7 +116,7 @@ def access_control(cfg: OmniConfig) -> dict[str, Any]:
         _rule("declare", declarations, ["ingress", "egress"], [f"{base}/**"]),
         _rule("tokens_seen", ["liveliness_token"], ["egress"], [f"{base}/alive/*"]),
         _rule("controller_token", ["liveliness_token"], ["ingress"], [k.alive_controller]),
-        _rule("bridge_token", ["liveliness_token"], ["ingress"], [k.alive_bridge]),
+        _rule("device_token", ["liveliness_token"], ["ingress"], [k.alive_device]),
         _rule("put_command", ["put"], ["ingress"], [k.command]),
         _rule("put_status", ["put"], ["ingress"], [k.status]),
         _rule("put_state", ["put"], ["ingress"], [k.state]),
@@ -136,8 +136,8 @@ def access_control(cfg: OmniConfig) -> dict[str, Any]:
         {"id": "controller", "subjects": ["controller"], "rules": [
             "declare", "tokens_seen", "controller_token", "put_command", "put_status", "get_state",
             "serve_ctl", "answer_ctl"]},
-        {"id": "bridge", "subjects": ["bridge"], "rules": [
-            "declare", "tokens_seen", "bridge_token", "put_state", "get_command"]},
+        {"id": "device", "subjects": ["device"], "rules": [
+            "declare", "tokens_seen", "device_token", "put_state", "get_command"]},
         {"id": "operator", "subjects": ["operator"], "rules": [
             "declare", "tokens_seen", "get_state", "get_command", "get_status", "ask_ctl", "hear_ctl"]},
     ]

@@ -20,7 +20,7 @@ import zenoh
 
 from omni_hil.config import EndpointsConfig, TransportConfig
 
-Side = str  # "daemon" | "emulator"
+Side = str  # "daemon" | "device" (the emulator or the bridge)
 
 
 Login = dict[str, Any]   # Zenoh config entries that log a process in (security.login): path -> value
@@ -57,7 +57,7 @@ class Link:
     def __init__(self, tcfg: TransportConfig, side: Side, endpoints: EndpointsConfig | None = None,
                  login: Login | None = None):
         self._tcfg = tcfg
-        self._endpoints = endpoints or (tcfg.daemon if side == "daemon" else tcfg.emulator)
+        self._endpoints = endpoints or (tcfg.daemon if side == "daemon" else tcfg.device)
         self._login = login
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
@@ -152,13 +152,13 @@ class DaemonPort:
         self.put_status: Callable[[bytes], None] = lambda data: None
         self.poll_ctl: Callable[[], tuple[bytes, Callable[[bytes], None]] | None] = lambda: None
 
-    def open(self, on_bridge: Callable[[bool], None]) -> "DaemonPort":
+    def open(self, on_device: Callable[[bool], None]) -> "DaemonPort":
         link, k = self._link.open(), self._keys
         try:
             self.put_command = link.publisher(k.command)
             self.put_status = link.publisher(k.status, realtime=False)
             self.poll_ctl = link.queryable(k.ctl)
-            link.watch_liveliness(k.alive_bridge, on_bridge)
+            link.watch_liveliness(k.alive_device, on_device)
             link.token(k.alive_controller)
         except Exception:
             link.close()

@@ -94,7 +94,7 @@ def echo_floor(cfg: OmniConfig, rate_hz: float, duration_s: float, tmp: Path) ->
         stats.add_ns(rtt)
         over[0] += rtt > period_ns
 
-    link = Link(cfg.transport, "emulator").open()
+    link = Link(cfg.transport, "device").open()
     try:
         put = link.publisher(keys.state)
         link.subscribe(keys.command, on_echo)

@@ -51,14 +51,14 @@ class Tester:
         self.rx: list[Rx] = []
         self._lock = threading.Lock()
         self.policy: Policy = lambda rx: None
-        self.bridge_alive = False
+        self.device_alive = False
         self._link: Link | None = None
         self._put: Callable[[bytes], None] = lambda data: None
 
     def open(self) -> "Tester":
         self._link = Link(self.cfg.transport, "daemon", login=security.login(self.cfg, "controller")).open()
         self._put = self._link.publisher(self.keys.command)
-        self._link.watch_liveliness(self.keys.alive_bridge, self._on_alive)
+        self._link.watch_liveliness(self.keys.alive_device, self._on_alive)
         self._link.token(self.keys.alive_controller)
         self._link.subscribe(self.keys.state, self._on_state)
         return self
@@ -68,7 +68,7 @@ class Tester:
             self._link.close()
 
     def _on_alive(self, alive: bool) -> None:
-        self.bridge_alive = alive
+        self.device_alive = alive
 
     def _on_state(self, payload: bytes) -> None:
         now = time.monotonic_ns()
@@ -160,7 +160,7 @@ def _stream(t: Tester, clause) -> bool | None:
              for a, b in zip(ms, ms[1:])]
     clause("device time advances one period per seq step", max(clock) <= tol,
            f"largest deviation {max(clock):.3f} periods (tolerance {tol:g})")
-    clause("liveliness token alive/bridge", t.bridge_alive, t.keys.alive_bridge)
+    clause("liveliness token alive/bridge", t.device_alive, t.keys.alive_device)
 
 
 def _fresh_disabled(t: Tester, clause) -> bool | None:

@@ -31,8 +31,8 @@ def free_port() -> int:
 def loopback_config(cfg: OmniConfig) -> OmniConfig:
     dev, ctl_port = free_port(), free_port()
     return with_overrides(cfg, {
-        "transport.emulator.listen": [f"tcp/127.0.0.1:{dev}"],
-        "transport.emulator.connect": [],
+        "transport.device.listen": [f"tcp/127.0.0.1:{dev}"],
+        "transport.device.connect": [],
         "transport.daemon.connect": [f"tcp/127.0.0.1:{dev}"],
         "transport.daemon.listen": [f"tcp/127.0.0.1:{ctl_port}"],
         "transport.multicast_scouting": False,

@@ -299,3 +299,24 @@ def test_a_real_device_config_has_no_emulator_section_and_only_its_consumers_min
     assert res.returncode == 2 and "no emulator section" in res.stderr and "Traceback" not in res.stderr
     res = run_cli("omni_hil.cli", "check-config", "--config", str(CONFIGS / "real-omni.yaml"))
     assert res.returncode == 0 and "emulator: null" in res.stdout
+
+
+def test_the_device_sides_renamed_sections_are_read_at_their_new_place_with_a_note(tmp_path, capsys):
+    """transport.emulator -> transport.device and security.bridge -> security.device: a lab's
+    file with the old names still loads (its values win over the base's), and says so."""
+    p = write(tmp_path, f"extends: {CONFIGS / 'default.yaml'}\n"
+                        "transport:\n  emulator: {connect: [], listen: ['tcp/127.0.0.1:7999']}\n"
+                        "security:\n  bridge: {user: lab-dev, password_file: d.pw, cert_file: d.pem, key_file: d.key}\n")
+    c = load_config(p, parse_overrides(["transport.emulator.connect=['tcp/127.0.0.1:7001']"]))
+    assert c.transport.device.listen == ["tcp/127.0.0.1:7999"] and c.transport.device.connect == ["tcp/127.0.0.1:7001"]
+    assert c.security.device.user == "lab-dev"
+    err = capsys.readouterr().err
+    assert "transport.emulator is now transport.device" in err and "security.bridge is now security.device" in err
+    assert "--set transport.emulator.connect: now transport.device.connect" in err
+
+
+def test_a_file_with_both_the_old_and_the_new_name_of_a_field_is_refused(tmp_path):
+    p = write(tmp_path, f"extends: {CONFIGS / 'default.yaml'}\n"
+                        "transport:\n  emulator: {connect: [], listen: []}\n  device: {connect: [], listen: []}\n")
+    with pytest.raises(ConfigError, match="transport.emulator and transport.device are the same field"):
+        load_config(p)

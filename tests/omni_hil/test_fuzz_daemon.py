@@ -45,7 +45,7 @@ def test_10000_malformed_states_are_refused_and_nothing_unsafe_goes_out(loop):
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
     states: set[int] = set()
     commands: list[wire.CommandMsg] = []
-    watch = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.emulator.listen), listen=[])).open()
+    watch = Link(h.cfg.transport, "daemon", EndpointsConfig(connect=list(h.cfg.transport.device.listen), listen=[])).open()
     h.links.append(watch)
     watch.subscribe(keys.state, lambda b: states.add(codec.decode_state(b).seq) if len(b) == wire.STATE_SIZE and b[8:13] == b"omni0" else None)
     watch.subscribe(keys.command, lambda b: commands.append(codec.decode_command(b)))
@@ -92,7 +92,7 @@ def test_10000_malformed_commands_are_refused_by_the_emulator_which_keeps_its_ra
     start_running(h)
     codec = wire.Codec.from_config(h.cfg)
     keys = wire.keys(h.cfg.transport.key_prefix, h.cfg.transport.device_id)
-    put = h.publisher(keys.command, h.cfg.transport.emulator.listen)
+    put = h.publisher(keys.command, h.cfg.transport.device.listen)
     before = watcher.samples[-1][1].rejected_commands
     t0 = time.monotonic()
     for i, p in enumerate(malformed_commands(codec, 10_000)):

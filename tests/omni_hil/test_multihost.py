@@ -25,7 +25,7 @@ from tests.support.guard import process_fixture
 
 pytestmark = pytest.mark.process
 
-PASSWORDS = {"controller": "mh-c", "bridge": "mh-b", "operator": "mh-o"}
+PASSWORDS = {"controller": "mh-c", "device": "mh-b", "operator": "mh-o"}
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -76,7 +76,7 @@ class TwoHosts:
         base = load_config(CONFIGS / "secure.yaml")
         credentials = write_credentials(tmp, base.security, PASSWORDS)
         self.cfg = make_config(base, **{
-            "transport.daemon.connect": [ep], "transport.emulator.connect": [ep],
+            "transport.daemon.connect": [ep], "transport.device.connect": [ep],
             "security.router.listen": [ep], **credentials,
             **TOLERANT,   # this VM's stalls; the cut below is 1.5 s
         })

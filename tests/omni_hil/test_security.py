@@ -30,7 +30,7 @@ from tests.support.net import free_port
 
 pytestmark = pytest.mark.process
 
-PASSWORDS = {"controller": "c0ntr0l-pw", "bridge": "br1dge-pw", "operator": "0perat0r-pw"}
+PASSWORDS = {"controller": "c0ntr0l-pw", "device": "br1dge-pw", "operator": "0perat0r-pw"}
 FORGED_NM = (0.123456789, -0.123456789, 0.0987654321)
 
 
@@ -74,7 +74,7 @@ class SecureHarness(LoopHarness):
         self.cfg = with_overrides(self.cfg, {
             "transport.mode": "client",
             "transport.daemon.connect": [self.router_ep], "transport.daemon.listen": [],
-            "transport.emulator.connect": [self.router_ep], "transport.emulator.listen": [],
+            "transport.device.connect": [self.router_ep], "transport.device.listen": [],
             "security.enabled": True,
             "security.router.listen": [self.router_ep],
             **credentials,
@@ -144,8 +144,8 @@ def secure(tmp_path):
 def test_the_router_config_denies_by_default_and_lets_each_role_only_its_own_puts(cfg, tmp_path):
     users = tmp_path / "u.txt"
     users.write_text("omni-controller:a\nomni-bridge:b\nomni-operator:c\n")
-    c = with_overrides(cfg, {"transport.mode": "client", "transport.daemon.listen": [], "transport.emulator.listen": [],
-                             "transport.emulator.connect": ["tcp/127.0.0.1:7449"],
+    c = with_overrides(cfg, {"transport.mode": "client", "transport.daemon.listen": [], "transport.device.listen": [],
+                             "transport.device.connect": ["tcp/127.0.0.1:7449"],
                              "transport.daemon.connect": ["tcp/127.0.0.1:7449"],
                              "security.enabled": True, "security.router.users_file": str(users)})
     acl = security.router_config(c)["access_control"]
@@ -159,7 +159,7 @@ def test_the_router_config_denies_by_default_and_lets_each_role_only_its_own_put
                 if rules[rid]["messages"] == ["put"] and rules[rid]["flows"] == ["ingress"]}
 
     assert may_put_in("controller") == {k.command, k.status}
-    assert may_put_in("bridge") == {k.state}
+    assert may_put_in("device") == {k.state}
     assert may_put_in("operator") == set()
     # with tls: every subject needs the certificate's common name as well, and the router mutual TLS
     for name in ("ca.pem", "router.pem", "router.key"):
@@ -168,7 +168,7 @@ def test_the_router_config_denies_by_default_and_lets_each_role_only_its_own_put
                            "security.router.cert_file": str(tmp_path / "router.pem"),
                            "security.router.key_file": str(tmp_path / "router.key"),
                            "security.router.listen": ["tls/127.0.0.1:7449"],
-                           "transport.emulator.connect": ["tls/127.0.0.1:7449"],
+                           "transport.device.connect": ["tls/127.0.0.1:7449"],
                            "transport.daemon.connect": ["tls/127.0.0.1:7449"]})
     rc = security.router_config(t)
     assert rc["transport"]["link"]["tls"]["enable_mtls"] is True
@@ -231,7 +231,7 @@ def test_rogue_clients_move_nothing_and_their_attempts_are_logged(secure, tmp_pa
                                     else mallory_heard.append(b))
     time.sleep(0.5)
     before = h.status()
-    put_cmd = {r: rogues[r].publisher(keys.command) for r in ("operator", "bridge", "mallory") if r in rogues}
+    put_cmd = {r: rogues[r].publisher(keys.command) for r in ("operator", "device", "mallory") if r in rogues}
     put_state = {r: rogues[r].publisher(keys.state) for r in ("operator", "controller", "mallory") if r in rogues}
     from omni_hil.control import safety
 

@@ -109,4 +109,4 @@ def test_random_bytes_never_raise_anything_but_wire_error():
 def test_keys():
     k = wire.keys("lab/omni", "dev1")
     assert k.state == "lab/omni/dev1/state" and k.command == "lab/omni/dev1/command"
-    assert k.ctl == "lab/omni/dev1/ctl" and k.alive_bridge == "lab/omni/dev1/alive/bridge"
+    assert k.ctl == "lab/omni/dev1/ctl" and k.alive_device == "lab/omni/dev1/alive/bridge"

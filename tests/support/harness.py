@@ -110,7 +110,7 @@ class StateWatcher:
         self.samples: list = []
         self.commands: list = []
         self._lock = threading.Lock()
-        connect = list(cfg.transport.emulator.listen) + list(cfg.transport.daemon.listen)
+        connect = list(cfg.transport.device.listen) + list(cfg.transport.daemon.listen)
         self.link = Link(cfg.transport, "daemon", endpoints or EndpointsConfig(connect=connect, listen=[]), login).open()
         keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
         self.link.subscribe(keys.state, self._on)
