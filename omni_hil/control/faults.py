@@ -4,16 +4,17 @@ daemon faults on, and the device's own fault bits (``DeviceFault``).
 Each is a ``str`` whose value is the name used everywhere (the wire's status, status JSON,
 summary.json, /omni/io decision texts, /omni/log, exit reports): ``str()``, f-strings,
 ``json`` and ``orjson`` all give the bare name, and a reason equals its name, on every
-Python the project supports (``str, Enum`` with ``__str__``, not 3.11's StrEnum). A
+Python the project supports (``types.Named``). A
 control law reports its own reason as a plain string (``laws.base.LawOutput.fault``)."""
 
 from __future__ import annotations
 
-from enum import Enum
 from typing import Union
 
+from omni_hil.types import Named
 
-class Fault(str, Enum):
+
+class Fault(Named):
     # safety's trips (safety.apply)
     NON_FINITE_TORQUE = "non_finite_torque"
     JOINT_VELOCITY = "joint_velocity"
@@ -30,9 +31,6 @@ class Fault(str, Enum):
     DEVICE_WATCHDOG = "device_watchdog"
     OUT_OF_ORDER_SAMPLES = "out_of_order_samples"
     RECORDING_FAILED = "recording_failed"
-
-    def __str__(self) -> str:
-        return self.value
 
 
 class DeviceFault(str):

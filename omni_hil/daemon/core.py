@@ -13,7 +13,6 @@ decisions with the recorded ones. The parts it composes decide one thing each:
 from __future__ import annotations
 
 import json
-from enum import Enum
 from typing import Any, NamedTuple
 
 from omni_hil.control import safety
@@ -28,16 +27,14 @@ from omni_hil.daemon.mode_controller import ModeController
 from omni_hil.control.cycle import ControlStep, CycleState, Diagnostics, Sample
 from omni_hil.control.metrics import SummaryAccumulator
 from omni_hil.daemon.supervisor import Event, Mode
+from omni_hil.types import Named
 
 
-class DecisionKind(str, Enum):
+class DecisionKind(Named):
     REJECT = "reject"
     MISS = "miss"
     STALL = "stall"
     MODE = "mode"
-
-    def __str__(self) -> str:
-        return self.value
 
 
 class Decision(NamedTuple):

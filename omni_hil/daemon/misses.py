@@ -8,20 +8,17 @@ means a stall or FAULT is the stall tracker's to say (``stalls.StallTracker``)."
 
 from __future__ import annotations
 
-from enum import Enum
 from typing import NamedTuple
 
 from omni_hil.protocol import wire
+from omni_hil.types import Named
 
 
-class MissKind(str, Enum):
+class MissKind(Named):
     GAP = "gap"
     AFTER_NEXT_TICK = "after_next_tick"
     REPLY_LATENCY = "reply_latency"
     COMPUTE = "compute"
-
-    def __str__(self) -> str:
-        return self.value
 
 
 class Miss(NamedTuple):

@@ -29,16 +29,14 @@ from typing import NamedTuple
 
 from omni_hil.config import OmniConfig
 from omni_hil.control.faults import Fault
+from omni_hil.types import Named
 
 
-class StallNote(str, Enum):
+class StallNote(Named):
     BEGIN = "begin"                   # the timer saw samples stop
     RIDDEN = "ridden"                 # a stall counted, ridden through
     RECOVERED = "recovered"           # the device applies our replies again
     NOT_RECOVERED = "not_recovered"   # ... not within the ride-through: FAULT
-
-    def __str__(self) -> str:
-        return self.value
 
 
 class StallReport(NamedTuple):
