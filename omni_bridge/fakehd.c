@@ -10,11 +10,20 @@
  *
  * The arm: per HD joint, an inertia with viscous damping driven by the joint torque that
  * was set in the last frame (when force output is enabled), no gravity, soft stops at
- * +-2 rad; or, with hold set, the angles the test wrote. */
+ * +-2 rad; or, with hold set, the angles the test wrote.
+ *
+ * What a real unit also shows, each from its device's fields: HD_CURRENT_POSITION, the
+ * device's own forward kinematics of its angles through a "true" joint map (θ = S A q + o,
+ * as omni_bridge/joint_map.py's to_paper) and the paper's Eq. 40 with the true geometry,
+ * plus a frame offset, in mm; the nominal forces and the motor temperatures; the model
+ * string. And what a real library does on its own: force output turned off at the next
+ * frame (force_off_next), an error from a calibration call (calibration_error), a stuck
+ * scheduler (freeze), and late servo ticks counted (missed_slots). */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
+#include <stddef.h>
 #include <pthread.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -43,6 +52,8 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define HD_INVALID_OPERATION 0x0102
 #define HD_BAD_HANDLE 0x0104
 #define HD_DEVICE_FAULT 0x0300
+#define HD_COMM_ERROR 0x0302
+#define HD_COMM_CONFIG_ERROR 0x0303
 #define HD_ILLEGAL_BEGIN 0x0400
 #define HD_ILLEGAL_END 0x0401
 #define HD_SCHEDULER_FULL 0x0501
@@ -50,10 +61,14 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define HD_CALLBACK_DONE 0
 #define HD_CALLBACK_CONTINUE 1
 #define HD_CURRENT_BUTTONS 0x2000
+#define HD_CURRENT_POSITION 0x2050
 #define HD_CURRENT_JOINT_ANGLES 0x2100
 #define HD_CALIBRATION_STYLE 0x2555
 #define HD_DEVICE_MODEL_TYPE 0x2501
 #define HD_DEVICE_SERIAL_NUMBER 0x2504
+#define HD_NOMINAL_MAX_FORCE 0x2603
+#define HD_NOMINAL_MAX_CONTINUOUS_FORCE 0x2604
+#define HD_MOTOR_TEMPERATURE 0x2605
 #define HD_CURRENT_JOINT_TORQUE 0x2703
 #define HD_FORCE_OUTPUT 0x4000
 #define HD_CALIBRATION_OK 0x5000
@@ -66,12 +81,19 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define FAKE_MAGIC 0x44484b46u /* "FKHD" */
 #define FAKE_MAX_DEV 2
 #define FAKE_LOG 8192
+#define FAKE_NTEMP 6            /* HD_MOTOR_TEMPERATURE: the real library writes up to 6 doubles */
 
 struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     double angles_rad[3];       /* HD joint angles */
     double velocity_rad_s[3];
     double torque_mnm[3];       /* the last joint torque committed by hdEndFrame */
     double max_abs_torque_mnm[3];
+    double true_offset_rad[3];  /* the true joint map θ = S A q + o: o (HD_CURRENT_POSITION) */
+    double frame_offset_mm[3];  /* added to the Eq. 40 position, in the device's frame [mm] */
+    double l1_m, l2_m, ly_m, lz_m; /* the true geometry of Eq. 40 [m] */
+    double nominal_max_force_n; /* HD_NOMINAL_MAX_FORCE [N] */
+    double nominal_max_continuous_force_n; /* HD_NOMINAL_MAX_CONTINUOUS_FORCE [N] */
+    double temperature[FAKE_NTEMP]; /* HD_MOTOR_TEMPERATURE, normalised 0..1 per motor */
     uint64_t torque_sets;       /* frames that set HD_CURRENT_JOINT_TORQUE */
     uint64_t nonzero_while_disabled; /* nonzero torque set after hdDisableDevice or with force off */
     int32_t hold;               /* 1: the test sets angles_rad, the arm does not move */
@@ -82,7 +104,12 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     int32_t force_enabled;
     int32_t disabled;           /* hdDisableDevice was called */
     int32_t calibration_updates;
+    int32_t true_sign[3];       /* the true joint map: S, +1 or -1 per joint */
+    int32_t true_elbow_relative; /* 1: A adds the shoulder to the elbow (θ3 = s3 (q2 + q3) + o3) */
+    int32_t force_off_next;     /* at the next hdBeginFrame of this device force output goes off, then cleared */
+    int32_t calibration_error;  /* an HD error hdUpdateCalibration pushes (and fails) once, then cleared */
     char name[32];
+    char model[32];             /* hdGetString(HD_DEVICE_MODEL_TYPE); NUL-terminated unless all 32 are used */
 };
 
 struct fake_log { uint64_t tick; int32_t dev; int32_t force_enabled; double torque_mnm[3]; };
@@ -92,6 +119,7 @@ struct fake_control {
     int32_t ndev;
     double rate_hz;
     uint64_t ticks;
+    uint64_t missed_slots;      /* ticks that started more than one period after their deadline */
     int32_t scheduler_running;
     int32_t scheduled;          /* callbacks scheduled (asynchronous) */
     int32_t unscheduled;
@@ -99,11 +127,17 @@ struct fake_control {
     int32_t fail_init;          /* hdInitDevice fails with HD_DEVICE_FAULT */
     int32_t max_priority_seen;
     int32_t stopped;            /* hdStopScheduler was called */
-    int32_t pad;
+    int32_t freeze;             /* while nonzero the scheduler thread calls no callback (it sleeps) */
     uint64_t log_n;
     struct fake_dev dev[FAKE_MAX_DEV];
     struct fake_log log[FAKE_LOG];
 };
+
+/* the layout rule, checked: 8-byte fields first, no padding (the Python mirror has none) */
+_Static_assert(sizeof(struct fake_dev) == offsetof(struct fake_dev, model) + 32 && sizeof(struct fake_dev) % 8 == 0,
+               "struct fake_dev is padded");
+_Static_assert(offsetof(struct fake_control, dev) == 72 && sizeof(struct fake_log) == 40,
+               "struct fake_control is padded");
 
 static struct fake_control *C;
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
@@ -139,7 +173,18 @@ static void attach(void) {
         C->magic = FAKE_MAGIC;
         C->ndev = 2;
         C->rate_hz = 1000.0;
-        for (int i = 0; i < FAKE_MAX_DEV; i++) C->dev[i].calibration = HD_CALIBRATION_OK;
+        for (int i = 0; i < FAKE_MAX_DEV; i++) {
+            struct fake_dev *d = &C->dev[i];
+            d->calibration = HD_CALIBRATION_OK;
+            /* the bridge's default joint map and the kinematics' geometry: a default bridge
+             * sees a position consistent with its angles */
+            d->true_sign[0] = -1; d->true_sign[1] = 1; d->true_sign[2] = 1;
+            d->l1_m = 0.133; d->l2_m = 0.133; d->ly_m = 0.023; d->lz_m = 0.168;
+            d->nominal_max_force_n = 3.3;            /* the Omni's rating */
+            d->nominal_max_continuous_force_n = 0.88;
+            for (int k = 0; k < FAKE_NTEMP; k++) d->temperature[k] = 0.2;
+            strcpy(d->model, "PHANTOM Omni (fake)");
+        }
         strcpy(C->dev[0].name, "Default Device");
         strcpy(C->dev[1].name, "Omni2");
     }
@@ -178,6 +223,8 @@ void hdBeginFrame(HHD h) {
     current = h;
     int slow = __atomic_exchange_n(&C->slow_next_ms, 0, __ATOMIC_SEQ_CST);
     if (slow > 0) usleep((useconds_t)slow * 1000);
+    if (__atomic_exchange_n(&C->dev[h].force_off_next, 0, __ATOMIC_SEQ_CST))
+        C->dev[h].force_enabled = 0;   /* the library's own safety shutdown: the bridge must notice */
     int err = __atomic_exchange_n(&C->dev[h].inject_error, 0, __ATOMIC_SEQ_CST);
     if (err) push_error((HDerror)err, h);
 }
@@ -211,11 +258,13 @@ HDErrorInfo hdGetError(void) {
 HDstring hdGetErrorString(HDerror code) {
     switch (code) {
     case HD_SUCCESS: return "No error";
+    case 0x0101: return "Invalid value";
     case 0x0200: return "Warm motors";
     case 0x0201: return "Exceeded max force";
     case 0x0203: return "Exceeded max velocity";
     case 0x0300: return "Device fault";
     case 0x0302: return "Communication error";
+    case 0x0303: return "Communication configuration error";
     case 0x0304: return "Timer error";
     default: return "Fake HD error";
     }
@@ -233,10 +282,30 @@ HDboolean hdIsEnabled(HDenum cap) {
     return valid(current) && cap == HD_FORCE_OUTPUT && C->dev[current].force_enabled;
 }
 
+/* HD_CURRENT_POSITION: the true map θ = S A q + o (joint_map.py's to_paper), then Eq. 40 [mm] */
+static void position_mm(const struct fake_dev *d, double out[3]) {
+    const double *q = d->angles_rad, *o = d->true_offset_rad;
+    const int32_t *s = d->true_sign;
+    double t1 = s[0] * q[0] + o[0];
+    double t2 = s[1] * q[1] + o[1];
+    double t3 = s[2] * (d->true_elbow_relative ? q[2] + q[1] : q[2]) + o[2];
+    double reach = d->l1_m * cos(t2) + d->l2_m * sin(t3);
+    out[0] = 1e3 * (-sin(t1) * reach) + d->frame_offset_mm[0];
+    out[1] = 1e3 * (d->l1_m * sin(t2) - d->l2_m * cos(t3) + d->ly_m) + d->frame_offset_mm[1];
+    out[2] = 1e3 * (cos(t1) * reach - d->lz_m) + d->frame_offset_mm[2];
+}
+
 void hdGetDoublev(HDenum what, HDdouble *out) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
-    if (what == HD_CURRENT_JOINT_ANGLES) memcpy(out, C->dev[current].angles_rad, 3 * sizeof(double));
-    else push_error(HD_INVALID_ENUM, current);
+    const struct fake_dev *d = &C->dev[current];
+    switch (what) {
+    case HD_CURRENT_JOINT_ANGLES: memcpy(out, d->angles_rad, 3 * sizeof(double)); break;
+    case HD_CURRENT_POSITION: position_mm(d, out); break;
+    case HD_NOMINAL_MAX_FORCE: out[0] = d->nominal_max_force_n; break;
+    case HD_NOMINAL_MAX_CONTINUOUS_FORCE: out[0] = d->nominal_max_continuous_force_n; break;
+    case HD_MOTOR_TEMPERATURE: memcpy(out, d->temperature, FAKE_NTEMP * sizeof(double)); break;
+    default: push_error(HD_INVALID_ENUM, current);
+    }
 }
 void hdGetIntegerv(HDenum what, HDint *out) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
@@ -251,8 +320,14 @@ void hdSetDoublev(HDenum what, const HDdouble *in) {
     memcpy(pending[current], in, 3 * sizeof(double));
     pending_set[current] = 1;
 }
+static char model_buf[FAKE_MAX_DEV][33];
 HDstring hdGetString(HDenum what) {
-    if (what == HD_DEVICE_MODEL_TYPE) return "PHANTOM Omni (fake)";
+    if (what == HD_DEVICE_MODEL_TYPE) {
+        if (!C || current >= (HHD)C->ndev || current >= FAKE_MAX_DEV) return "PHANTOM Omni (fake)";
+        memcpy(model_buf[current], C->dev[current].model, 32);   /* terminated even if all 32 are used */
+        model_buf[current][32] = 0;
+        return model_buf[current];
+    }
     if (what == HD_DEVICE_SERIAL_NUMBER) return "FAKE-0001";
     push_error(HD_INVALID_ENUM, current);
     return NULL;
@@ -264,6 +339,8 @@ HDenum hdCheckCalibration(void) {
 }
 void hdUpdateCalibration(HDenum style) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
+    int err = __atomic_exchange_n(&C->dev[current].calibration_error, 0, __ATOMIC_SEQ_CST);
+    if (err) { push_error((HDerror)err, current); return; }   /* the call fails: nothing updated */
     if (!(style & (HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET))) { push_error(HD_INVALID_VALUE, current); return; }
     C->dev[current].calibration_updates++;
     if (C->dev[current].calibration == HD_CALIBRATION_NEEDS_UPDATE) C->dev[current].calibration = HD_CALIBRATION_OK;
@@ -298,13 +375,19 @@ static void *scheduler_main(void *arg) {
     struct timespec next;
     clock_gettime(CLOCK_MONOTONIC, &next);
     while (running) {
+        if (__atomic_load_n(&C->freeze, __ATOMIC_SEQ_CST)) {   /* stuck: alive, calling nothing */
+            usleep(1000);
+            continue;                      /* the first tick after it is late: a missed slot */
+        }
         long period_ns = (long)(1e9 / C->rate_hz);
         next.tv_nsec += period_ns;
         while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec++; }
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL) == EINTR) {}
         struct timespec now;
         clock_gettime(CLOCK_MONOTONIC, &now);
-        if ((now.tv_sec - next.tv_sec) * 1000000000L + (now.tv_nsec - next.tv_nsec) > 5 * period_ns)
+        long late_ns = (now.tv_sec - next.tv_sec) * 1000000000L + (now.tv_nsec - next.tv_nsec);
+        if (late_ns > period_ns) C->missed_slots++;
+        if (late_ns > 5 * period_ns)
             next = now;                    /* far behind: no burst of catch-up ticks */
         tick_start = now;
         for (int i = 0; i < 8; i++) {

@@ -11,20 +11,38 @@ from pathlib import Path
 
 
 MAGIC = 0x44484B46
-MAX_DEV, LOG = 2, 8192
+MAX_DEV, LOG, NTEMP = 2, 8192, 6
 
 HD_CALIBRATION_OK, HD_CALIBRATION_NEEDS_UPDATE, HD_CALIBRATION_NEEDS_MANUAL_INPUT = 0x5000, 0x5001, 0x5002
 HD_EXCEEDED_MAX_FORCE, HD_EXCEEDED_MAX_VELOCITY, HD_WARM_MOTORS = 0x201, 0x203, 0x200
-HD_COMM_ERROR, HD_TIMER_ERROR = 0x302, 0x304
+HD_COMM_ERROR, HD_COMM_CONFIG_ERROR, HD_TIMER_ERROR = 0x302, 0x303, 0x304
+HD_INVALID_VALUE = 0x101
+HD_CURRENT_POSITION, HD_DEVICE_MODEL_TYPE = 0x2050, 0x2501
+HD_NOMINAL_MAX_FORCE, HD_NOMINAL_MAX_CONTINUOUS_FORCE, HD_MOTOR_TEMPERATURE = 0x2603, 0x2604, 0x2605
+
+# what a fresh control file holds per device (the C side's attach() sets the same): the
+# bridge's default joint map and the kinematics' geometry, the Omni's force rating
+DEFAULT_TRUE_SIGN = (-1, 1, 1)
+DEFAULT_GEOMETRY_M = (0.133, 0.133, 0.023, 0.168)          # l1, l2, ly, lz
+DEFAULT_NOMINAL_MAX_FORCE_N, DEFAULT_NOMINAL_MAX_CONTINUOUS_FORCE_N = 3.3, 0.88
+DEFAULT_TEMPERATURE = 0.2
+DEFAULT_MODEL = b"PHANTOM Omni (fake)"
 
 
 class FakeDev(ctypes.Structure):
     _fields_ = [("angles_rad", ctypes.c_double * 3), ("velocity_rad_s", ctypes.c_double * 3),
                 ("torque_mnm", ctypes.c_double * 3), ("max_abs_torque_mnm", ctypes.c_double * 3),
+                ("true_offset_rad", ctypes.c_double * 3), ("frame_offset_mm", ctypes.c_double * 3),
+                ("l1_m", ctypes.c_double), ("l2_m", ctypes.c_double), ("ly_m", ctypes.c_double),
+                ("lz_m", ctypes.c_double), ("nominal_max_force_n", ctypes.c_double),
+                ("nominal_max_continuous_force_n", ctypes.c_double), ("temperature", ctypes.c_double * NTEMP),
                 ("torque_sets", ctypes.c_uint64), ("nonzero_while_disabled", ctypes.c_uint64),
                 ("hold", ctypes.c_int32), ("calibration", ctypes.c_int32), ("inject_error", ctypes.c_int32),
                 ("buttons", ctypes.c_int32), ("initialized", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
-                ("disabled", ctypes.c_int32), ("calibration_updates", ctypes.c_int32), ("name", ctypes.c_char * 32)]
+                ("disabled", ctypes.c_int32), ("calibration_updates", ctypes.c_int32),
+                ("true_sign", ctypes.c_int32 * 3), ("true_elbow_relative", ctypes.c_int32),
+                ("force_off_next", ctypes.c_int32), ("calibration_error", ctypes.c_int32),
+                ("name", ctypes.c_char * 32), ("model", ctypes.c_char * 32)]
 
 
 class FakeLog(ctypes.Structure):
@@ -34,15 +52,17 @@ class FakeLog(ctypes.Structure):
 
 class FakeControl(ctypes.Structure):
     _fields_ = [("magic", ctypes.c_uint32), ("ndev", ctypes.c_int32), ("rate_hz", ctypes.c_double),
-                ("ticks", ctypes.c_uint64), ("scheduler_running", ctypes.c_int32), ("scheduled", ctypes.c_int32),
+                ("ticks", ctypes.c_uint64), ("missed_slots", ctypes.c_uint64),
+                ("scheduler_running", ctypes.c_int32), ("scheduled", ctypes.c_int32),
                 ("unscheduled", ctypes.c_int32), ("slow_next_ms", ctypes.c_int32), ("fail_init", ctypes.c_int32),
-                ("max_priority_seen", ctypes.c_int32), ("stopped", ctypes.c_int32), ("pad", ctypes.c_int32),
+                ("max_priority_seen", ctypes.c_int32), ("stopped", ctypes.c_int32), ("freeze", ctypes.c_int32),
                 ("log_n", ctypes.c_uint64), ("dev", FakeDev * MAX_DEV), ("log", FakeLog * LOG)]
 
 
 class Control:
     """The control file, created with the library's defaults (two devices, calibrated,
-    'Default Device' and 'Omni2'), mapped for reading and writing."""
+    'Default Device' and 'Omni2', each with the true map and geometry, ratings,
+    temperatures and model above), mapped for reading and writing."""
 
     def __init__(self, path: Path):
         self.path = path
@@ -54,8 +74,15 @@ class Control:
         self.c = FakeControl.from_buffer(self._mm)
         self.c.magic, self.c.ndev, self.c.rate_hz = MAGIC, 2, 1000.0
         for i, name in enumerate((b"Default Device", b"Omni2")):
-            self.c.dev[i].calibration = HD_CALIBRATION_OK
-            self.c.dev[i].name = name
+            d = self.c.dev[i]
+            d.calibration = HD_CALIBRATION_OK
+            d.name = name
+            d.model = DEFAULT_MODEL
+            d.true_sign[:] = DEFAULT_TRUE_SIGN
+            d.l1_m, d.l2_m, d.ly_m, d.lz_m = DEFAULT_GEOMETRY_M
+            d.nominal_max_force_n = DEFAULT_NOMINAL_MAX_FORCE_N
+            d.nominal_max_continuous_force_n = DEFAULT_NOMINAL_MAX_CONTINUOUS_FORCE_N
+            d.temperature[:] = (DEFAULT_TEMPERATURE,) * NTEMP
 
     def dev(self, i: int = 0) -> FakeDev:
         return self.c.dev[i]
@@ -66,6 +93,15 @@ class Control:
         for k in range(3):
             d.angles_rad[k] = q[k]
             d.velocity_rad_s[k] = 0.0
+
+    def set_true_map(self, sign=DEFAULT_TRUE_SIGN, offset_rad=(0.0, 0.0, 0.0), elbow_relative: bool = False,
+                     i: int = 0) -> None:
+        """The device's own joint convention, what HD_CURRENT_POSITION is computed through:
+        θ = S A q + offset (omni_bridge/joint_map.py's to_paper)."""
+        d = self.c.dev[i]
+        d.true_sign[:] = tuple(sign)
+        d.true_offset_rad[:] = tuple(offset_rad)
+        d.true_elbow_relative = 1 if elbow_relative else 0
 
     def torques(self, since: int = 0, dev: int | None = None) -> list[tuple[int, int, bool, tuple[float, float, float]]]:
         """(log index, device, force enabled, torque [mN·m]) of every frame that set a joint
