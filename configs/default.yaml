@@ -183,6 +183,16 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   check_pose_rate_hz: 5.0
   inkwell_theta_rad: [0.0, -0.26, -0.5]   # the paper's θ(0): the experiment starts from the inkwell
   stop_zero_ticks: 20                   # on stop: 20 ms of zero torque, then the scheduler stops
+  # The unit's limits. The vendor rates the Omni at 3.3 N peak and 0.88 N continuous at the
+  # tip (HD_NOMINAL_MAX_FORCE, ..._CONTINUOUS_FORCE, read at open): at the 0.133 m links that
+  # is 0.44 and 0.117 N·m. device.torque_limit_nm is the peak clamp; the bridge refuses one
+  # above the unit's rating. A joint holds it at most peak_time_s, then falls to continuous.
+  rated_force_lever_m: [0.133, 0.133, 0.133]
+  continuous_torque_nm: null            # null: the unit's continuous rating at the lever
+  peak_time_s: 1.0                      # an assumption: no published i²t figure for the Omni
+  motor_warm_fraction: 0.8              # normalised temperature: the warm-motors bit before the library's
+  pose_tolerance_mm: 5.0                # the position interlock (README "Running against a real Omni")
+  disable_device_on_exit: auto          # skipped on FireWire models, where it crashes
   devices:
     - device_id: null                   # null: transport.device_id
       hd_device_name: null              # null: HD_DEFAULT_DEVICE
@@ -190,6 +200,7 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
         sign: [-1, 1, 1]                # the ROS drivers negate the turret
         offset_rad: [0.0, 0.0, 0.0]
         hd_elbow: absolute              # OpenHaptics reports θ3 absolute, like the paper (ROS: j2 − j1 is relative)
+        frame_offset_mm: [0.0, 0.0, 0.0]  # HD_CURRENT_POSITION − 1000 f(θ): measure it with --fit-joint-map
 
 sim:
   error_window_s: 20.0

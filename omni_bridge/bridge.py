@@ -1,68 +1,114 @@
 """omni-bridge: every configured Omni on one HD scheduler, each behind the shared device
 side (omni_hil.protocol.device_side) and on its own keys over Zenoh.
 
-The servo callback runs once per HD scheduler tick (``bridge.servo_rate_hz``), on the
-scheduler's thread, and in it, for each device: its frame, the joints and buttons, the
-calibration check, the errors the library queued, and the torque (the newest fresh
-enabled command, or zero) through HD_CURRENT_JOINT_TORQUE. Every
-``servo_rate_hz / loop.rate_hz`` ticks it publishes one state per device (seq +1 per
-state). The publisher drops rather than blocks (omni_hil.runtime.transport), so the callback
-never waits on Zenoh; commands arrive on Zenoh's threads and only replace a reference.
+Three threads, and only the first is real-time:
+- the HD scheduler's thread runs the servo tick, in C (servo.c, no Python, no GIL), once
+  per tick (``bridge.servo_rate_hz``): for each device its frame, the joints, buttons,
+  tip position and motor temperatures, the calibration check, force output checked on,
+  the HD errors the library queued, and the torque (the newest fresh enabled command, or
+  zero) clamped to the unit's continuous rating with a bounded peak (an i²t budget), set
+  through HD_CURRENT_JOINT_TORQUE. Every ``servo_rate_hz / loop.rate_hz`` ticks it wakes
+  the publisher through a pipe.
+- the publisher (``_publish_loop``) reads each device's last reading, checks the position
+  interlock, and encodes and puts the state (seq +1 per state). It never holds up a tick:
+  the tick only writes a byte to a non-blocking pipe.
+- Zenoh's threads run the intake (``on_command``: decode, order, counts, in the shared
+  device side) and hand the newest command to the tick through a seqlock.
 
 Seq and device time come from the tick: tick = the servo periods elapsed on the monotonic
 clock since the start; seq = tick // ticks_per_state; device time = seq × loop period. A
-late callback therefore skips ticks (and, past a state's boundary, seqs: the daemon sees
-a gap) instead of stretching time.
+late callback skips ticks (and, past a state's boundary, seqs: the daemon sees a gap)
+instead of stretching time.
 
-A fatal HD error (the scheduler's, or a broken call) zeroes every device's torque from
-that tick on and latches FAULT_COMM; once a state has carried it, the bridge stops and
-exits 1. An exception inside the callback zeroes the torque and ends the callback.
+A fatal HD error (the link lost, the scheduler's, a broken call: device.FATAL_ERRORS)
+zeroes every device's torque from that tick on and latches FAULT_COMM; once a state has
+carried it, the bridge stops and exits 1, and systemd restarts it (a re-plugged unit needs
+a new hdInitDevice). The main thread pings systemd's watchdog only while ticks advance.
 
-The main thread waits for a signal or a fatal error, then stops in this order: zero torque
-for ``bridge.stop_zero_ticks`` ticks (and on, until the scheduler stops), hdStopScheduler,
-hdUnschedule, force output off and hdDisableDevice, the Zenoh session closed, one JSON
-report line.
+The way out: zero torque for ``bridge.stop_zero_ticks`` ticks (and on, until the scheduler
+stops), the publisher stopped, the JSON report line, the Zenoh session closed, and only
+then the HD teardown (hdStopScheduler, hdUnschedule, force off, hdDisableDevice unless
+``bridge.disable_device_on_exit`` says not): a teardown that crashes, as hdDisableDevice
+is reported to on FireWire models, has nothing left to lose.
 """
 
 from __future__ import annotations
 
 import ctypes
+import json
+import os
 import threading
 import time
 from typing import Callable
 
-from omni_hil.runtime import realtime, security
-from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
-from omni_hil.protocol.device_side import DeviceSide
-from omni_hil.types import ZERO3
-from omni_hil.runtime.sdnotify import SdNotify
-from omni_hil.runtime.stats import LatencyStats
+from omni_hil.protocol import wire
+from omni_hil.protocol.device_side import DeviceSide, Reading
+from omni_hil.runtime import realtime, security
 from omni_hil.runtime.lifecycle import Process
+from omni_hil.runtime.sdnotify import SdNotify
 
 from . import hd
-from .device import OmniDevice, classify
+from .device import FATAL_ERRORS, FAULT_OF_ERROR, DeviceOpenError, OmniDevice
+from .joint_fit import Geometry, pose_error_mm
 from .joint_map import JointMap
+from .servo import Servo
+
+# Not on the wire's list of the contract's first version: bits a device side may add
+# (the daemon treats every fault bit as a fault). README "What a state reports".
+FAULT_FORCE_OFF = 1 << 5       # the library turned force output off while the bridge commands torque
+FAULT_POSE = 1 << 6            # the position interlock refused torque: f(θ) and the device disagree
 
 
 def joint_map(cfg_map) -> JointMap:
     return JointMap(tuple(cfg_map.sign), tuple(cfg_map.offset_rad), cfg_map.hd_elbow == "relative")
 
 
-def make_devices(cfg: OmniConfig, lib: ctypes.CDLL) -> list[OmniDevice]:
-    return [OmniDevice(lib, d.device_id or cfg.transport.device_id, d.hd_device_name, joint_map(d.joint_map),
-                       cfg.device.counts_per_rev, cfg.device.torque_limit_nm, list(cfg.bridge.calibration_styles))
-            for d in cfg.bridge.devices]
-
-
 class Served:
-    """One device and its protocol side, its key and its publisher."""
+    """One device: its HD side, its protocol side, its keys and publisher, its slot in the tick."""
 
-    def __init__(self, cfg: OmniConfig, dev: OmniDevice):
-        self.dev = dev
-        self.keys = wire.keys(cfg.transport.key_prefix, dev.device_id)
-        self.side = DeviceSide(wire.Codec.from_config(cfg, dev.device_id), cfg.watchdog_ns)
+    def __init__(self, cfg: OmniConfig, index: int, dcfg, lib: ctypes.CDLL):
+        self.index = index
+        self.device_id = dcfg.device_id or cfg.transport.device_id
+        self.dev = OmniDevice(lib, self.device_id, dcfg.hd_device_name, joint_map(dcfg.joint_map),
+                              cfg.device.counts_per_rev, list(cfg.bridge.calibration_styles))
+        self.frame_offset_mm = tuple(dcfg.joint_map.frame_offset_mm)
+        self.keys = wire.keys(cfg.transport.key_prefix, self.device_id)
+        self.side = DeviceSide(wire.Codec.from_config(cfg, self.device_id), cfg.watchdog_ns)
         self.put: Callable[[bytes], None] = lambda data: None
+        self.last_seq = -1
+        self.pose_refused: str | None = None     # why the interlock refused torque, once it did
+        self.pose_error_max_mm = 0.0
+
+
+def clamp_limits(cfg: OmniConfig, s: Served) -> tuple[tuple, tuple, tuple]:
+    """(continuous, peak, i²t budget) per joint in the device's frame [mN·m, mN·m, (mN·m)²·s],
+    from the config and the unit's rating; a config above the rating is refused, naming both."""
+    b, r = cfg.bridge, s.dev.rating
+    lever = b.rated_force_lever_m
+    peak = tuple(cfg.device.torque_limit_nm)
+    cont = tuple(b.continuous_torque_nm) if b.continuous_torque_nm is not None else None
+    for j in range(3):
+        rated_peak, rated_cont = r.peak_n * lever[j], r.continuous_n * lever[j]
+        if r.peak_n > 0 and peak[j] > rated_peak * (1 + 1e-9):
+            raise DeviceOpenError(
+                f"{s.device_id}: device.torque_limit_nm[{j}] = {peak[j]:.3f} N·m is above what the unit "
+                f"({s.dev.model or 'unknown model'}) allows at joint {j + 1}: its nominal peak force "
+                f"{r.peak_n:g} N (HD_NOMINAL_MAX_FORCE) at bridge.rated_force_lever_m[{j}] = {lever[j]:g} m "
+                f"is {rated_peak:.3f} N·m")
+        if cont is not None and r.continuous_n > 0 and cont[j] > rated_cont * (1 + 1e-9):
+            raise DeviceOpenError(
+                f"{s.device_id}: bridge.continuous_torque_nm[{j}] = {cont[j]:.3f} N·m is above the unit's "
+                f"continuous rating at joint {j + 1}: {r.continuous_n:g} N (HD_NOMINAL_MAX_CONTINUOUS_FORCE) "
+                f"at {lever[j]:g} m is {rated_cont:.3f} N·m")
+    if cont is None:
+        if r.continuous_n <= 0:
+            raise DeviceOpenError(f"{s.device_id}: the library reports no continuous force rating "
+                                  "(HD_NOMINAL_MAX_CONTINUOUS_FORCE): set bridge.continuous_torque_nm")
+        cont = tuple(r.continuous_n * lever[j] for j in range(3))
+    cont = tuple(min(c, p) for c, p in zip(cont, peak))
+    budget = tuple((1e6 * (p * p - c * c)) * b.peak_time_s for c, p in zip(cont, peak))
+    return tuple(1e3 * c for c in cont), tuple(1e3 * p for p in peak), budget
 
 
 class Bridge:
@@ -71,152 +117,180 @@ class Bridge:
         self.lib = lib
         self.force = force
         self.notify = notify or SdNotify()
-        self.served = [Served(cfg, d) for d in make_devices(cfg, lib)]
+        self.served = [Served(cfg, i, d, lib) for i, d in enumerate(cfg.bridge.devices)]
+        self.geometry = Geometry.from_kinematics(cfg.kinematics)
         self.servo_period_ns = round(1e9 / cfg.bridge.servo_rate_hz)
         self.ticks_per_state = cfg.servo_ticks_per_state
         self.period_ns = cfg.loop.period_ns
-        self.callback_ns = LatencyStats()     # the servo callback's own duration
-        self.callbacks = 0
-        self.overruns = 0                      # callbacks longer than a servo period
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_w, False)
+        self.servo = Servo(lib, self.servo_period_ns, self.ticks_per_state, force, sorted(FATAL_ERRORS),
+                           FAULT_OF_ERROR, self._wake_w)
         self.states = 0
-        self.start_ns = 0
-        self.seq = -1
         self.fatal: str | None = None
         self.fatal_published = False
-        self.callbacks_done = False                # the callback returned HD_CALLBACK_DONE
-        self._zero_ticks_left: int | None = None    # set on stop: ticks of zero torque to go
-        self.stopped = threading.Event()           # zero torque has been applied for stop_zero_ticks
-        self.wake = threading.Event()
+        self.scheduled = False                 # the tick is scheduled (hdScheduleAsynchronous succeeded)
         self._handle = 0
-        self._callback = hd.CALLBACK(self._servo)  # kept: the library holds only a pointer to it
+        self._errors_seen = 0
+        self._publishing = False
+        self._publisher: threading.Thread | None = None
+        self.wake = threading.Event()           # the main thread: a stop, a fatal error out
 
-    # ------------------------------------------------------------ the servo callback
-    def _servo(self, _user: int) -> int:
-        t0 = time.perf_counter_ns()
-        try:
-            code = self._servo_tick(time.monotonic_ns())
-        except BaseException as exc:            # never leave the device holding a torque
-            self._fatal(f"servo callback: {exc.__class__.__name__}: {exc}")
-            self._zero_all()
-            code = hd.HD_CALLBACK_DONE
-        dt = time.perf_counter_ns() - t0
-        self.callback_ns.add_ns(dt)
-        self.callbacks += 1
-        if dt > self.servo_period_ns:
-            self.overruns += 1
-        if code == hd.HD_CALLBACK_DONE:
-            self.callbacks_done = True
-            self.stopped.set()
-            self.wake.set()
-        return code
+    # ------------------------------------------------------------ the intake (Zenoh's threads)
+    def on_command(self, s: Served, payload: bytes) -> None:
+        msg = s.side.on_command(payload, time.monotonic_ns())
+        if msg is None:
+            return
+        newest = s.side.newest
+        self.servo.set_command(s.index, msg.answers_seq, newest.tx_ns if newest else 0, msg.enable, msg.torque_nm)
+        if not msg.enable:
+            self.servo.clear_faults(s.index)    # the controller has seen the faults and stopped: the latch clears
 
-    def _servo_tick(self, now_ns: int) -> int:
-        if self.start_ns == 0:
-            self.start_ns = now_ns
-            self.notify.ready(status="servo loop running")
-        tick = (now_ns - self.start_ns + self.servo_period_ns // 2) // self.servo_period_ns
-        seq = tick // self.ticks_per_state
-        publish = seq > self.seq
-        if publish:
-            self.seq = seq
-        bits_by_handle = self._errors()
-        stopping = self._zero_ticks_left is not None
-        fatal = self.fatal is not None
-        for s in self.served:
-            dev, side = s.dev, s.side
-            calib = dev.begin()
-            side.note_faults(calib | bits_by_handle.get(dev.handle, 0) | bits_by_handle.get(-1, 0))
-            if stopping or fatal or not self.force:
-                if self.force:
-                    side.applied(ZERO3, dev.apply_torque(ZERO3))
-            else:
-                side.tick(dev, now_ns)
-            dev.end()
-            if publish:
-                r = dev.read()
-                s.put(side.state(seq, r._replace(device_time_ns=seq * self.period_ns), time.monotonic_ns()))
-        if publish:
-            self.states += 1
-            if fatal:
-                self.fatal_published = True    # the fault is out: the main thread stops
-                self.wake.set()
-        if stopping:
-            self._zero_ticks_left -= 1         # type: ignore[operator]
-            if self._zero_ticks_left <= 0:     # type: ignore[operator]
-                self.stopped.set()             # zero from here until the scheduler stops
-        return hd.HD_CALLBACK_CONTINUE
-
-    def _errors(self) -> dict[int, int]:
-        """The HD errors queued since the last tick, as fault bits by device handle (-1: no
-        device named); a fatal one is remembered for the main thread."""
-        errs = hd.drain_errors(self.lib)
-        if not errs:
-            return {}
-        handles = {s.dev.handle for s in self.served}
-        out: dict[int, int] = {}
-        for e in errs:
-            bits, fatal = classify([e])
-            key = e.hHD if e.hHD in handles else -1
-            out[key] = out.get(key, 0) | bits
-            text = hd.error_text(self.lib, e)
-            for s in self.served:
-                if key in (-1, s.dev.handle) and len(s.dev.errors) < 100:
-                    s.dev.errors.append(text)
-            if fatal:
-                self._fatal(text)
-        return out
-
-    def _fatal(self, text: str) -> None:
-        if self.fatal is None:
-            self.fatal = text
-            self.wake.set()
-
-    def _zero_all(self) -> None:
-        for s in self.served:
+    # ------------------------------------------------------------ the publisher's thread
+    def _publish_loop(self) -> None:
+        while self._publishing:
             try:
-                s.dev.begin()
-                s.dev.apply_torque(ZERO3)
-                s.dev.end()
-            except BaseException:
-                pass
+                os.read(self._wake_r, 256)      # blocks until the tick says a state is due
+            except OSError:
+                return
+            self._note_errors()
+            for s in self.served:
+                self._publish(s)
+
+    def _publish(self, s: Served) -> None:
+        r = self.servo.reading(s.index)
+        seq = r.tick // self.ticks_per_state
+        if seq <= s.last_seq:
+            return
+        theta = s.dev.jmap.to_paper(r.q_hd)
+        faults = r.faults | self._interlock(s, r.q_hd, r.position_mm, r.calibration)
+        side = s.side
+        side.flags = r.flags
+        s.put(side.state(seq, Reading(seq * self.period_ns, s.dev.counts(theta), r.buttons, faults), time.monotonic_ns()))
+        s.last_seq = seq
+        self.states += 1
+        if self.fatal is not None:
+            self.fatal_published = True        # the fault is out: the main thread stops
+            self.wake.set()
+
+    def _interlock(self, s: Served, q_hd, position_mm, calibration: int) -> int:
+        """Before any torque and at every state once calibrated: the device's own tip position
+        against f(θ) of the joint map. The tick applies no torque until a check has passed
+        (it runs before the first state goes out, so before any command can answer one); a
+        mismatch refuses torque for the rest of the run."""
+        if s.pose_refused is None and calibration == hd.HD_CALIBRATION_OK and self.force:
+            err = pose_error_mm(s.dev.jmap, self.geometry, s.frame_offset_mm, q_hd, position_mm)
+            s.pose_error_max_mm = max(s.pose_error_max_mm, err)
+            if err <= self.cfg.bridge.pose_tolerance_mm:
+                self.servo.dev(s.index).torque_allowed = 1
+            else:
+                self.servo.dev(s.index).torque_allowed = 0
+                s.pose_refused = (
+                    f"{s.device_id}: torque refused: the device's position {_mm(position_mm)} mm and f(θ) of the "
+                    f"joint map differ by {err:.1f} mm (tolerance {self.cfg.bridge.pose_tolerance_mm:g} mm): "
+                    "check bridge.devices[].joint_map (omni-bridge --check-pose, --fit-joint-map)")
+                print(f"omni-bridge: {s.pose_refused}", flush=True)
+        return FAULT_POSE if s.pose_refused is not None else 0
+
+    def _note_errors(self) -> None:
+        """The HD errors the tick recorded, as text per device; the first fatal one, once."""
+        errs, self._errors_seen = self.servo.errors_since(self._errors_seen)
+        handles = {s.dev.handle for s in self.served}
+        for e in errs:
+            text = hd.error_text(self.lib, hd.HDErrorInfo(e.code, e.internal, e.handle))
+            for s in self.served:
+                if (e.handle == s.dev.handle or e.handle not in handles) and len(s.dev.errors) < 100:
+                    s.dev.errors.append(text)
+            if self.fatal is None and e.code == self.servo.shared.fatal:
+                self.fatal = text
+                self.wake.set()
 
     # ------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        """Open every device, then the scheduler at the servo rate with one callback at the
-        highest priority."""
+        """Open every device, check its limits, then the scheduler at the servo rate with the
+        C tick at the highest priority, and the publisher."""
         lib = self.lib
         for s in self.served:
             s.dev.open(self.force)
+            cont, peak, budget = clamp_limits(self.cfg, s) if self.force else ((0.0,) * 3,) * 3
+            to_hd, to_paper = s.dev.torque_matrices()
+            self.servo.add_device(s.dev.handle, self.cfg.watchdog_ns, to_hd, to_paper, cont, peak, budget,
+                                  self.cfg.bridge.motor_warm_fraction, s.dev.style, s.dev.reports_temperature)
         lib.hdSetSchedulerRate(round(self.cfg.bridge.servo_rate_hz))
         lib.hdStartScheduler()
         errs = hd.drain_errors(lib)
         if errs:
             raise RuntimeError("starting the HD scheduler failed: " + "; ".join(hd.error_text(lib, e) for e in errs))
-        self._handle = lib.hdScheduleAsynchronous(self._callback, None, hd.HD_MAX_SCHEDULER_PRIORITY)
+        self._publishing = True
+        self._publisher = threading.Thread(target=self._publish_loop, name="omni-bridge publisher", daemon=True)
+        self._publisher.start()
+        self._handle = lib.hdScheduleAsynchronous(self.servo.callback, self.servo.user_data, hd.HD_MAX_SCHEDULER_PRIORITY)
         errs = hd.drain_errors(lib)
         if errs:
             raise RuntimeError("scheduling the servo callback failed: " + "; ".join(hd.error_text(lib, e) for e in errs))
+        self.scheduled = True
+        self.notify.ready(status="servo loop running")
 
-    def stop(self) -> None:
-        """Zero torque for stop_zero_ticks ticks, then scheduler stopped and unscheduled, devices disabled."""
-        if self._handle and not self.stopped.is_set():
-            self._zero_ticks_left = self.cfg.bridge.stop_zero_ticks
-            self.stopped.wait(timeout=max(0.5, 10 * self.cfg.bridge.stop_zero_ticks * self.servo_period_ns * 1e-9))
+    def pose(self, s: Served) -> tuple[tuple, tuple, tuple, int]:
+        """(HD angles, θ, the device's tip position [mm], calibration) of the last tick."""
+        r = self.servo.reading(s.index)
+        return r.q_hd, s.dev.jmap.to_paper(r.q_hd), r.position_mm, r.calibration
+
+    @property
+    def callbacks(self) -> int:
+        return self.servo.shared.callbacks
+
+    def zero(self) -> None:
+        """Zero torque for stop_zero_ticks ticks (and on, until the scheduler stops)."""
+        sh = self.servo.shared
+        if not self.scheduled or sh.zero_ticks_left >= 0:
+            return
+        sh.zero_ticks_left = self.cfg.bridge.stop_zero_ticks
+        deadline = time.monotonic() + max(0.5, 10 * self.cfg.bridge.stop_zero_ticks * self.servo_period_ns * 1e-9)
+        while sh.zero_ticks_left > 0 and time.monotonic() < deadline:
+            time.sleep(self.servo_period_ns * 1e-9)
+
+    def stop_publisher(self) -> None:
+        self._publishing = False
+        if self._publisher is not None:
+            os.write(self._wake_w, b"\0")       # wake it if no tick does
+            self._publisher.join(timeout=1.0)
+            self._publisher = None
+        self._note_errors()
+
+    def teardown(self) -> None:
+        """The HD side, last: scheduler stopped, the tick unscheduled, force off, devices closed."""
+        self.stop_publisher()
         self.lib.hdStopScheduler()
-        if self._handle:
+        if self.scheduled:
             self.lib.hdUnschedule(self._handle)
-            self._handle = 0
+            self.scheduled = False
         for s in self.served:
-            s.dev.close()
+            s.dev.close(self.cfg.bridge.disable_device_on_exit)
+        os.close(self._wake_r)
+        os.close(self._wake_w)
 
     def report(self) -> dict:
-        return {
-            "servo_rate_hz": self.cfg.bridge.servo_rate_hz, "callbacks": self.callbacks, "states": self.states,
-            "callback_overruns": self.overruns, "callback_us": self.callback_ns.summary(),
-            "fatal": self.fatal,
-            "devices": {s.dev.device_id: {"model": s.dev.model, **s.side.report(), "faults": s.side.faults,
-                                          "hd_errors": s.dev.errors[-10:]} for s in self.served},
+        sh = self.servo.shared
+        out = {
+            "servo_rate_hz": self.cfg.bridge.servo_rate_hz, "callbacks": sh.callbacks, "states": self.states,
+            "callback_overruns": sh.overruns, "callback_us": self.servo.callback_us(), "tick": "C (servo.c)",
+            "fatal": self.fatal, "devices": {},
         }
+        for s in self.served:
+            d = self.servo.dev(s.index)
+            out["devices"][s.device_id] = {
+                "model": s.dev.model, "rated_force_n": {"peak": s.dev.rating.peak_n, "continuous": s.dev.rating.continuous_n},
+                **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
+                "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
+                "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
+                "pose_error_max_mm": round(s.pose_error_max_mm, 2), "pose_refused": s.pose_refused,
+                "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
+        return out
+
+
+def _mm(v) -> str:
+    return "[" + ", ".join(f"{x:+.1f}" for x in v) + "]"
 
 
 def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> int:
@@ -227,21 +301,23 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
     with Process("omni-bridge") as proc:
         proc.catch_signals(on_stop=bridge.wake.set)
         proc.os_settings(cfg, cfg.realtime.emulator_cpus)
+        proc.on_exit(bridge.teardown)       # undone last: the HD side after the report and Zenoh
         link = proc.link(cfg.transport, "device", login)
-        proc.report(bridge.report)
+        proc.on_exit(lambda: print(json.dumps(bridge.report()), flush=True))
+        proc.on_exit(bridge.stop_publisher)
         for s in bridge.served:
             s.put = link.publisher(s.keys.state)
-            link.subscribe(s.keys.command, lambda payload, side=s.side: side.on_command(payload, time.monotonic_ns()))
+            link.subscribe(s.keys.command, lambda payload, s=s: bridge.on_command(s, payload))
             link.token(s.keys.alive_device)
         code = 1
         try:
             code = _serve(bridge, proc, duration_s)
         finally:
             bridge.notify.stopping()
-            bridge.stop()
+            bridge.zero()
         if code == 0:
             why = "on a signal" if proc.stop.is_set() else "at the end of --duration"
-            proc.say(f"stopped {why}: zero torque, scheduler stopped, devices disabled")
+            proc.say(f"stopped {why}: zero torque; report, session closed, then the scheduler stopped and the devices closed")
     return code
 
 
@@ -255,14 +331,12 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         return 1
     end = None if duration_s is None else time.monotonic() + duration_s
     last_callbacks = -1
-    while not proc.stop.is_set() and not bridge.fatal_published and not bridge.stopped.is_set():
+    while not proc.stop.is_set() and not bridge.fatal_published:
         timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
         bridge.wake.wait(timeout)
         bridge.wake.clear()
         if end is not None and time.monotonic() >= end:
             break
-        if bridge.fatal is not None and bridge.callbacks_done:
-            break                          # the callback ended (an exception): nothing will publish
         if bridge.callbacks != last_callbacks:   # the servo loop runs: tell systemd's watchdog
             last_callbacks = bridge.callbacks
             bridge.notify.watchdog()

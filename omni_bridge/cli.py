@@ -3,8 +3,12 @@
   omni-bridge [--config FILE] [--set KEY=VALUE ...] [--duration S]
       serve every device of bridge.devices on Zenoh until SIGTERM/SIGINT
   omni-bridge --check-pose [--config FILE] [--count N]
-      without force output: print the HD angles, θ in the paper's frame, x = f(θ) and the
-      nominal gravity torque, live, to check the joint map on the unit before any torque
+      without force output: print the HD angles, θ in the paper's frame, x = f(θ), the
+      device's own tip position beside it and their difference, and the nominal gravity
+      torque, live, to check the joint map on the unit before any torque
+  omni-bridge --fit-joint-map [--config FILE] [--duration S] [--out FILE]
+      without force output: record a slow sweep moved by hand and fit the joint map (signs,
+      offsets, elbow convention, the frame offset) to the device's own tip position
 """
 
 from __future__ import annotations
@@ -12,20 +16,27 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
-from omni_hil.runtime import cli_args
-from omni_hil.runtime.cli_args import add_config_args, positive_seconds
+import numpy as np
+
 from omni_hil.config import OmniConfig
-from omni_hil.runtime.lifecycle import Process
 from omni_hil.control.kinematics import forward
 from omni_hil.control.laws import pd_gravity
+from omni_hil.runtime import cli_args
+from omni_hil.runtime.cli_args import add_config_args, positive_seconds
+from omni_hil.runtime.lifecycle import Process
 
 from . import hd
 
 
+def _vec(v, scale: float = 1.0, fmt: str = "+.1f") -> str:
+    return "[" + ", ".join(f"{x * scale:{fmt}}" for x in v) + "]"
+
+
 def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
-    """Force output stays off; the servo callback only reads. One line per device and
-    sample at bridge.check_pose_rate_hz."""
+    """Force output stays off; the servo tick only reads. One line per device and sample at
+    bridge.check_pose_rate_hz."""
     from .bridge import Bridge
 
     bridge = Bridge(cfg, lib, force=False)
@@ -33,9 +44,10 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
     with Process("omni-bridge") as proc:
         proc.catch_signals()
         print("force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
-              f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does, "
-              "then check two or three known poses.", flush=True)
-        proc.on_exit(bridge.stop)
+              f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does (or run "
+              "--fit-joint-map), then check two or three known poses: device_mm and x_mm + frame offset should "
+              f"agree within bridge.pose_tolerance_mm = {cfg.bridge.pose_tolerance_mm:g} mm.", flush=True)
+        proc.on_exit(bridge.teardown)
         try:
             bridge.start()
         except Exception as exc:
@@ -45,20 +57,68 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
         while not proc.stop.is_set() and (count is None or n < count) and bridge.fatal is None:
             time.sleep(1.0 / cfg.bridge.check_pose_rate_hz)
             for s in bridge.served:
-                d = s.dev
-                q, th = d.q_hd, d.theta
+                q, th, pos, calibration = bridge.pose(s)
                 x = forward(th, k.l1_m, k.l2_m, k.ly_m, k.lz_m)
+                mine = tuple(1e3 * x[i] + s.frame_offset_mm[i] for i in range(3))
+                diff = sum((mine[i] - pos[i]) ** 2 for i in range(3)) ** 0.5
                 # the nominal gravity of the PD baseline's model, where the config has one
-                grav = "" if pd is None else "  gravity_mNm [" + ", ".join(
-                    f"{v * 1e3:+.1f}" for v in pd_gravity.gravity_nm(pd.gravity_nm, th)) + "]"
-                cal = "" if d.calibration == hd.HD_CALIBRATION_OK else "  CALIBRATION NEEDED: stylus into the inkwell"
-                print(f"{d.device_id}: hd_rad [{', '.join(f'{v:+.4f}' for v in q)}]  "
-                      f"theta_rad [{', '.join(f'{v:+.4f}' for v in th)}]  "
-                      f"x_mm [{', '.join(f'{v * 1e3:+.1f}' for v in x)}]{grav}{cal}", flush=True)
+                grav = "" if pd is None else "  gravity_mNm " + _vec(pd_gravity.gravity_nm(pd.gravity_nm, th), 1e3)
+                cal = "" if calibration == hd.HD_CALIBRATION_OK else "  CALIBRATION NEEDED: stylus into the inkwell"
+                print(f"{s.device_id}: hd_rad {_vec(q, fmt='+.4f')}  theta_rad {_vec(th, fmt='+.4f')}  "
+                      f"x_mm {_vec(x, 1e3)}  device_mm {_vec(pos)}  diff_mm {diff:.1f}{grav}{cal}", flush=True)
             n += 1
     if bridge.fatal is not None:
         print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
         return 1
+    return 0
+
+
+def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> int:
+    """Force output stays off. Samples the HD angles and the device's tip position at
+    bridge.check_pose_rate_hz × 10 while the operator moves the stylus slowly through the
+    workspace (every joint well over 0.2 rad), then fits each device's joint map."""
+    from .bridge import Bridge
+    from .joint_fit import Geometry, fit_joint_map as fit, fit_to_yaml
+
+    bridge = Bridge(cfg, lib, force=False)
+    samples: dict[str, list] = {s.device_id: [] for s in bridge.served}
+    with Process("omni-bridge") as proc:
+        proc.catch_signals()
+        print(f"force output OFF. Move the stylus slowly through the workspace for {duration_s:g} s: turret, "
+              "shoulder and elbow each through most of their range.", flush=True)
+        proc.on_exit(bridge.teardown)
+        try:
+            bridge.start()
+        except Exception as exc:
+            proc.say(str(exc))
+            return 1
+        end = time.monotonic() + duration_s
+        while not proc.stop.is_set() and time.monotonic() < end and bridge.fatal is None:
+            time.sleep(0.1 / cfg.bridge.check_pose_rate_hz)
+            for s in bridge.served:
+                q, _th, pos, calibration = bridge.pose(s)
+                if calibration == hd.HD_CALIBRATION_OK:
+                    samples[s.device_id].append((q, pos))
+    if bridge.fatal is not None:
+        print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
+        return 1
+    texts = []
+    for dev_id, rows in samples.items():
+        try:
+            f = fit(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), Geometry.from_kinematics(cfg.kinematics))
+        except ValueError as exc:
+            print(f"omni-bridge: {dev_id}: {exc}", file=sys.stderr)
+            return 1
+        texts.append(f"# device {dev_id}\n" + fit_to_yaml(f))
+        print(f"{dev_id}: sign {list(f.sign)}, offset_rad {_vec(f.offset_rad, fmt='+.4f')}, hd_elbow {f.hd_elbow}, "
+              f"frame_offset_mm {_vec(f.frame_offset_mm)}: rms {f.rms_mm:.2f} mm over {f.n} samples "
+              f"(the next best map: {f.runner_up_rms_mm:.1f} mm)", flush=True)
+    text = "\n".join(texts)
+    if out is not None:
+        out.write_text(text, encoding="utf-8")
+        print(f"wrote {out}: paste each block into bridge.devices[].joint_map", flush=True)
+    else:
+        print(text, end="")
     return 0
 
 
@@ -68,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds")
     parser.add_argument("--check-pose", action="store_true", help="print the pose live, force output off")
     parser.add_argument("--count", type=int, metavar="N", help="with --check-pose: stop after N lines per device")
+    parser.add_argument("--fit-joint-map", action="store_true",
+                        help="force output off: record a hand-moved sweep for --duration S (default 60) and fit the joint map")
+    parser.add_argument("--out", type=Path, metavar="FILE", help="with --fit-joint-map: write the fitted joint_map blocks here")
     return parser
 
 
@@ -83,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.check_pose:
         return check_pose(cfg, lib, args.count)
+    if args.fit_joint_map:
+        return fit_joint_map(cfg, lib, args.duration or 60.0, args.out)
     from . import bridge
 
     try:

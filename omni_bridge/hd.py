@@ -31,8 +31,9 @@ class HDErrorInfo(ctypes.Structure):
     _fields_ = [("errorCode", HDerror), ("internalErrorCode", ctypes.c_int), ("hHD", HHD)]
 
 
-# The servo callback: HDCallbackCode (*)(void *userData). CFUNCTYPE (cdecl) on both
-# platforms: HDCALLBACK is __stdcall only on 32-bit Windows, where ctypes ignores it.
+# The servo callback: HDCallbackCode (*)(void *userData). CFUNCTYPE (cdecl): the 64-bit
+# calling convention on Linux and Windows alike (load() refuses a 32-bit Python, where
+# HDCALLBACK would be __stdcall). The bridge passes the C tick (servo.c) through it.
 CALLBACK = ctypes.CFUNCTYPE(HDCallbackCode, ctypes.c_void_p)
 
 # --------------------------------------------------------------------- constants
@@ -67,8 +68,12 @@ HD_SCHEDULER_FULL = 0x0501
 HD_INVALID_LICENSE = 0x0600
 
 HD_CURRENT_BUTTONS = 0x2000
+HD_CURRENT_POSITION = 0x2050          # mm, the device's own forward kinematics
 HD_CURRENT_JOINT_ANGLES = 0x2100
 HD_DEVICE_MODEL_TYPE = 0x2501
+HD_NOMINAL_MAX_FORCE = 0x2603         # N at the tip, peak
+HD_NOMINAL_MAX_CONTINUOUS_FORCE = 0x2604   # N at the tip, continuous
+HD_MOTOR_TEMPERATURE = 0x2605         # normalised 0..1 per motor (up to 6 doubles)
 HD_DEVICE_SERIAL_NUMBER = 0x2504
 HD_CALIBRATION_STYLE = 0x2555
 HD_CURRENT_JOINT_TORQUE = 0x2703      # mN·m, base joints
@@ -124,6 +129,10 @@ def load(path: str | None = None) -> ctypes.CDLL:
     """The HD library with every symbol of SIGNATURES declared. ``path`` from
     ``bridge.library``; None finds it by name (the loader's search path, then
     ctypes.util.find_library("HD"))."""
+    if ctypes.sizeof(ctypes.c_void_p) != 8:
+        # On 32-bit builds the HD calls and callbacks are __stdcall (Windows) and the handle
+        # sizes differ: nothing here is declared or tested for that.
+        raise HDLibraryError("omni-bridge needs a 64-bit Python (the HD declarations are for 64-bit builds only)")
     candidates = [path] if path else [default_library_name(), ctypes.util.find_library("HD")]
     errors = []
     lib = None

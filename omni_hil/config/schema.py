@@ -290,6 +290,9 @@ class JointMapConfig(_Cfg):
     offset_rad: Vec3 = Field(description="θ when the HD angles read zero (after the sign) [rad]")
     hd_elbow: Literal["absolute", "relative"] = Field(description=(
         "absolute: the HD elbow angle is measured like the paper's θ3; relative: it is measured from the upper arm (θ3 = q2 + q3)"))
+    frame_offset_mm: Vec3 = Field(description=(
+        "the device's position frame against the paper's: HD_CURRENT_POSITION = 1000 f(θ) + this "
+        "(omni-bridge --fit-joint-map measures it) [mm]"))
 
 
 class BridgeDeviceConfig(_Cfg):
@@ -314,6 +317,24 @@ class BridgeConfig(_Cfg):
     inkwell_theta_rad: Vec3 = Field(description=(
         "θ in the paper's frame with the stylus in its inkwell, what --check-pose compares against (the paper's θ(0)) [rad]"))
     stop_zero_ticks: Annotated[int, Field(ge=1, description="on stop, servo ticks of zero torque before the scheduler stops [ticks]")]
+    rated_force_lever_m: PosVec3 = Field(description=(
+        "per joint, the lever at which the unit's nominal tip forces (HD_NOMINAL_MAX_FORCE, "
+        "HD_NOMINAL_MAX_CONTINUOUS_FORCE) become its joint torque ratings [m]"))
+    continuous_torque_nm: PosVec3 | None = Field(description=(
+        "per joint, the clamp a joint may hold indefinitely; null: the unit's continuous rating at the lever. "
+        "device.torque_limit_nm is the peak, allowed for peak_time_s [N·m]"))
+    peak_time_s: Pos = Field(description=(
+        "how long a joint may hold the peak (device.torque_limit_nm) from rest before its clamp falls to the "
+        "continuous one: an i²t budget of (peak² − continuous²)·peak_time_s per joint [s]"))
+    motor_warm_fraction: Annotated[float, Field(gt=0.0, le=1.0, description=(
+        "normalised motor temperature (HD_MOTOR_TEMPERATURE, 0..1) at which the bridge sets the warm-motors "
+        "fault bit, before the library's own HD_WARM_MOTORS [1]"))]
+    pose_tolerance_mm: Pos = Field(description=(
+        "the position interlock: the device's own tip position against 1000 f(θ) + frame_offset_mm of the joint "
+        "map, checked at every state once calibrated; beyond this, torque is refused for the rest of the run [mm]"))
+    disable_device_on_exit: Literal["auto", "always", "never"] = Field(description=(
+        "hdDisableDevice at exit; auto: not on FireWire models (a model name with 'Omni'), where public drivers "
+        "report that it crashes"))
     devices: list[BridgeDeviceConfig] = Field(min_length=1, description="every Omni this bridge serves (one HD scheduler for all)")
 
 

@@ -90,8 +90,12 @@ def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the
     assert not unmatched, (len(unmatched), len(set(logged)), sorted(unmatched)[:3])
 
 
-def test_sigterm_of_the_bridge_zeroes_stops_the_scheduler_and_disables_the_device(bridge_loop):
+@pytest.mark.parametrize("model, disabled", [(b"Touch (fake)", 1), (b"PHANTOM Omni (fake)", 0)])
+def test_sigterm_of_the_bridge_zeroes_stops_the_scheduler_and_disables_the_device(bridge_loop, model, disabled):
+    """bridge.disable_device_on_exit: auto: hdDisableDevice on a USB or Ethernet Touch, not on
+    a FireWire Omni (public drivers report it crashes there); force output off on both."""
     h = bridge_loop(**TOLERANT)
+    h.fake.dev(0).model = model
     bridge = _start(h)
     h.running()
     h.fake.wait(lambda: any(h.fake.dev(0).torque_mnm), what="a torque")
@@ -100,7 +104,7 @@ def test_sigterm_of_the_bridge_zeroes_stops_the_scheduler_and_disables_the_devic
     assert bridge.wait(15) == 0
     c, d = h.fake.c, h.fake.dev(0)
     assert c.stopped == 1 and c.scheduler_running == 0 and c.unscheduled == 1
-    assert d.disabled == 1 and d.force_enabled == 0
+    assert d.disabled == disabled and d.force_enabled == 0
     last = h.fake.torques(since=n)
     tail = last[-h.cfg.bridge.stop_zero_ticks:]
     assert len(tail) == h.cfg.bridge.stop_zero_ticks and all(t == (0.0, 0.0, 0.0) for *_, t in tail), tail
@@ -176,7 +180,7 @@ def test_a_scheduler_error_zeroes_publishes_the_fault_and_exits_non_zero(bridge_
     h.fake.dev(0).inject_error = fakehd.HD_TIMER_ERROR
     assert bridge.wait(10) == 1
     assert any(m.faults & wire.FAULT_COMM for _, m in watcher.samples)
-    assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0) and h.fake.dev(0).disabled == 1
+    assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0) and h.fake.dev(0).force_enabled == 0
     assert "HD error 0x0304" in h.bridge_log.read_text()
     assert h.bridge_report()["fatal"].startswith("HD error 0x0304")
 
@@ -193,7 +197,7 @@ def test_a_5_ms_callback_shows_in_the_callback_timing(bridge_loop):
 def test_a_device_that_does_not_open_is_one_clear_line_and_exit_1(bridge_loop):
     h = bridge_loop(**{"bridge.devices": [{"device_id": None, "hd_device_name": "Default PHANToM",
                                             "joint_map": {"sign": [-1, 1, 1], "offset_rad": [0, 0, 0],
-                                                          "hd_elbow": "absolute"}}]})
+                                                          "hd_elbow": "absolute", "frame_offset_mm": [0, 0, 0]}}]})
     bridge = h.start_bridge("--duration", "5")
     assert bridge.wait(15) == 1
     text = h.bridge_log.read_text()
@@ -227,7 +231,7 @@ def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_pa
     from omni_hil.config import with_overrides
     from omni_hil.tools.demo import write_config
 
-    dmap = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute"}
+    dmap = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute", "frame_offset_mm": [0.0, 0.0, 0.0]}
     h = bridge_loop(**TOLERANT, **{"bridge.devices": [
         {"device_id": "omni0", "hd_device_name": None, "joint_map": dmap},
         {"device_id": "omni1", "hd_device_name": "Omni2", "joint_map": dmap}]})
@@ -261,7 +265,8 @@ def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_pa
     assert bridge.wait(15) == 0
     rep = h.bridge_report()
     assert set(rep["devices"]) == {"omni0", "omni1"}
-    assert all(h.fake.dev(i).disabled == 1 and tuple(h.fake.dev(i).torque_mnm) == (0.0, 0.0, 0.0) for i in (0, 1))
+    # force off on both; hdDisableDevice skipped on the fake's FireWire model name (disable_device_on_exit: auto)
+    assert all(h.fake.dev(i).force_enabled == 0 and tuple(h.fake.dev(i).torque_mnm) == (0.0, 0.0, 0.0) for i in (0, 1))
 
 
 def test_conformance_passes_against_the_bridge(bridge_loop):

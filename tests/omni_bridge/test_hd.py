@@ -60,8 +60,8 @@ def test_a_library_without_hd_symbols_is_refused(tmp_path):
 @pytest.mark.parametrize("code, bit, fatal", [
     (hd.HD_EXCEEDED_MAX_FORCE, "FAULT_MAX_FORCE", False), (hd.HD_EXCEEDED_MAX_FORCE_IMPULSE, "FAULT_MAX_FORCE", False),
     (hd.HD_EXCEEDED_MAX_VELOCITY, "FAULT_MAX_VELOCITY", False), (hd.HD_WARM_MOTORS, "FAULT_MOTOR_TEMP", False),
-    (hd.HD_COMM_ERROR, "FAULT_COMM", False), (hd.HD_DEVICE_FAULT, "FAULT_COMM", False),
-    (hd.HD_COMM_CONFIG_ERROR, "FAULT_COMM", False), (hd.HD_FORCE_ERROR, "FAULT_COMM", False),
+    (hd.HD_COMM_ERROR, "FAULT_COMM", True), (hd.HD_DEVICE_FAULT, "FAULT_COMM", False),
+    (hd.HD_COMM_CONFIG_ERROR, "FAULT_COMM", True), (hd.HD_FORCE_ERROR, "FAULT_COMM", False),
     (hd.HD_TIMER_ERROR, "FAULT_COMM", True), (hd.HD_SCHEDULER_FULL, "FAULT_COMM", True),
     (hd.HD_ILLEGAL_BEGIN, "FAULT_COMM", True), (hd.HD_INVALID_ENUM, "FAULT_COMM", True),
     (0x0999, "FAULT_COMM", False),                      # unknown: a device fault, reported

@@ -124,5 +124,8 @@ class Control:
 
     def close(self) -> None:
         del self.c
-        self._mm.close()
+        try:
+            self._mm.close()
+        except BufferError:      # a failed test's frame still holds a view of it: the GC closes it later
+            pass
         self._f.close()

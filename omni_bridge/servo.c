@@ -1,0 +1,348 @@
+/* omni-bridge's servo tick, in C: what the HD scheduler's real-time thread runs each tick,
+ * with no Python and no GIL on that thread (a Python callback waits for the GIL behind any
+ * other Python thread: milliseconds, and a servo loop that runs late disables the device).
+ *
+ * Each tick, for every device, inside its frame: the joints, buttons, the device's own tip
+ * position and motor temperatures, the calibration check, force output checked on, the
+ * torque of the newest fresh enabled command (or zero) through the dual joint map,
+ * clamped to the unit's continuous rating with a peak allowed for a bounded time (an i²t
+ * budget per joint), and HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
+ * tick are drained and classified first. Every servo_rate / loop_rate ticks a byte on
+ * wake_fd tells the Python side to publish a state.
+ *
+ * The Python side (omni_bridge/servo.py, bridge.py) does the protocol: the intake decodes
+ * and orders commands (omni_hil.protocol.device_side) and hands the newest to this tick
+ * through servo_set_command (a seqlock); the publisher reads the tick's reading
+ * (servo_get_reading) and encodes and puts the state. Which command a tick applies is
+ * servo_choose: the rule of omni_hil/protocol/device_side.py DeviceSide.choose, which
+ * tests/omni_bridge/test_servo.py holds this against over random inputs.
+ *
+ * Layout: every field 8 bytes (no padding); omni_bridge/servo.py mirrors it and checks
+ * servo_sizeof(). Built by setuptools at install (an ext-module loaded by ctypes, not a
+ * Python module: no Python API is used). */
+#include <errno.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+typedef unsigned int HHD, HDenum, HDerror, HDCallbackCode;
+typedef unsigned char HDboolean;
+typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInfo;
+
+#define HD_SUCCESS 0x0000
+#define HD_CALLBACK_CONTINUE 1
+#define HD_CURRENT_BUTTONS 0x2000
+#define HD_CURRENT_POSITION 0x2050
+#define HD_CURRENT_JOINT_ANGLES 0x2100
+#define HD_MOTOR_TEMPERATURE 0x2605
+#define HD_CURRENT_JOINT_TORQUE 0x2703
+#define HD_FORCE_OUTPUT 0x4000
+#define HD_CALIBRATION_OK 0x5000
+#define HD_CALIBRATION_NEEDS_UPDATE 0x5001
+
+/* omni_hil/protocol/wire.py */
+#define FLAG_WATCHDOG (1 << 0)
+#define FLAG_TORQUE_ON (1 << 1)
+#define FLAG_CLAMPED (1 << 3)
+#define FAULT_MOTOR_TEMP (1u << 2)
+#define FAULT_COMM (1u << 3)
+#define FAULT_CALIBRATION (1u << 4)
+#define FAULT_FORCE_OFF (1u << 5)
+
+#define SERVO_MAX_DEV 4
+#define SERVO_ERRORS 64
+#define SERVO_HIST 2048             /* callback duration histogram: 1 µs bins, the last one open */
+#define SERVO_TEMPS 8               /* HD_MOTOR_TEMPERATURE writes up to 6 doubles */
+
+struct hd_api {                     /* the HD functions the tick calls, from the loaded library */
+    void (*make_current)(HHD);
+    void (*begin_frame)(HHD);
+    void (*end_frame)(HHD);
+    void (*get_doublev)(HDenum, double *);
+    void (*get_integerv)(HDenum, int *);
+    void (*set_doublev)(HDenum, const double *);
+    HDenum (*check_calibration)(void);
+    void (*update_calibration)(HDenum);
+    HDErrorInfo (*get_error)(void);
+    HDboolean (*is_enabled)(HDenum);
+};
+
+struct servo_command {              /* the newest command, from the intake (seqlock) */
+    uint64_t version;               /* odd while servo_set_command writes */
+    int64_t answers_seq;            /* -1: none yet */
+    int64_t answered_tx_ns;         /* when the state it answers was sent */
+    int64_t enable;
+    double torque_nm[3];            /* paper frame */
+};
+
+struct servo_reading {              /* the last tick's reading, for the publisher (seqlock) */
+    uint64_t version;
+    int64_t tick;
+    int64_t buttons;
+    int64_t calibration;
+    int64_t flags;                  /* wire FLAG_* of the tick */
+    int64_t faults;                 /* latched wire FAULT_* */
+    double q_hd[3];                 /* HD joint angles [rad] */
+    double position_mm[3];          /* the device's own tip position (HD_CURRENT_POSITION) [mm] */
+    double applied_nm[3];           /* the torque applied, paper frame [N·m] */
+    double temperature[SERVO_TEMPS];
+};
+
+struct servo_dev {
+    /* set before the scheduler starts */
+    int64_t handle;
+    int64_t watchdog_ns;
+    int64_t base_flags;
+    int64_t calibration_style;      /* 0: none supported */
+    int64_t torque_allowed;         /* 0: torque refused (the pose interlock), the rest runs */
+    int64_t read_temperature;       /* 0: the library has no HD_MOTOR_TEMPERATURE (probed at open) */
+    double to_hd[9];                /* τ_hd [mN·m] = to_hd · τ [N·m], row-major (1000 Lᵀ) */
+    double to_paper[9];             /* its inverse, for the applied torque [N·m per mN·m] */
+    double continuous_mnm[3];       /* the clamp with the budget spent [mN·m], HD frame */
+    double peak_mnm[3];             /* the clamp while budget is left [mN·m] */
+    double budget_mnm2s[3];         /* i²t budget above continuous [(mN·m)²·s] */
+    double warm_fraction;           /* a motor temperature at or above this: FAULT_MOTOR_TEMP */
+    /* the tick's */
+    uint64_t faults;                /* latched FAULT_* (servo_clear_faults clears it) */
+    uint64_t watchdog_ticks, clamped_ticks, budget_limited_ticks, force_off_ticks;
+    double i2t_mnm2s[3];
+    double temperature_peak;
+    struct servo_command cmd;
+    struct servo_reading reading;
+};
+
+struct servo_error { int64_t code, internal, handle, tick; };
+
+struct servo {
+    int64_t servo_period_ns;
+    int64_t ticks_per_state;
+    int64_t ndev;
+    int64_t force;                  /* 0: never set a torque (--check-pose) */
+    int64_t wake_fd;                /* a byte per state to publish, and on a fatal error; -1: none */
+    int64_t start_ns;
+    int64_t last_state_seq;
+    int64_t zero_ticks_left;        /* -1: running; >0: stopping, ticks of zero to go; 0: stopped */
+    int64_t fatal;                  /* the first fatal HD error code; 0: none */
+    uint64_t callbacks, overruns, states;
+    uint64_t errors_n;              /* errors recorded, the newest SERVO_ERRORS in the ring */
+    uint64_t max_ns;
+    uint64_t fatal_codes[16];       /* fatal HD error codes (0 ends the list): omni_bridge/device.py */
+    uint64_t fault_map[32];         /* (HD error code, FAULT_* bits) pairs, 0 ends; others: FAULT_COMM */
+    struct hd_api api;
+    struct servo_error errors[SERVO_ERRORS];
+    uint64_t hist[SERVO_HIST];
+    struct servo_dev dev[SERVO_MAX_DEV];
+};
+
+size_t servo_sizeof(void) { return sizeof(struct servo); }
+
+static int64_t now_ns(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
+}
+
+/* ------------------------------------------------------------- the device side's rule */
+/* DeviceSide.choose: no command, or one that answers a state sent longer ago than the
+ * watchdog: zero, WATCHDOG. A fresh one without ENABLE, or any latched fault: zero. Else
+ * its torque, TORQUE_ON. Returns the flags; out gets the torque. */
+int64_t servo_choose(const struct servo_command *c, int64_t now, int64_t watchdog_ns, uint64_t faults,
+                     int64_t base_flags, double out[3]) {
+    out[0] = out[1] = out[2] = 0.0;
+    if (c->answers_seq < 0 || now - c->answered_tx_ns > watchdog_ns) return base_flags | FLAG_WATCHDOG;
+    if (!c->enable || faults) return base_flags;
+    memcpy(out, c->torque_nm, sizeof c->torque_nm);
+    return base_flags | FLAG_TORQUE_ON;
+}
+
+/* The clamp in the device's frame: the peak while the joint's i²t budget lasts, the
+ * continuous rating once it is spent; the budget fills with (τ² − τ_cont²)·dt and drains
+ * below the continuous rating, never below zero. Returns 1 when any joint was limited. */
+int servo_clamp(struct servo_dev *d, const double tau_nm[3], double dt_s, double hd_mnm[3], double applied_nm[3]) {
+    int clamped = 0;
+    for (int j = 0; j < 3; j++) {
+        double v = d->to_hd[3 * j] * tau_nm[0] + d->to_hd[3 * j + 1] * tau_nm[1] + d->to_hd[3 * j + 2] * tau_nm[2];
+        double cont = d->continuous_mnm[j];
+        double lim = d->i2t_mnm2s[j] < d->budget_mnm2s[j] ? d->peak_mnm[j] : cont;
+        if (!isfinite(v)) { v = 0.0; clamped = 1; }
+        else if (v > lim) { if (lim < d->peak_mnm[j] && v > cont) d->budget_limited_ticks++; v = lim; clamped = 1; }
+        else if (v < -lim) { if (lim < d->peak_mnm[j] && -v > cont) d->budget_limited_ticks++; v = -lim; clamped = 1; }
+        hd_mnm[j] = v;
+        double e = d->i2t_mnm2s[j] + (v * v - cont * cont) * dt_s;
+        d->i2t_mnm2s[j] = e > 0.0 ? e : 0.0;
+    }
+    if (!clamped) { memcpy(applied_nm, tau_nm, 3 * sizeof(double)); return 0; }
+    for (int j = 0; j < 3; j++)
+        applied_nm[j] = d->to_paper[3 * j] * hd_mnm[0] + d->to_paper[3 * j + 1] * hd_mnm[1] + d->to_paper[3 * j + 2] * hd_mnm[2];
+    return 1;
+}
+
+/* ------------------------------------------------------------ the Python side's calls */
+void servo_set_command(struct servo_dev *d, int64_t answers_seq, int64_t answered_tx_ns, int64_t enable,
+                       double t0, double t1, double t2) {
+    struct servo_command *c = &d->cmd;
+    uint64_t v = __atomic_load_n(&c->version, __ATOMIC_RELAXED);
+    __atomic_store_n(&c->version, v + 1, __ATOMIC_RELAXED);
+    __atomic_thread_fence(__ATOMIC_RELEASE);
+    c->answers_seq = answers_seq;
+    c->answered_tx_ns = answered_tx_ns;
+    c->enable = enable;
+    c->torque_nm[0] = t0; c->torque_nm[1] = t1; c->torque_nm[2] = t2;
+    __atomic_store_n(&c->version, v + 2, __ATOMIC_RELEASE);
+}
+
+void servo_clear_faults(struct servo_dev *d) { __atomic_store_n(&d->faults, 0, __ATOMIC_SEQ_CST); }
+
+static int read_command(struct servo_dev *d, struct servo_command *out) {
+    for (int tries = 0; tries < 1000; tries++) {
+        uint64_t v1 = __atomic_load_n(&d->cmd.version, __ATOMIC_ACQUIRE);
+        if (v1 & 1) continue;
+        memcpy(out, &d->cmd, sizeof *out);
+        __atomic_thread_fence(__ATOMIC_ACQUIRE);
+        if (__atomic_load_n(&d->cmd.version, __ATOMIC_RELAXED) == v1) return 1;
+    }
+    return 0;                       /* a writer that never finishes: treated as no command */
+}
+
+int servo_get_reading(struct servo_dev *d, struct servo_reading *out) {
+    for (int tries = 0; tries < 100000; tries++) {
+        uint64_t v1 = __atomic_load_n(&d->reading.version, __ATOMIC_ACQUIRE);
+        if (v1 & 1) continue;
+        memcpy(out, &d->reading, sizeof *out);
+        __atomic_thread_fence(__ATOMIC_ACQUIRE);
+        if (__atomic_load_n(&d->reading.version, __ATOMIC_RELAXED) == v1) return 1;
+    }
+    return 0;
+}
+
+static void write_reading(struct servo_dev *d, const struct servo_reading *r) {
+    uint64_t v = d->reading.version;
+    __atomic_store_n(&d->reading.version, v + 1, __ATOMIC_RELAXED);
+    __atomic_thread_fence(__ATOMIC_RELEASE);
+    memcpy((char *)&d->reading + sizeof(uint64_t), (const char *)r + sizeof(uint64_t), sizeof *r - sizeof(uint64_t));
+    __atomic_store_n(&d->reading.version, v + 2, __ATOMIC_RELEASE);
+}
+
+/* --------------------------------------------------------------------- the HD errors */
+static int is_fatal(const struct servo *s, HDerror code) {
+    for (int i = 0; i < 16 && s->fatal_codes[i]; i++)
+        if (s->fatal_codes[i] == code) return 1;
+    return 0;
+}
+
+static uint32_t fault_bits(const struct servo *s, HDerror code) {
+    for (int i = 0; i + 1 < 32 && s->fault_map[i]; i += 2)
+        if (s->fault_map[i] == code) return (uint32_t)s->fault_map[i + 1];
+    return FAULT_COMM;
+}
+
+/* Drain the queue; each error's bits go to its device (or to all, -1 index), a fatal one
+ * is remembered (unless fatal_ok: errors from a calibration call are never fatal). */
+static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_DEV], int fatal_ok) {
+    for (int n = 0; n < 64; n++) {
+        HDErrorInfo e = s->api.get_error();
+        if (e.errorCode == HD_SUCCESS) break;
+        struct servo_error *r = &s->errors[s->errors_n % SERVO_ERRORS];
+        r->code = e.errorCode; r->internal = e.internalErrorCode; r->handle = e.hHD; r->tick = tick;
+        __atomic_add_fetch(&s->errors_n, 1, __ATOMIC_RELEASE);
+        uint32_t b = fault_bits(s, e.errorCode);
+        int hit = 0;
+        for (int i = 0; i < s->ndev; i++)
+            if (s->dev[i].handle == (int64_t)e.hHD) { bits[i] |= b; hit = 1; }
+        if (!hit) for (int i = 0; i < s->ndev; i++) bits[i] |= b;
+        if (fatal_ok && is_fatal(s, e.errorCode) && s->fatal == 0) s->fatal = e.errorCode;
+    }
+}
+
+static void wake(struct servo *s) {
+    if (s->wake_fd >= 0) {
+        char b = 1;
+        ssize_t r = write((int)s->wake_fd, &b, 1);   /* non-blocking: a full pipe has its wake already */
+        (void)r;
+    }
+}
+
+/* ---------------------------------------------------------------------------- a tick */
+static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int64_t now, uint32_t bits,
+                        int zero, double dt_s) {
+    const struct hd_api *hd = &s->api;
+    HHD h = (HHD)d->handle;
+    struct servo_reading r;
+    memset(&r, 0, sizeof r);
+    hd->make_current(h);
+    hd->begin_frame(h);
+    int buttons = 0;
+    hd->get_doublev(HD_CURRENT_JOINT_ANGLES, r.q_hd);
+    hd->get_integerv(HD_CURRENT_BUTTONS, &buttons);
+    hd->get_doublev(HD_CURRENT_POSITION, r.position_mm);
+    if (d->read_temperature) hd->get_doublev(HD_MOTOR_TEMPERATURE, r.temperature);
+    HDenum cal = hd->check_calibration();
+    uint64_t noted = bits;
+    if (cal != HD_CALIBRATION_OK) {
+        noted |= FAULT_CALIBRATION;             /* no torque until calibrated (the stylus in its inkwell) */
+        if (cal == HD_CALIBRATION_NEEDS_UPDATE && d->calibration_style) {
+            uint32_t calib_bits[SERVO_MAX_DEV] = {0};
+            hd->update_calibration((HDenum)d->calibration_style);
+            drain_errors(s, tick, calib_bits, 0);   /* recorded, never fatal: a harmless HD_INVALID_* */
+        }
+    }
+    double tmax = 0.0;
+    for (int i = 0; i < 6; i++) if (r.temperature[i] > tmax) tmax = r.temperature[i];
+    if (tmax > d->temperature_peak) d->temperature_peak = tmax;
+    if (tmax >= d->warm_fraction) noted |= FAULT_MOTOR_TEMP;    /* before the library's own HD_WARM_MOTORS */
+    if (s->force && !hd->is_enabled(HD_FORCE_OUTPUT)) { noted |= FAULT_FORCE_OFF; d->force_off_ticks++; }
+    uint64_t faults = __atomic_or_fetch(&d->faults, noted, __ATOMIC_SEQ_CST);
+
+    struct servo_command c;
+    if (!read_command(d, &c)) c.answers_seq = -1;
+    double wanted[3];
+    int64_t flags = servo_choose(&c, now, d->watchdog_ns, faults, d->base_flags, wanted);
+    if (flags & FLAG_WATCHDOG) d->watchdog_ticks++;
+    if (zero || !d->torque_allowed) {
+        wanted[0] = wanted[1] = wanted[2] = 0.0;
+        flags &= ~(int64_t)FLAG_TORQUE_ON;
+    }
+    if (s->force) {
+        double hd_mnm[3];
+        if (servo_clamp(d, wanted, dt_s, hd_mnm, r.applied_nm)) { flags |= FLAG_CLAMPED; d->clamped_ticks++; }
+        hd->set_doublev(HD_CURRENT_JOINT_TORQUE, hd_mnm);
+    }
+    hd->end_frame(h);
+    r.tick = tick;
+    r.buttons = (uint32_t)buttons;
+    r.calibration = cal;
+    r.flags = flags;
+    r.faults = (int64_t)faults;
+    write_reading(d, &r);
+}
+
+HDCallbackCode servo_tick(void *user) {
+    struct servo *s = (struct servo *)user;
+    int64_t t0 = now_ns();
+    if (s->start_ns == 0) s->start_ns = t0;
+    int64_t tick = (t0 - s->start_ns + s->servo_period_ns / 2) / s->servo_period_ns;
+    int64_t seq = tick / s->ticks_per_state;
+    uint32_t bits[SERVO_MAX_DEV] = {0};
+    int was_fatal = s->fatal != 0;
+    drain_errors(s, tick, bits, 1);
+    int stopping = s->zero_ticks_left >= 0;
+    int zero = stopping || s->fatal != 0;
+    double dt_s = (double)s->servo_period_ns * 1e-9;
+    for (int i = 0; i < s->ndev; i++) tick_device(s, &s->dev[i], tick, t0, bits[i], zero, dt_s);
+    if (seq > s->last_state_seq) {
+        __atomic_store_n(&s->last_state_seq, seq, __ATOMIC_RELEASE);
+        s->states++;
+        wake(s);
+    }
+    if (s->fatal && !was_fatal) wake(s);
+    if (stopping && s->zero_ticks_left > 0 && --s->zero_ticks_left == 0) wake(s);
+    uint64_t dt = (uint64_t)(now_ns() - t0);
+    uint64_t us = dt / 1000;
+    s->hist[us < SERVO_HIST ? us : SERVO_HIST - 1]++;
+    if (dt > s->max_ns) s->max_ns = dt;
+    if ((int64_t)dt > s->servo_period_ns) s->overruns++;
+    __atomic_add_fetch(&s->callbacks, 1, __ATOMIC_RELEASE);
+    return HD_CALLBACK_CONTINUE;
+}

@@ -1,0 +1,109 @@
+"""The C servo tick (omni_bridge/servo.c) against the device side's rules in Python
+(omni_hil/protocol/device_side.py): the same command, time, watchdog and faults give the
+same torque and flags, over random inputs; and its clamp with the i²t budget. In-process:
+the compiled tick is loaded with ctypes, no HD library is needed for these parts."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+import pytest
+
+from omni_bridge import servo
+from omni_bridge.device import OmniDevice
+from omni_bridge.joint_map import JointMap
+from omni_hil.control import safety
+from omni_hil.protocol import wire
+from omni_hil.protocol.device_side import DeviceSide
+
+LIB = servo.load()
+WATCHDOG_NS = 30_000_000
+
+
+def c_choose(cmd: servo.Command, now: int, faults: int, base: int) -> tuple[tuple, int]:
+    out = (ctypes.c_double * 3)()
+    flags = LIB.servo_choose(ctypes.byref(cmd), now, WATCHDOG_NS, faults, base, out)
+    return tuple(out), flags
+
+
+def test_the_c_tick_chooses_as_the_device_side_does_over_random_inputs():
+    """10^5 random cases: no command yet, fresh or stale by a few ns around the watchdog,
+    ENABLE on or off, latched faults or none, lock-step's base flag or not."""
+    rng = np.random.default_rng(7)
+    codec = wire.Codec("omni0", 15000)
+    for _ in range(100_000):
+        lockstep = bool(rng.integers(2))
+        side = DeviceSide(codec, WATCHDOG_NS, lockstep=lockstep)
+        cmd = servo.Command()
+        cmd.answers_seq = -1
+        now = int(rng.integers(1, 10**12))
+        if rng.random() < 0.9:
+            tx = now - int(WATCHDOG_NS + rng.integers(-50, 50)) if rng.random() < 0.5 else now - int(rng.integers(0, 2 * WATCHDOG_NS))
+            enable = bool(rng.random() < 0.8)
+            torque = tuple(float(v) for v in rng.normal(0, 0.2, 3))
+            side._sent[5 % len(side._sent)] = (5, tx)
+            side.last_sent_seq = 5
+            side.on_command(codec.encode_command(5, 0, safety.Command(torque, enable)), now)
+            cmd.answers_seq, cmd.answered_tx_ns, cmd.enable = 5, tx, int(enable)
+            for i in range(3):
+                cmd.torque_nm[i] = side.newest.msg.torque_nm[i]    # the wire's float32-free f64 value
+        faults = int(rng.integers(0, 64)) if rng.random() < 0.3 else 0
+        side.faults = faults
+        want = side.choose(now)
+        got, flags = c_choose(cmd, now, faults, side._base_flags)
+        assert got == tuple(want) and flags == side.flags, (now, cmd.answered_tx_ns, faults)
+
+
+def _dev(peak_nm=(0.2, 0.35, 0.2), cont_nm=(0.117, 0.117, 0.117), peak_time_s=1.0, jmap=JointMap((-1, 1, 1), (0.0,) * 3, False)):
+    d = servo.Dev()
+    om = OmniDevice.__new__(OmniDevice)
+    om.jmap = jmap
+    to_hd, to_paper = om.torque_matrices()
+    for r in range(3):
+        for c in range(3):
+            d.to_hd[3 * r + c], d.to_paper[3 * r + c] = to_hd[r][c], to_paper[r][c]
+        d.continuous_mnm[r], d.peak_mnm[r] = 1e3 * cont_nm[r], 1e3 * peak_nm[r]
+        d.budget_mnm2s[r] = 1e6 * (peak_nm[r] ** 2 - cont_nm[r] ** 2) * peak_time_s
+    return d
+
+
+def c_clamp(d: servo.Dev, tau, dt=1e-3):
+    t = (ctypes.c_double * 3)(*tau)
+    hd_mnm, applied = (ctypes.c_double * 3)(), (ctypes.c_double * 3)()
+    clamped = LIB.servo_clamp(ctypes.byref(d), t, dt, hd_mnm, applied)
+    return bool(clamped), tuple(hd_mnm), tuple(applied)
+
+
+def test_the_clamp_maps_to_the_device_frame_in_mnm_and_reports_the_applied_torque():
+    d = _dev()
+    clamped, hd_mnm, applied = c_clamp(d, (0.05, -0.1, 0.02))
+    assert not clamped and hd_mnm == pytest.approx((-50.0, -100.0, 20.0)) and applied == (0.05, -0.1, 0.02)
+    clamped, hd_mnm, applied = c_clamp(d, (0.0, 0.5, 0.0))
+    assert clamped and hd_mnm[1] == pytest.approx(350.0) and applied == pytest.approx((0.0, 0.35, 0.0))  # the peak
+    clamped, hd_mnm, applied = c_clamp(d, (math.nan, 0.1, 0.0))
+    assert clamped and hd_mnm == (0.0, 0.0, 0.0) and applied == (0.0, 0.0, 0.0)   # non-finite: zero, as the emulator
+    d = _dev(jmap=JointMap((1, -1, 1), (0.0,) * 3, True))      # a relative elbow mixes joints 2 and 3
+    clamped, hd_mnm, applied = c_clamp(d, (0.01, 0.02, 0.03))
+    assert not clamped and hd_mnm == pytest.approx((10.0, -20.0 + 30.0, 30.0))
+
+
+def test_the_peak_lasts_peak_time_s_from_rest_then_the_clamp_is_the_continuous_rating():
+    d = _dev(peak_time_s=1.0)
+    held = 0
+    for tick in range(3000):                   # 3 s at 1 kHz, asking for more than the peak on joint 2
+        _, hd_mnm, _ = c_clamp(d, (0.0, 1.0, 0.0))
+        if hd_mnm[1] > 117.0 + 1e-9:
+            held = tick + 1
+    assert held == pytest.approx(1000, abs=2)          # the peak for 1 s, then continuous
+    assert hd_mnm[1] == pytest.approx(117.0)
+    for _ in range(3000):                      # at rest the budget refills ...
+        c_clamp(d, (0.0, 0.0, 0.0))
+    _, hd_mnm, _ = c_clamp(d, (0.0, 1.0, 0.0))
+    assert hd_mnm[1] == pytest.approx(350.0)          # ... and the peak is there again
+    assert d.budget_limited_ticks >= 1900
+
+
+def test_the_structure_layout_matches_the_compiled_tick():
+    assert LIB.servo_sizeof() == ctypes.sizeof(servo.Shared)
