@@ -8,10 +8,10 @@ Three threads, and only the first is real-time:
   the HD errors the library queued, and the torque (the newest fresh enabled command, or
   zero) clamped to the unit's continuous rating with a bounded peak (an i²t budget), set
   through HD_CURRENT_JOINT_TORQUE. Every ``servo_rate_hz / loop.rate_hz`` ticks it wakes
-  the publisher through a pipe.
+  the publisher through an eventfd.
 - the publisher (``_publish_loop``) reads each device's last reading, checks the position
   interlock, and encodes and puts the state (seq +1 per state). It never holds up a tick:
-  the tick only writes a byte to a non-blocking pipe.
+  the tick only writes to an eventfd (a non-blocking pipe where there is none).
 - Zenoh's threads run the intake (``on_command``: decode, order, counts, in the shared
   device side) and hand the newest command to the tick through a seqlock.
 
@@ -122,8 +122,12 @@ class Bridge:
         self.servo_period_ns = round(1e9 / cfg.bridge.servo_rate_hz)
         self.ticks_per_state = cfg.servo_ticks_per_state
         self.period_ns = cfg.loop.period_ns
-        self._wake_r, self._wake_w = os.pipe()
-        os.set_blocking(self._wake_w, False)
+        self._eventfd = hasattr(os, "eventfd")     # Linux: the tick's write takes only a spinlock
+        if self._eventfd:
+            self._wake_r = self._wake_w = os.eventfd(0)
+        else:
+            self._wake_r, self._wake_w = os.pipe()
+            os.set_blocking(self._wake_w, False)
         self.servo = Servo(lib, self.servo_period_ns, self.ticks_per_state, force, sorted(FATAL_ERRORS),
                            FAULT_OF_ERROR, self._wake_w)
         self.states = 0
@@ -149,8 +153,8 @@ class Bridge:
     # ------------------------------------------------------------ the publisher's thread
     def _publish_loop(self) -> None:
         while self._publishing:
-            try:
-                os.read(self._wake_r, 256)      # blocks until the tick says a state is due
+            try:                                # blocks until the tick says a state is due
+                os.eventfd_read(self._wake_r) if self._eventfd else os.read(self._wake_r, 256)
             except OSError:
                 return
             self._note_errors()
@@ -253,7 +257,7 @@ class Bridge:
     def stop_publisher(self) -> None:
         self._publishing = False
         if self._publisher is not None:
-            os.write(self._wake_w, b"\0")       # wake it if no tick does
+            os.write(self._wake_w, (1).to_bytes(8, "little"))   # wake it if no tick does
             self._publisher.join(timeout=1.0)
             self._publisher = None
         self._note_errors()
@@ -268,7 +272,8 @@ class Bridge:
         for s in self.served:
             s.dev.close(self.cfg.bridge.disable_device_on_exit)
         os.close(self._wake_r)
-        os.close(self._wake_w)
+        if self._wake_w != self._wake_r:
+            os.close(self._wake_w)
 
     def report(self) -> dict:
         sh = self.servo.shared

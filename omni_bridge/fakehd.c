@@ -25,6 +25,7 @@
 #include <math.h>
 #include <stddef.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -414,6 +415,13 @@ void hdStartScheduler(void) {
     C->scheduler_running = 1;
     C->stopped = 0;
     pthread_create(&thread, NULL, scheduler_main, NULL);
+    /* FAKEHD_SCHED_FIFO=N: the scheduler thread at SCHED_FIFO priority N, as the real library
+     * runs its servo thread (omni_bridge.loadbench asks for it; refused quietly without the right) */
+    const char *fifo = getenv("FAKEHD_SCHED_FIFO");
+    if (fifo && atoi(fifo) > 0) {
+        struct sched_param sp = {.sched_priority = atoi(fifo)};
+        pthread_setschedparam(thread, SCHED_FIFO, &sp);
+    }
 }
 void hdStopScheduler(void) {
     if (!running) return;

@@ -94,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=5.0, help="seconds per load (default 5)")
     p.add_argument("--loads", nargs="+", choices=LOADS, default=list(LOADS))
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the figures as JSON")
+    p.add_argument("--fifo", type=int, default=80, metavar="PRIO",
+                   help="the fake's servo thread at SCHED_FIFO PRIO, as the real library runs it (0: normal; default 80)")
     args = p.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="omni-loadbench-"))
     built = fakelib.build(tmp)
@@ -101,13 +103,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"loadbench: cannot build the fake HD library: {built}", file=sys.stderr)
         return 1
     os.environ["FAKEHD_CONTROL"] = str(tmp / "fakehd.ctl")
+    os.environ["FAKEHD_SCHED_FIFO"] = str(args.fifo)
     base = load_config(args.config)
     cfg = with_overrides(base, {"transport.device.listen": ["tcp/127.0.0.1:7591"], "transport.device.connect": [],
                                 "transport.daemon.connect": ["tcp/127.0.0.1:7591"], "transport.daemon.listen": [],
                                 "transport.multicast_scouting": False})
     lib = hd.load(str(built))
     rows = []
-    print(f"servo tick on the fake HD library at {cfg.bridge.servo_rate_hz:g} Hz, {args.seconds:g} s per load")
+    print(f"servo tick on the fake HD library at {cfg.bridge.servo_rate_hz:g} Hz, {args.seconds:g} s per load, "
+          f"its thread {'SCHED_FIFO ' + str(args.fifo) if args.fifo else 'SCHED_OTHER'}")
     print(f"{'load':<8}{'callbacks':>10}{'p50 µs':>9}{'p99 µs':>9}{'max µs':>9}{'overruns':>10}{'missed':>8}{'rejected':>10}")
     for load in args.loads:
         r = measure(cfg, lib, load, args.seconds)

@@ -110,6 +110,7 @@ struct servo_dev {
     double i2t_mnm2s[3];
     double temperature_peak;
     struct servo_command cmd;
+    struct servo_command last_cmd;  /* the tick's own copy of the last consistent command */
     struct servo_reading reading;
 };
 
@@ -256,10 +257,13 @@ static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_
     }
 }
 
+/* An eventfd (or a non-blocking pipe where there is none): an eventfd's write takes only a
+ * spinlock, so a reader preempted inside its read cannot hold the tick up (a pipe's mutex
+ * could: a priority inversion in the kernel). Never blocks. */
 static void wake(struct servo *s) {
     if (s->wake_fd >= 0) {
-        char b = 1;
-        ssize_t r = write((int)s->wake_fd, &b, 1);   /* non-blocking: a full pipe has its wake already */
+        uint64_t one = 1;
+        ssize_t r = write((int)s->wake_fd, &one, sizeof one);
         (void)r;
     }
 }
@@ -296,7 +300,8 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     uint64_t faults = __atomic_or_fetch(&d->faults, noted, __ATOMIC_SEQ_CST);
 
     struct servo_command c;
-    if (!read_command(d, &c)) c.answers_seq = -1;
+    if (read_command(d, &c)) d->last_cmd = c;
+    else c = d->last_cmd;           /* a writer preempted mid-write: the command it replaces */
     double wanted[3];
     int64_t flags = servo_choose(&c, now, d->watchdog_ns, faults, d->base_flags, wanted);
     if (flags & FLAG_WATCHDOG) d->watchdog_ticks++;

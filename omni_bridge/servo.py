@@ -52,7 +52,7 @@ class Dev(ctypes.Structure):
                 ("budget_mnm2s", _D * 3), ("warm_fraction", _D),
                 ("faults", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
                 ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("temperature_peak", _D),
-                ("cmd", Command), ("reading", RawReading)]
+                ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
 
 
 class Error(ctypes.Structure):
@@ -159,7 +159,7 @@ class Servo:
             for c in range(3):
                 d.to_hd[3 * r + c], d.to_paper[3 * r + c] = to_hd[r][c], to_paper[r][c]
             d.continuous_mnm[r], d.peak_mnm[r], d.budget_mnm2s[r] = continuous_mnm[r], peak_mnm[r], budget_mnm2s[r]
-        d.cmd.answers_seq = -1
+        d.cmd.answers_seq = d.last_cmd.answers_seq = -1
         s.ndev = i + 1
         return i
 

@@ -1,0 +1,239 @@
+"""omni-bridge on what a real unit shows and the first fakes did not: a lost link, a stuck
+scheduler, the unit's own force ratings and the i²t budget, force output turned off by the
+library, the position interlock, and the joint-map fit. Real bridge processes on the fake
+HD library (omni_bridge/fakehd.c); a test-side controller answers states with a chosen
+torque where the test needs one."""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+
+import pytest
+import yaml
+
+from omni_hil.control import safety
+from omni_hil.protocol import wire
+from omni_hil.runtime.transport import Link
+from tests.support import fakehd
+from tests.support.notify import NotifyListener
+
+pytestmark = pytest.mark.process
+
+Q0_HD = (0.0, -0.26, -0.5)
+FAULT_FORCE_OFF, FAULT_POSE = 1 << 5, 1 << 6
+CONTINUOUS_MNM = 0.88 * 0.133 * 1e3       # the fake's default rating at the default lever
+
+
+class Answerer:
+    """A controller in the test: answers every state at once with a fixed command."""
+
+    def __init__(self, cfg, torque_nm=(0.0, 0.0, 0.0), enable=True):
+        self.codec = wire.Codec.from_config(cfg)
+        keys = wire.keys(cfg.transport.key_prefix, cfg.transport.device_id)
+        self.link = Link(cfg.transport, "daemon").open()
+        self.torque_nm, self.enable = torque_nm, enable
+        self.states: list[wire.StateMsg] = []
+        put = self.link.publisher(keys.command)
+
+        def on_state(payload: bytes) -> None:
+            m = self.codec.decode_state(payload)
+            self.states.append(m)
+            put(self.codec.encode_command(m.seq, time.monotonic_ns(), safety.Command(self.torque_nm, self.enable)))
+
+        self.link.subscribe(keys.state, on_state)
+        self.link.token(keys.alive_controller)
+
+    def wait(self, pred, timeout_s=10.0, what=""):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if any(pred(m) for m in list(self.states)):
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"no state {what} within {timeout_s} s")
+
+    def close(self):
+        self.link.close()
+
+
+@pytest.fixture
+def answerer():
+    made = []
+
+    def make(cfg, *args, **kw):
+        a = Answerer(cfg, *args, **kw)
+        made.append(a)
+        return a
+    yield make
+    for a in made:
+        a.close()
+
+
+def test_a_lost_link_ends_the_loop_with_exit_1_and_a_restart_serves_again(bridge_loop, answerer):
+    """HD_COMM_ERROR (the unit unplugged): zero torque, the fault published, exit 1; a
+    supervisor that restarts on failure (systemd's Restart=on-failure) gets a bridge that
+    opens the device anew and serves again."""
+    h = bridge_loop()
+    h.fake.set_angles(Q0_HD, hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg)
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+    h.fake.dev(0).inject_error = fakehd.HD_COMM_ERROR
+    assert bridge.wait(10) == 1
+    assert any(m.faults & wire.FAULT_COMM for m in a.states)
+    assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0)
+    assert "HD error 0x0302" in h.bridge_log.read_text()
+    scheduled = h.fake.c.scheduled
+    a.states.clear()
+    again = h.start_bridge()                       # what the supervisor does on exit 1
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON and not m.faults, what="from the restarted bridge")
+    assert h.fake.c.scheduled == scheduled + 1
+    again.send_signal(signal.SIGTERM)
+    assert again.wait(15) == 0
+
+
+def test_a_stuck_scheduler_stops_the_watchdog_pings(bridge_loop, tmp_path):
+    """systemd's watchdog is pinged only while ticks advance: a scheduler that stops calling
+    the tick stops the pings (and systemd restarts the bridge)."""
+    h = bridge_loop()
+    h.fake.set_angles(Q0_HD, hold=True)
+    notify = NotifyListener(str(tmp_path / "notify.sock"))
+    try:
+        bridge = h.start_bridge(env={"NOTIFY_SOCKET": notify.path, "WATCHDOG_USEC": "200000"})
+        end = time.monotonic() + 15
+        while notify.text().count("WATCHDOG=1") < 3 and time.monotonic() < end:
+            time.sleep(0.05)
+        assert notify.text().count("WATCHDOG=1") >= 3
+        h.fake.c.freeze = 1
+        time.sleep(0.5)                            # a ping in flight may still land
+        frozen_at = notify.text().count("WATCHDOG=1")
+        time.sleep(1.5)
+        assert notify.text().count("WATCHDOG=1") == frozen_at, "pinged while no tick ran"
+        h.fake.c.freeze = 0
+        end = time.monotonic() + 5
+        while notify.text().count("WATCHDOG=1") <= frozen_at and time.monotonic() < end:
+            time.sleep(0.05)
+        assert notify.text().count("WATCHDOG=1") > frozen_at, "no ping once the ticks came back"
+        bridge.send_signal(signal.SIGTERM)
+        assert bridge.wait(15) == 0
+    finally:
+        notify.close()
+
+
+def test_a_torque_limit_above_the_units_rating_is_refused_naming_both(bridge_loop):
+    h = bridge_loop()
+    h.fake.dev(0).nominal_max_force_n = 1.0       # 0.133 N·m at the lever: below the 0.2 N·m peak clamp
+    p = h.start_bridge("--duration", "5")
+    assert p.wait(15) == 1
+    text = h.bridge_log.read_text()
+    assert "device.torque_limit_nm[0] = 0.200 N·m is above what the unit" in text, text
+    assert "1 N (HD_NOMINAL_MAX_FORCE)" in text and "0.133 N·m" in text and "Traceback" not in text
+    assert h.fake.dev(0).torque_sets == 0
+
+
+def test_the_peak_lasts_peak_time_s_then_the_clamp_is_the_continuous_rating(bridge_loop, answerer):
+    """Asked for 0.3 N·m on the shoulder without end: the unit gives it while the i²t budget
+    lasts (the peak clamp for bridge.peak_time_s, longer below it), then its continuous
+    rating (0.88 N at 0.133 m), flagged CLAMPED."""
+    h = bridge_loop(bridge__peak_time_s=0.5)
+    h.fake.set_angles(Q0_HD, hold=True)
+    bridge = h.start_bridge()
+    n0 = h.fake.c.log_n
+    a = answerer(h.cfg, (0.0, 0.3, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+    time.sleep(2.0)
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    log = [t[1] for *_, t in h.fake.torques(since=n0)]
+    first = next(i for i, v in enumerate(log) if v != 0.0)
+    last_peak = max(i for i, v in enumerate(log) if abs(v - 300.0) < 1e-6)
+    at_peak = sum(1 for v in log if abs(v - 300.0) < 1e-6)
+    # i²t: the budget (peak² − cont²)·peak_time_s with the shoulder's peak clamp of 350 mN·m,
+    # spent at (300² − cont²) a second; a tick of zero in between (no fresh command) gives some back
+    c2 = CONTINUOUS_MNM ** 2
+    expected = (350.0 ** 2 - c2) * 0.5 / ((300.0 ** 2 - c2) * 1e-3)
+    zeros = sum(1 for v in log[first:last_peak] if v == 0.0)
+    assert expected - 3 <= at_peak <= expected + 3 + zeros * c2 / (300.0 ** 2 - c2), (at_peak, expected, zeros)
+    shoulder = [v for v in log if v != 0.0]
+    tail = shoulder[-500:]
+    assert all(abs(v - CONTINUOUS_MNM) < 1e-6 for v in tail), tail[:5]
+    assert any(m.flags & wire.FLAG_CLAMPED for m in a.states)
+    assert h.bridge_report()["devices"]["omni0"]["peak_budget_spent_ticks"] > 1000
+
+
+def test_force_output_turned_off_by_the_library_is_a_fault_and_zero_torque(bridge_loop, answerer):
+    h = bridge_loop()
+    h.fake.set_angles(Q0_HD, hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.0, 0.05, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+    h.fake.dev(0).force_off_next = 1
+    a.wait(lambda m: m.faults & FAULT_FORCE_OFF, what="with the force-off fault bit")
+    time.sleep(0.3)
+    assert not any(m.flags & wire.FLAG_TORQUE_ON for m in a.states[-10:])
+    assert h.fake.dev(0).nonzero_while_disabled == 0
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    assert h.bridge_report()["devices"]["omni0"]["force_off_ticks"] > 0
+
+
+def test_a_wrong_turret_sign_refuses_torque_and_says_why(bridge_loop, answerer):
+    """The position interlock: the config's joint map says turret +1, the unit's is −1; with
+    the turret away from zero f(θ) and the device's own position disagree: no torque ever."""
+    h = bridge_loop(**{"bridge.devices.0.joint_map.sign": [1, 1, 1]})
+    h.fake.set_angles((0.3, -0.26, -0.5), hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.05, 0.05, 0.05))
+    a.wait(lambda m: m.faults & FAULT_POSE, what="with the interlock's fault bit")
+    time.sleep(0.3)
+    assert h.fake.dev(0).max_abs_torque_mnm[:] == [0.0, 0.0, 0.0]
+    assert not any(m.flags & wire.FLAG_TORQUE_ON for m in a.states)
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    text = h.bridge_log.read_text()
+    assert "torque refused" in text and "joint map differ by" in text, text
+    assert h.bridge_report()["devices"]["omni0"]["pose_refused"]
+
+
+def test_the_right_map_passes_the_interlock_and_torque_flows(bridge_loop, answerer):
+    h = bridge_loop()
+    h.fake.set_angles((0.3, -0.26, -0.5), hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.02, 0.02, 0.02))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON and not m.faults, what="with TORQUE_ON")
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    assert h.bridge_report()["devices"]["omni0"]["pose_error_max_mm"] < 0.01
+
+
+def test_fit_joint_map_recovers_the_units_map_from_a_hand_moved_sweep(bridge_loop):
+    true_offset, frame = (0.05, -0.1, 0.02), (12.0, -5.0, 3.0)
+    h = bridge_loop()
+    h.fake.set_true_map(sign=(-1, 1, 1), offset_rad=true_offset)
+    h.fake.dev(0).frame_offset_mm[:] = frame
+    h.fake.set_angles(Q0_HD, hold=True)
+    out = h.tmp / "joint_map.yaml"
+    stop = threading.Event()
+
+    def hand():                                    # the operator: a slow sweep through the workspace
+        t0 = time.monotonic()
+        while not stop.is_set():
+            t = time.monotonic() - t0
+            h.fake.set_angles((0.5 * math.sin(2.1 * t), 0.5 + 0.5 * math.sin(1.3 * t + 1), 0.2 + 0.5 * math.sin(1.7 * t + 2)))
+            time.sleep(0.005)
+
+    mover = threading.Thread(target=hand, daemon=True)
+    mover.start()
+    try:
+        p = h.start_bridge("--fit-joint-map", "--duration", "4", "--out", str(out))
+        assert p.wait(30) == 0, h.bridge_log.read_text()
+    finally:
+        stop.set()
+        mover.join()
+    fit = yaml.safe_load(out.read_text())["joint_map"]
+    assert fit["sign"] == [-1, 1, 1] and fit["hd_elbow"] == "absolute"
+    assert all(abs(a - b) < 2e-3 for a, b in zip(fit["offset_rad"], true_offset)), fit
+    assert all(abs(a - b) < 0.5 for a, b in zip(fit["frame_offset_mm"], frame)), fit
+    assert h.fake.dev(0).force_enabled == 0 and h.fake.dev(0).torque_sets == 0
