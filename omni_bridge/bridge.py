@@ -54,12 +54,6 @@ from .joint_fit import Geometry, pose_error_mm
 from .joint_map import JointMap
 from .servo import Servo
 
-# Not on the wire's list of the contract's first version: bits a device side may add
-# (the daemon treats every fault bit as a fault). README "What a state reports".
-FAULT_FORCE_OFF = 1 << 5       # the library turned force output off while the bridge commands torque
-FAULT_POSE = 1 << 6            # the position interlock refused torque: f(θ) and the device disagree
-
-
 def joint_map(cfg_map) -> JointMap:
     return JointMap(tuple(cfg_map.sign), tuple(cfg_map.offset_rad), cfg_map.hd_elbow == "relative")
 
@@ -194,7 +188,7 @@ class Bridge:
                     f"joint map differ by {err:.1f} mm (tolerance {self.cfg.bridge.pose_tolerance_mm:g} mm): "
                     "check bridge.devices[].joint_map (omni-bridge --check-pose, --fit-joint-map)")
                 print(f"omni-bridge: {s.pose_refused}", flush=True)
-        return FAULT_POSE if s.pose_refused is not None else 0
+        return wire.FAULT_POSE if s.pose_refused is not None else 0
 
     def _note_errors(self) -> None:
         """The HD errors the tick recorded, as text per device; the first fatal one, once."""

@@ -49,7 +49,7 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define FAULT_MOTOR_TEMP (1u << 2)
 #define FAULT_COMM (1u << 3)
 #define FAULT_CALIBRATION (1u << 4)
-#define FAULT_FORCE_OFF (1u << 5)
+#define FAULT_FORCE_OFF (1u << 5)         /* wire.FAULT_FORCE_OFF */
 
 #define SERVO_MAX_DEV 4
 #define SERVO_ERRORS 64

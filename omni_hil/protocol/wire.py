@@ -60,6 +60,8 @@ FAULT_MAX_VELOCITY = 1 << 1
 FAULT_MOTOR_TEMP = 1 << 2
 FAULT_COMM = 1 << 3
 FAULT_CALIBRATION = 1 << 4
+FAULT_FORCE_OFF = 1 << 5       # force output off while the device side commands torque (omni-bridge)
+FAULT_POSE = 1 << 6            # the position interlock refused torque: f(θ) and the device disagree (omni-bridge)
 
 STATE_FLAGS = FLAG_WATCHDOG | FLAG_TORQUE_ON | FLAG_LOCKSTEP | FLAG_CLAMPED
 

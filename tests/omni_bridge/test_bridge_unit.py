@@ -23,7 +23,7 @@ from tests.support.notify import NotifyListener
 pytestmark = pytest.mark.process
 
 Q0_HD = (0.0, -0.26, -0.5)
-FAULT_FORCE_OFF, FAULT_POSE = 1 << 5, 1 << 6
+FAULT_FORCE_OFF, FAULT_POSE = wire.FAULT_FORCE_OFF, wire.FAULT_POSE
 CONTINUOUS_MNM = 0.88 * 0.133 * 1e3       # the fake's default rating at the default lever
 
 
