@@ -58,6 +58,10 @@ def joint_map(cfg_map) -> JointMap:
     return JointMap(tuple(cfg_map.sign), tuple(cfg_map.offset_rad), cfg_map.hd_elbow == "relative")
 
 
+# The tick's fatal code when the bridge's own Python side fails (no HD error has this value).
+BRIDGE_FAILED = 0x10000
+
+
 class Served:
     """One device: its HD side, its protocol side, its keys and publisher, its slot in the tick."""
 
@@ -131,6 +135,7 @@ class Bridge:
         self._handle = 0
         self._errors_seen = 0
         self._publishing = False
+        self.publisher_failed = False
         self._publisher: threading.Thread | None = None
         self.wake = threading.Event()           # the main thread: a stop, a fatal error out
 
@@ -146,14 +151,25 @@ class Bridge:
 
     # ------------------------------------------------------------ the publisher's thread
     def _publish_loop(self) -> None:
-        while self._publishing:
-            try:                                # blocks until the tick says a state is due
-                os.eventfd_read(self._wake_r) if self._eventfd else os.read(self._wake_r, 256)
-            except OSError:
-                return
-            self._note_errors()
-            for s in self.served:
-                self._publish(s)
+        try:
+            while self._publishing:
+                try:                            # blocks until the tick says a state is due
+                    os.eventfd_read(self._wake_r) if self._eventfd else os.read(self._wake_r, 256)
+                except OSError:
+                    return
+                self._note_errors()
+                for s in self.served:
+                    self._publish(s)
+        except BaseException as exc:            # the bridge itself is broken: never leave a torque on
+            self._fail(f"publisher: {exc.__class__.__name__}: {exc}")
+
+    def _fail(self, text: str) -> None:
+        """Zero torque from the next tick on, as after a fatal HD error, and stop (exit 1)."""
+        if self.fatal is None:
+            self.fatal = text
+        self.servo.shared.fatal = BRIDGE_FAILED
+        self.publisher_failed = True
+        self.wake.set()
 
     def _publish(self, s: Served) -> None:
         r = self.servo.reading(s.index)
@@ -330,7 +346,7 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         return 1
     end = None if duration_s is None else time.monotonic() + duration_s
     last_callbacks = -1
-    while not proc.stop.is_set() and not bridge.fatal_published:
+    while not proc.stop.is_set() and not bridge.fatal_published and not bridge.publisher_failed:
         timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
         bridge.wake.wait(timeout)
         bridge.wake.clear()

@@ -237,3 +237,18 @@ def test_fit_joint_map_recovers_the_units_map_from_a_hand_moved_sweep(bridge_loo
     assert all(abs(a - b) < 2e-3 for a, b in zip(fit["offset_rad"], true_offset)), fit
     assert all(abs(a - b) < 0.5 for a, b in zip(fit["frame_offset_mm"], frame)), fit
     assert h.fake.dev(0).force_enabled == 0 and h.fake.dev(0).torque_sets == 0
+
+
+def test_a_failure_of_the_bridges_own_python_side_zeroes_and_exits_1(bridge_loop, answerer):
+    """The tick is C and has no exception path; the publisher is Python: a reading it cannot
+    encode (an angle no encoder gives) ends it, and the tick zeroes from then on."""
+    h = bridge_loop()
+    h.fake.set_angles(Q0_HD, hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.0, 0.05, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+    h.fake.set_angles((1e9, -0.26, -0.5), hold=True)
+    assert bridge.wait(10) == 1
+    assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0)
+    text = h.bridge_log.read_text()
+    assert "publisher: " in text and "Traceback" not in text, text
