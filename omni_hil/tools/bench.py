@@ -189,6 +189,9 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
 
 
 # ------------------------------------------------------------ h. the real device side
+FAKE_SERVO_FIFO_PRIORITY = 80      # refused quietly where the process may not (no RLIMIT_RTPRIO)
+
+
 def bridge_on_fake(cfg: OmniConfig, duration_s: float, tmp: Path) -> dict[str, Any]:
     """omni-bridge on the tests' fake HD library (1 kHz servo loop) with the daemon: the
     servo callback's duration from the bridge's exit report, and the loop's misses."""
@@ -199,7 +202,9 @@ def bridge_on_fake(cfg: OmniConfig, duration_s: float, tmp: Path) -> dict[str, A
     lib = res.stdout.strip()
     out = tmp / f"bridge-{cfg.loop.rate_hz:g}"
     s = full_loop(with_overrides(cfg, {"bridge.library": str(lib)}), duration_s, out,
-                  device=("omni_bridge.cli", {"FAKEHD_CONTROL": str(tmp / f"fakehd-{cfg.loop.rate_hz:g}.ctl")}))
+                  device=("omni_bridge.cli", {"FAKEHD_CONTROL": str(tmp / f"fakehd-{cfg.loop.rate_hz:g}.ctl"),
+                                            # the fake's servo thread real-time, as the library runs its own
+                                            "FAKEHD_SCHED_FIFO": str(FAKE_SERVO_FIFO_PRIORITY)}))
     lines = [ln for ln in (out / "emulator.log").read_text().splitlines() if ln.startswith("{")]
     s["bridge"] = json.loads(lines[-1]) if lines else {}
     return s
