@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"omni-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for add in (_sim_parser, _run_parser, _ctl_parser, _demo_parser, _replay_parser, _analyze_parser,
-                _bench_parser, _router_parser, _check_config_parser, _conformance_parser):
+                _compare_parser, _bench_parser, _router_parser, _check_config_parser, _conformance_parser):
         add(sub)
     return parser
 
@@ -80,6 +80,20 @@ def _analyze_parser(sub) -> None:
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--out", metavar="DIR", help="output directory (default: <log>-analysis beside the log)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _compare_parser(sub) -> None:
+    p = sub.add_parser("compare", help="runs side by side from their logs: metrics with deltas, config differences",
+                       description=(
+        "Compare runs from their logs alone: the summary metrics one column per run with deltas "
+        "against the first run (computed as analyze computes them, so sim, demo and daemon logs "
+        "alike), the recorded config's differences from the first run's, and with --out the "
+        "overlaid figures. A RUN is a log or a run directory: a run is read whole, its first file "
+        "and the rotation's continuations beside it (stem-001.mcap ...) in order; a continuation "
+        "named alone is read alone; a directory holding two runs is refused (name the file)."))
+    p.add_argument("runs", nargs="+", metavar="RUN", help="a log (.mcap) or a run directory holding one")
+    p.add_argument("--out", metavar="DIR", help="write compare_error.png and compare_torque.png to DIR (default: no figures)")
+    p.add_argument("--json", metavar="FILE", help="write everything printed, each run's metrics and the figures' paths to FILE")
 
 
 def _bench_parser(sub) -> None:
@@ -310,6 +324,27 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from omni_hil.tools import compare
+
+    try:
+        result = compare.compare([Path(r) for r in args.runs], Path(args.out) if args.out else None)
+        if args.json:
+            Path(args.json).write_text(compare.to_json(result), encoding="utf-8")
+    except compare.CompareError as exc:
+        print(f"omni-hil compare: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"omni-hil compare: cannot write {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(compare.format_report(result))
+    if args.json:
+        print(f"wrote {args.json}")
+    for f in result["figures"]:
+        print(f"wrote {f}")
+    return EXIT_OK
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from omni_hil.tools import bench
 
@@ -336,7 +371,7 @@ def format_timing(s: dict) -> str:
 
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
-            "analyze": cmd_analyze, "bench": cmd_bench, "router": cmd_router,
+            "analyze": cmd_analyze, "compare": cmd_compare, "bench": cmd_bench, "router": cmd_router,
             "check-config": cmd_check_config, "conformance": cmd_conformance}
 
 
