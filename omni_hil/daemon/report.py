@@ -13,6 +13,7 @@ from omni_hil.config import OmniConfig
 from omni_hil.daemon.core import DaemonCore
 from omni_hil.control.metrics import json_safe
 from omni_hil.daemon.supervisor import Mode
+from omni_hil.provenance import provenance
 
 
 def _uptime_s(t_ns: int, start_ns: int) -> float:
@@ -75,6 +76,7 @@ def summary(core: DaemonCore, start_ns: int, mode_at_stop: Mode | None, rec) -> 
         "recording": rec.counters() if rec is not None else None,
         "transitions": [{"t_s": round(_uptime_s(e.t_ns, start_ns), 6), "from": e.old.value, "to": e.new.value,
                          "reason": e.reason} for e in core.modes.events],
+        "provenance": provenance(core.cfg),        # version, git_commit (a checkout's), config_sha256
     })
     return s
 

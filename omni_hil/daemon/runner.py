@@ -34,6 +34,7 @@ from omni_hil.runtime.sdnotify import SdNotify
 from omni_hil.control.metrics import json_safe
 from omni_hil.daemon.supervisor import Mode
 from omni_hil.runtime.transport import DaemonPort
+from omni_hil import provenance
 
 # On stop, the daemon answers states with zero torque for this many periods before it
 # closes its session: a message put just before close may never leave.
@@ -62,6 +63,7 @@ class Daemon:
         self._recording_error_seen = False
         self.journal = Journal()
         self.recording: dict[str, Any] | None = None
+        provenance.git_commit()    # asked now, once: no git process once states flow (summary, recorder)
 
     # ------------------------------------------------------------------ inputs
     def on_state(self, payload: bytes, rx_ns: int) -> None:

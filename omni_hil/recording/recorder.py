@@ -35,6 +35,7 @@ import yaml
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from omni_hil import __version__
+from omni_hil.provenance import provenance
 from omni_hil.control import laws
 from omni_hil.recording import schemas
 from omni_hil.config import OmniConfig
@@ -56,6 +57,8 @@ def metadata(cfg: OmniConfig, kind: str, file_index: int = 0) -> dict[str, dict[
                               "numpy": numpy.__version__, "mcap": getattr(mcap, "__version__", "?"),
                               "platform": platform.platform()},
         "omni_hil.run": {"kind": kind, "file_index": str(file_index)},   # 0: the run's first file
+        # version, git_commit (from a checkout), config_sha256 (of the config above): as summary.json's
+        "omni_hil.provenance": provenance(cfg),
     }
 
 

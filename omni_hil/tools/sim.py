@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Callable, NamedTuple, Protocol, Sequence
 
 from omni_hil import plugins
+from omni_hil.provenance import provenance
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
 from omni_hil.daemon.stalls import Stalls
@@ -123,4 +124,5 @@ def run(cfg: OmniConfig, duration_s: float,
             st.watchdog_zeroed += s["watchdog_zeroed"]
             events.append({"at_s": s["at_s"], "duration_s": n / rate, "watchdog_zeroed": s["watchdog_zeroed"]})
         result["stalls"] = {**st.summary(), "events": events}
+    result["provenance"] = provenance(cfg)     # version, git_commit (a checkout's), config_sha256
     return result

@@ -15,10 +15,15 @@ import subprocess
 
 import zenoh
 
+from omni_hil import provenance
+
 # The standard library's own: platform.platform() (the recorder's metadata) reads the
 # processor with `uname -p` once per interpreter and keeps it. Read it now, before any
 # guard, so that an in-process recording is not taken for a test that starts a process.
 platform.uname().processor
+# The same for the checkout's commit (omni_hil.provenance: summary.json, the MCAP
+# metadata), which `git rev-parse HEAD` gives once per interpreter.
+provenance.git_commit()
 
 MESSAGE = "this test starts a process / opens a Zenoh session: mark it process (@pytest.mark.process)"
 
