@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 
 .PHONY: demo test test-fast install clean
 
-$(STAMP): pyproject.toml omni_bridge/servo.c
+$(STAMP): pyproject.toml setup.py omni_bridge/servo.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
@@ -26,4 +26,4 @@ test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not process"
 
 clean:
-	rm -rf $(VENV) out build *.egg-info
+	rm -rf $(VENV) out build dist *.egg-info

@@ -39,6 +39,7 @@ def print_model(cfg: OmniConfig, q: Vec3 | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="omni-emulator", description="the emulated PHANToM Omni, on Zenoh")
+    cli_args.add_version_arg(parser)
     add_config_args(parser)
     parser.add_argument("--mode", choices=["realtime", "lockstep"], help="override emulator.mode")
     parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds of device time")

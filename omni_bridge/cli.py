@@ -124,6 +124,7 @@ def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="omni-bridge", description="the device side on a real Omni (OpenHaptics HD)")
+    cli_args.add_version_arg(parser)
     add_config_args(parser)
     parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds")
     parser.add_argument("--check-pose", action="store_true", help="print the pose live, force output off")

@@ -10,6 +10,7 @@ from omni_hil.config.schema import (  # noqa: F401
     RecordingConfig, SimConfig, OmniConfig,
 )
 from omni_hil.config.loading import (  # noqa: F401
-    format_validation_error, default_config_dir, default_config_path, parse_overrides,
+    format_validation_error, default_config_dir, default_config_path, config_names, config_path,
+    parse_overrides,
     config_from_dict, load_config, MOVED_FIELDS, moved_path, config_from_recorded, with_overrides,
 )

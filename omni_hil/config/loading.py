@@ -12,6 +12,7 @@ import yaml
 from pydantic import ValidationError
 
 from omni_hil.config.schema import ConfigError, OmniConfig
+from omni_hil.provenance import source_root
 
 def format_validation_error(err: ValidationError) -> str:
     parts = []
@@ -22,16 +23,54 @@ def format_validation_error(err: ValidationError) -> str:
     return "; ".join(parts)
 
 
+# The configs shipped in the package (omni_hil/configs/, copied there from configs/ when the
+# wheel is built: setup.py); a checkout reads its own configs/ instead.
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "configs"
+
+
 def default_config_dir() -> Path:
-    """configs/ of the source tree, else the copy installed under <prefix>/share/omni-hil."""
-    here = Path(__file__).resolve().parents[2] / "configs"
-    if (here / "default.yaml").is_file():
-        return here
-    return Path(sys.prefix) / "share" / "omni-hil" / "configs"
+    """configs/ of the source tree when running from a checkout, else the copy shipped in
+    the package (omni_hil/configs)."""
+    root = source_root()
+    if root is not None and (root / "configs" / "default.yaml").is_file():
+        return root / "configs"
+    return SHIPPED_DIR
 
 
 def default_config_path() -> Path:
     return default_config_dir() / "default.yaml"
+
+
+def config_names() -> list[str]:
+    """The shipped configs' names (default, real-omni, ...), as --config takes them."""
+    return sorted(p.stem for p in default_config_dir().glob("*.yaml"))
+
+
+def is_config_name(text: str) -> bool:
+    """A bare name (no path separator, no .yaml/.yml suffix) names a shipped config."""
+    return bool(text) and Path(text).name == text and not text.endswith((".yaml", ".yml"))
+
+
+def config_path(path: str | Path) -> Path:
+    """The file --config means: a name (str, is_config_name) is the shipped config of that
+    name, anything else a path. Raises ConfigError for a name nothing ships."""
+    if isinstance(path, Path) or not is_config_name(path):
+        return Path(path)
+    p = default_config_dir() / f"{path}.yaml"
+    if not p.is_file():
+        raise ConfigError(f"{path}: no shipped config of that name (shipped: {', '.join(config_names())}; "
+                          f"a file needs a path, e.g. ./{path}.yaml)")
+    return p
+
+
+def _extended(p: Path, parent: str) -> Path:
+    """The file ``extends: parent`` in p names: relative to p, else (a bare file name) the
+    shipped config of that name, so a user's /etc/omni-hil/lab.yaml can extend default.yaml."""
+    near = p.parent / parent
+    if near.is_file() or Path(parent).name != parent:
+        return near
+    shipped = default_config_dir() / (parent if parent.endswith((".yaml", ".yml")) else f"{parent}.yaml")
+    return shipped if shipped.is_file() else near
 
 
 def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
@@ -90,8 +129,9 @@ def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
 
 
 def _read_yaml(p: Path, chain: tuple[Path, ...] = ()) -> Any:
-    """Parse a YAML file; a top-level ``extends: FILE`` (relative to it) is loaded first and
-    this file's keys are merged over it, so a preset states only what it changes."""
+    """Parse a YAML file; a top-level ``extends: FILE`` (relative to it, else a shipped
+    config: ``_extended``) is loaded first and this file's keys are merged over it, so a
+    preset states only what it changes."""
     if p.resolve() in chain:
         raise ConfigError(f"{p}: 'extends' loops back to itself")
     try:
@@ -111,16 +151,18 @@ def _read_yaml(p: Path, chain: tuple[Path, ...] = ()) -> Any:
         parent = data.pop("extends")
         if not isinstance(parent, str):
             raise ConfigError(f"{p}: extends: expected a file name")
-        base = _read_yaml(p.parent / parent, chain + (p.resolve(),))
+        base_path = _extended(p, parent)
+        base = _read_yaml(base_path, chain + (p.resolve(),))
         if not isinstance(base, dict):
-            raise ConfigError(f"{p.parent / parent}: the top level must be a mapping of sections")
+            raise ConfigError(f"{base_path}: the top level must be a mapping of sections")
         data = _merge(base, data)
     return data
 
 
 def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> OmniConfig:
-    """Read and validate a YAML config; None means configs/default.yaml. Raises ConfigError."""
-    p = Path(path) if path is not None else default_config_path()
+    """Read and validate a YAML config: a path, or the name of a shipped config
+    (``config_path``); None means the default. Raises ConfigError."""
+    p = config_path(path) if path is not None else default_config_path()
     return config_from_dict(_read_yaml(p), overrides, source=str(p))
 
 

@@ -32,8 +32,17 @@ def positive_hz(text: str) -> float:
     return _positive(text, "a positive rate in Hz")
 
 
+def add_version_arg(p: argparse.ArgumentParser) -> None:
+    """--version: the program's name and omni_hil.__version__, the one version of all three."""
+    from omni_hil import __version__
+
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+
+
 def add_config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE", help="YAML config (default: configs/default.yaml)")
+    p.add_argument("--config", metavar="FILE|NAME",
+                   help="YAML config: a file, or the name of a shipped config (default, real-omni, 1khz, ...; "
+                        "default: default)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides",
                    help="override one config field, e.g. --set loop.rate_hz=1000 (repeatable)")
 
