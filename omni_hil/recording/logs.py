@@ -46,6 +46,7 @@ class LogInfo:
     topics: dict[str, int] = field(default_factory=dict)
     defaults_filled: list[str] = field(default_factory=list)   # config fields the log predates
     file_index: int = 0          # 0: the run's first file; more: a rotation's continuation
+    provenance: dict[str, str] = field(default_factory=dict)   # version, git_commit, config_sha256 (newer logs)
 
     def defaults_note(self) -> str:
         return defaults_note(self.software, self.defaults_filled)
@@ -60,9 +61,9 @@ def defaults_note(software: dict[str, str], filled: list[str]) -> str:
 
 
 def _metadata_from_records(path: Path) -> dict[str, dict[str, str]]:
-    """Metadata records, read sequentially (they come before the data in our files)."""
+    """Metadata records, read sequentially up to the first data: they come before it in our files."""
     out: dict[str, dict[str, str]] = {}
-    from mcap.records import Metadata
+    from mcap.records import Chunk, Message, Metadata
     from mcap.stream_reader import StreamReader
 
     with open(path, "rb") as f:
@@ -70,8 +71,8 @@ def _metadata_from_records(path: Path) -> dict[str, dict[str, str]]:
             for rec in StreamReader(f, skip_magic=False).records:
                 if isinstance(rec, Metadata):
                     out[rec.name] = dict(rec.metadata)
-                    if "omni_hil.run" in out and "omni_hil.config" in out and "omni_hil.software" in out:
-                        break
+                elif isinstance(rec, (Chunk, Message)):
+                    break
         except (McapError, EOFError, ValueError, OSError):
             pass
     return out
@@ -90,7 +91,7 @@ def read_info(path: Path) -> LogInfo:
     run = meta.get("omni_hil.run", {})
     index = run.get("file_index", "0")
     return LogInfo(path, cfg, meta.get("omni_hil.software", {}), run.get("kind", "?"), defaults_filled=filled,
-                   file_index=int(index) if index.isdigit() else 0)
+                   file_index=int(index) if index.isdigit() else 0, provenance=meta.get("omni_hil.provenance", {}))
 
 
 _RECORD_HEAD = struct.Struct("<BQ")        # opcode, record length (MCAP spec)

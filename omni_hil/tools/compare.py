@@ -271,7 +271,9 @@ def compare(paths: list[Path], out_dir: Path | None = None) -> dict[str, Any]:
         "baseline": runs[0].name,
         "rows": table_rows(runs),
         "config_differences": differences([r.info.config.model_dump(mode="json") for r in runs]),
-        "software_differences": differences([r.info.software for r in runs]),
+        # the software, and the commit it ran from where the log knows it (a checkout's run)
+        "software_differences": differences([{**r.info.software, **{k: v for k, v in r.info.provenance.items()
+                                                                     if k == "git_commit"}} for r in runs]),
         "figures": [],
     }
     if out_dir is not None:

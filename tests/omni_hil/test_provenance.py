@@ -74,3 +74,17 @@ def test_each_mcap_files_metadata_carries_it_and_the_hash_is_of_the_recorded_con
     assert {"omni_hil.config", "omni_hil.software", "omni_hil.run"} <= set(md)     # kept as they were
     recorded = yaml.safe_load(md["omni_hil.config"]["yaml"])
     assert provenance.config_sha256_of(recorded) == md["omni_hil.provenance"]["config_sha256"]
+
+
+def test_a_logs_provenance_reads_back_with_its_info(cfg, tmp_path):
+    """read_info reads every metadata record before the data, the provenance among them."""
+    from omni_hil.recording import logs
+    from omni_hil.recording.recorder import Recorder
+    from omni_hil.tools import sim
+
+    rec = Recorder(cfg, tmp_path, "sim", "sim")
+    sim.run(cfg, 0.1, recorder=rec)
+    rec.close()
+    (path,) = tmp_path.glob("*.mcap")
+    info = logs.read_info(path)
+    assert info.provenance == provenance.provenance(cfg) and info.provenance["config_sha256"]
