@@ -12,4 +12,4 @@ Subpackages, bottom first; each imports only its own layer and those below
 - cli: the omni-hil command
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
