@@ -12,7 +12,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+from omni_hil import plugins
 from omni_hil.types import Vec3
 
 Pos = Annotated[float, Field(gt=0.0)]
@@ -28,6 +31,11 @@ class ConfigError(Exception):
 
 class _Cfg(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class LawConfig(_Cfg):
+    """The base of a control law's config class (``Law.Config``): frozen, unknown keys
+    refused, no NaN or infinity, like every section of the tree."""
 
 
 # --------------------------------------------------------------------------- device
@@ -94,7 +102,7 @@ class ReferenceConfig(_Cfg):
     blend_s: NonNeg = Field(description="duration of the smooth blend from the pose at start into x_d [s]")
 
 
-class RobustAdaptiveConfig(_Cfg):
+class RobustAdaptiveConfig(LawConfig):
     """Paper Eq. 9 and 19-22. Gains are diagonals. The law's output is multiplied by
     torque_unit_nm to give N·m: the paper does not state the unit behind its gains."""
 
@@ -119,7 +127,7 @@ class RobustAdaptiveConfig(_Cfg):
         return self
 
 
-class PdGravityConfig(_Cfg):
+class PdGravityConfig(LawConfig):
     """Classical baseline: τ = Jᵀ(Kp e + Kd (ẋ_d − J θ̇)) + Ĝ(θ), with a nominal gravity model
     Ĝ = [0, g2 cos θ2, g3 sin θ3]."""
 
@@ -128,22 +136,128 @@ class PdGravityConfig(_Cfg):
     gravity_nm: tuple[float, float] = Field(description="nominal gravity coefficients (g2, g3) [N·m]")
 
 
-LawName = Literal["robust_adaptive", "pd_gravity"]   # the keys of omni_hil.control.laws.LAWS
+LawName = str   # the name of an installed law (entry-point group omni_hil.laws); once a Literal of two
+
+
+def installed_laws() -> list[str]:
+    """The names of the installed control laws (entry points of the group omni_hil.laws)."""
+    return plugins.names(plugins.LAWS)
+
+
+_LAW_CLASSES: dict[str, Any] = {}
+
+
+def law_class(name: str) -> Any:
+    """The law class the entry point ``name`` of the group omni_hil.laws names (a subclass
+    of omni_hil.control.laws.Law, its config class as ``Config``). A ValueError, one line,
+    when no installed law has that name (it lists the installed ones) or it does not load."""
+    cls = _LAW_CLASSES.get(name)
+    if cls is not None:
+        return cls
+    ep = plugins.find(plugins.LAWS, name) if isinstance(name, str) else None
+    if ep is None:
+        raise ValueError(f"no control law named {name!r} is installed (installed: {', '.join(installed_laws()) or 'none'}; "
+                         f"a law is a package with an entry point in the group {plugins.LAWS})")
+    try:
+        cls = ep.load()
+    except Exception as exc:  # a broken plugin is a config error that names it, not a traceback
+        raise ValueError(f"the law {name!r} ({ep.value}) is installed but does not load: "
+                         f"{type(exc).__name__}: {exc}") from None
+    config = getattr(cls, "Config", None)
+    if not (isinstance(config, type) and issubclass(config, BaseModel)):
+        raise ValueError(f"the law {name!r} ({ep.value}) has no config class: it needs a pydantic model as Config")
+    _LAW_CLASSES[name] = cls
+    return cls
+
+
+def _line_errors(err: ValidationError, prefix: tuple) -> list[InitErrorDetails]:
+    """A nested model's errors, as errors of this one at ``prefix``."""
+    return [InitErrorDetails(type=PydanticCustomError(e["type"], e["msg"].replace("{", "{{").replace("}", "}}")),
+                             loc=prefix + tuple(e["loc"]), input=e.get("input")) for e in err.errors()]
 
 
 class ControllerConfig(_Cfg):
-    """Which law runs, and its section (named like the law). A config needs only the
-    section of the law it names; a preset may carry others (unused)."""
+    """Which law runs, and its section: ``controller.NAME``, named like the law and validated
+    by the law's own config class (``Config`` of the class its entry point in the group
+    omni_hil.laws names; the built-in laws register theirs the same way). A config needs
+    only the section of the law it names; a preset may carry sections of other installed
+    laws (validated, unused). Any other key is refused."""
 
-    law: LawName = Field(description="which control law runs (omni_hil/control/laws/)")
-    robust_adaptive: RobustAdaptiveConfig | None = Field(default=None, description="the paper's law (Eq. 9, 19-22)")
-    pd_gravity: PdGravityConfig | None = Field(default=None, description="operational-space PD with gravity compensation")
+    model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False)   # the sections; checked below
+
+    law: str = Field(description="which control law runs: the name of an installed law (entry-point group omni_hil.laws)")
+
+    @field_validator("law")
+    @classmethod
+    def _installed(cls, name: str) -> str:
+        law_class(name)
+        return name
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _sections(cls, data: Any, handler) -> "ControllerConfig":
+        """Each section through its law's config class; unknown keys refused (extra="forbid"
+        semantics, also for a law's class that does not forbid them itself)."""
+        if not isinstance(data, dict):
+            return handler(data)
+        errors: list[InitErrorDetails] = []
+        sections: dict[str, Any] = {}
+        for key, value in data.items():
+            if key == "law" or value is None:      # None: an absent section, as logs before plugins recorded it
+                continue
+            try:
+                config = law_class(key).Config
+            except ValueError:
+                errors.append(InitErrorDetails(type=PydanticCustomError("extra_forbidden", (
+                    "Extra inputs are not permitted (controller holds law and the sections of installed laws: "
+                    + ", ".join(installed_laws()) + ")")), loc=(key,), input=value))
+                continue
+            if isinstance(value, config):
+                sections[key] = value
+                continue
+            if isinstance(value, BaseModel):
+                value = value.model_dump(mode="python")
+            if isinstance(value, dict):
+                known = set(config.model_fields) | {f.alias for f in config.model_fields.values() if f.alias}
+                extra = [k for k in value if k not in known]
+                if extra and config.model_config.get("extra") != "forbid":
+                    errors += [InitErrorDetails(type="extra_forbidden", loc=(key, k), input=value[k]) for k in extra]
+                    continue
+            try:
+                sections[key] = config.model_validate(value)
+            except ValidationError as err:
+                errors += _line_errors(err, (key,))
+        try:
+            model = handler({k: v for k, v in data.items() if k == "law"} | sections)
+        except ValidationError as err:
+            errors = _line_errors(err, ()) + errors
+            model = None
+        if errors or model is None:
+            raise ValidationError.from_exception_data(cls.__name__, errors)
+        return model
 
     @model_validator(mode="after")
     def _law_has_its_section(self) -> "ControllerConfig":
-        if getattr(self, self.law) is None:
+        if self.section() is None:
             raise ValueError(f"controller.law is {self.law}: it needs the section controller.{self.law}")
         return self
+
+    def sections(self) -> dict[str, BaseModel]:
+        """Every law section the config carries, by law name."""
+        return dict(self.__pydantic_extra__ or {})
+
+    def section(self, name: str | None = None) -> Any:
+        """The section of the law ``name`` (default: the one that runs), None if absent."""
+        return (self.__pydantic_extra__ or {}).get(self.law if name is None else name)
+
+    def __getattr__(self, item: str) -> Any:
+        # controller.NAME: the section (pydantic's extras); None for an installed law's absent one
+        try:
+            return super().__getattr__(item)  # type: ignore[misc]
+        except AttributeError:
+            if not item.startswith("_") and item in installed_laws():
+                return None
+            raise
 
 
 class SafetyConfig(_Cfg):

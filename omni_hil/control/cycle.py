@@ -3,7 +3,8 @@
 ``ControlStep.step(state, sample) -> (state, command, diagnostics)``: a device sample in
 (encoder counts and the device's timestamp), a safe command out. The order is fixed:
 counts → θ, θ̇ estimate → reference → x, e → control law → safety (last). Time comes from
-the sample, never from a clock, so a lock-step run and a replay are bit-exact.
+the sample, never from a clock, so a lock-step run and a replay are bit-exact. The law is
+the installed one ``controller.law`` names (omni_hil.control.laws).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any, NamedTuple
 from omni_hil.control import estimator, kinematics, laws, reference, safety
 from omni_hil.config import OmniConfig
 from omni_hil.control.faults import Fault, Reason
+from omni_hil.control.laws.base import LawInput
 from omni_hil.types import Vec3, ZERO3
 
 
@@ -33,7 +35,7 @@ class CycleState(NamedTuple):
     seq_prev: int                      # sequence number of the last sample
     x_start_m: Vec3                    # pose at the first cycle, where the blend starts
     est: estimator.EstimatorState
-    law: Any                           # the law's own state (omni_hil/laws), None for a stateless law
+    law: Any                           # the law's own state (omni_hil.control.laws), None for a stateless law
     safety: safety.SafetyState
 
 
@@ -50,7 +52,7 @@ class Diagnostics(NamedTuple):
     r: Vec3
     torque_raw_nm: Vec3
     torque_nm: Vec3
-    phi_hat_m: tuple[float, float]
+    phi_hat_m: tuple[float, ...]       # the law's estimates φ̂, as many as it has (Law.estimate_spec), () if none
     saturated: bool
     condition: float
     fault: Reason | None               # the latched fault, if any
@@ -112,7 +114,7 @@ class ControlStep:
         qd = est.qd_rad_s
 
         t_s = (sample.t_ns - state.t0_ns) * 1e-9
-        x_ref, xd_ref = reference.reference(cfg.reference, t_s, state.x_start_m)
+        x_ref, xd_ref, xdd_ref = reference.reference_with_acceleration(cfg.reference, t_s, state.x_start_m)
         e = (x_ref[0] - x[0], x_ref[1] - x[1], x_ref[2] - x[2])
 
         law_state = state.law
@@ -120,7 +122,7 @@ class ControlStep:
         # not the gap: ∫r, ∫Sgn(r) and φ̂ do not wind up on time the arm was not controlled.
         # The reference and the velocity estimate take the true dt (the device's clock).
         law_dt = dt if dt <= self.max_law_dt_s else self.period_s
-        new_law_state, out = self.law.step(law_state, q, qd, e, xd_ref, law_dt)
+        new_law_state, out = self.law.step(law_state, LawInput(t_s, law_dt, q, qd, x, x_ref, xd_ref, xdd_ref, e))
         upstream_fault = upstream_fault or out.fault
 
         new_safety, safe = safety.apply(cfg.safety, state.safety, cycle, law_dt, out.torque_nm, qd, x, upstream_fault)

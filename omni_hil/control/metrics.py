@@ -27,10 +27,11 @@ class SummaryAccumulator:
         self.saturated_after_blend = 0
         from omni_hil.control import laws
 
-        self._phi_bounds = laws.make(cfg).estimate_bounds()     # None: a law without estimates
-        self.phi_min = [math.inf, math.inf]
-        self.phi_max = [-math.inf, -math.inf]
-        self.phi_final: tuple[float, float] | None = None
+        self.estimate_spec = laws.make(cfg).estimate_spec()     # None: a law without estimates
+        n = 0 if self.estimate_spec is None else len(self.estimate_spec.names)
+        self.phi_min = [math.inf] * n
+        self.phi_max = [-math.inf] * n
+        self.phi_final: tuple[float, ...] | None = None
         self.faults: list[dict[str, Any]] = []
 
     def add(self, d: Diagnostics) -> None:
@@ -45,10 +46,11 @@ class SummaryAccumulator:
         if d.t_s >= self.cfg.reference.blend_s:
             self.after_blend += 1
             self.saturated_after_blend += d.saturated
-        if self._phi_bounds is not None:
-            for i in range(2):
-                self.phi_min[i] = min(self.phi_min[i], d.phi_hat_m[i])
-                self.phi_max[i] = max(self.phi_max[i], d.phi_hat_m[i])
+        if self.estimate_spec is not None:
+            phi, lo, hi = d.phi_hat_m, self.phi_min, self.phi_max
+            for i in range(min(len(lo), len(phi))):
+                lo[i] = min(lo[i], phi[i])
+                hi[i] = max(hi[i], phi[i])
             self.phi_final = d.phi_hat_m
         if d.new_fault is not None:
             self.faults.append({"cycle": d.cycle, "t_s": d.t_s, "reason": d.new_fault})
@@ -57,8 +59,9 @@ class SummaryAccumulator:
         w = self._window
         rms = math.sqrt(sum(w) / len(w)) if w else math.nan
         mx = math.sqrt(max(w)) if w else math.nan
+        spec = self.estimate_spec
         adaptive = self.phi_final is not None
-        lo, hi = self._phi_bounds if adaptive else ((0.0, 0.0), (0.0, 0.0))
+        bounded = adaptive and spec.lower is not None and spec.upper is not None
         return {
             "law": self.cfg.controller.law,
             "duration_s": self.cycles / self.rate_hz,
@@ -72,8 +75,11 @@ class SummaryAccumulator:
             "phi_hat_final": list(self.phi_final) if adaptive else None,
             "phi_hat_min": list(self.phi_min) if adaptive else None,
             "phi_hat_max": list(self.phi_max) if adaptive else None,
-            "phi_hat_within_bounds": (all(lo[i] <= self.phi_min[i] and self.phi_max[i] <= hi[i] for i in range(2))
-                                      if adaptive else None),
+            "phi_hat_within_bounds": (all(lo <= mn and mx <= hi for lo, hi, mn, mx in zip(
+                spec.lower, spec.upper, self.phi_min, self.phi_max)) if bounded else None),
+            "estimates": None if spec is None else {
+                "names": list(spec.names), "unit": spec.unit,
+                "display_unit": spec.display_unit or spec.unit, "display_scale": spec.display_scale},
             "faults": list(self.faults),
         }
 
@@ -89,6 +95,14 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+def estimate_display(s: dict[str, Any]) -> tuple[str, float]:
+    """(unit, scale) the estimates of a summary are shown in (summary's ``estimates``)."""
+    e = s.get("estimates") or {}
+    if "display_unit" not in e:
+        return ("mm", 1e3) if s.get("law") == "robust_adaptive" else ("", 1.0)   # a summary before plugins
+    return e["display_unit"] or "", e["display_scale"]
+
+
 def format_table(s: dict[str, Any]) -> str:
     """A short human-readable table of a summary."""
 
@@ -96,6 +110,7 @@ def format_table(s: dict[str, Any]) -> str:
         return "—" if v is None else "[" + ", ".join(fmt.format(x * scale) for x in v) + "]"
 
     faults = ", ".join(f"{f['reason']} at {f['t_s']:.2f} s" for f in s["faults"]) or "none"
+    unit, scale = estimate_display(s)
     rows = [
         ("law", s["law"]),
         ("duration", f"{s['duration_s']:g} s, {s['cycles']} cycles at {s['rate_hz']:g} Hz"),
@@ -103,7 +118,7 @@ def format_table(s: dict[str, Any]) -> str:
         (f"max error (last {s['error_window_s']:g} s)", f"{s['max_abs_error_m'] * 1e3:.4f} mm"),
         ("max |torque|", vec(s["max_abs_torque_nm"], 1e3, "{:.1f}") + " mN·m"),
         ("saturated after blend", f"{s['saturated_fraction'] * 100:.2f} %"),
-        ("phi_hat final", vec(s["phi_hat_final"], 1e3, "{:.3f}") + " mm"),
+        ("phi_hat final", vec(s["phi_hat_final"], scale, "{:.3f}") + (f" {unit}" if unit else "")),
         ("phi_hat within bounds", str(s["phi_hat_within_bounds"])),
         ("faults", faults),
     ]

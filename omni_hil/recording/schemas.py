@@ -65,7 +65,10 @@ CYCLE_SCHEMA = {
         "seq": {"type": "integer"}, "run": {"type": "integer"}, "cycle": {"type": "integer"},
         "t_s": {"type": "number"}, "dt_s": {"type": "number"},
         "q_rad": _vec(3), "qd_rad_s": _vec(3), "x_m": _vec(3), "x_ref_m": _vec(3), "xd_ref_m_s": _vec(3),
-        "e_m": _vec(3), "r": _vec(3), "torque_raw_nm": _vec(3), "torque_nm": _vec(3), "phi_hat_m": _vec(2),
+        "e_m": _vec(3), "r": _vec(3), "torque_raw_nm": _vec(3), "torque_nm": _vec(3),
+        "phi_hat_m": {"type": "array", "items": {"type": ["number", "null"]}, "description": (
+            "the law's estimates φ̂, as many as the law has (none: empty; earlier logs wrote [null, null] "
+            "for a law without), in the unit its estimate_spec says (robust_adaptive: l1, l2 [m])")},
         "saturated": {"type": "boolean"}, "condition": {"type": ["number", "null"]},
         "fault": {"type": ["string", "null"]},
         "state": {"type": "object", "description": "the controller's state after this cycle (omni_hil.control.cycle.CycleState)"},

@@ -231,25 +231,37 @@ def torque_figure(plt, cfg, a: dict[str, np.ndarray], note: str):
 
 
 def phi_hat_figure(plt, cfg, a: dict[str, np.ndarray], note: str):
-    """Paper Fig. 6: the estimates of the uncertain parameters, with the emulator's true
-    values and the law's projection bounds."""
+    """Paper Fig. 6: the law's estimates, as many as it has (Law.estimate_spec), each with the
+    emulator's true value where the law names the plant field it estimates, and the law's
+    projection bounds where it has them."""
     from omni_hil.control import laws
 
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    spec = laws.make(cfg).estimate_spec()
+    n = 0 if spec is None else len(spec.names)
+    fig, axs = plt.subplots(max(n, 1), 1, figsize=(8, 5 if n <= 2 else 2.2 * n), sharex=True, squeeze=False)
+    axs = axs[:, 0]
     fig.suptitle("Estimates of the uncertain parameters φ̂ (paper Fig. 6)" + note)
-    bounds = laws.make(cfg).estimate_bounds()
-    true = (cfg.emulator.plant.l1_m, cfg.emulator.plant.l2_m) if cfg.emulator is not None else None
+    if spec is None:
+        axs[0].text(0.5, 0.5, f"no estimates: the law {cfg.controller.law} has none", ha="center", va="center",
+                    transform=axs[0].transAxes)
+        axs[0].set_xlabel("time [s]")
+        return fig
+    unit, scale = spec.display_unit or spec.unit, spec.display_scale
+    phi = a["phi"]
+    plant = cfg.emulator.plant if cfg.emulator is not None else None
     for i, ax in enumerate(axs):
-        if len(a["t"]):
-            ax.plot(a["t"], a["phi"][:, i] * 1e3, lw=1.0, label="φ̂")
-        if true is not None:
-            ax.axhline(true[i] * 1e3, color="k", ls="--", lw=0.8, label="emulator value")
-        if bounds is not None:
-            ax.axhline(bounds[0][i] * 1e3, color="r", ls=":", lw=0.8)
-            ax.axhline(bounds[1][i] * 1e3, color="r", ls=":", lw=0.8, label="projection bounds")
-        ax.set_ylabel(f"φ̂{i + 1} = l{i + 1} [mm]")
+        if len(a["t"]) and phi.ndim == 2 and phi.shape[1] > i:
+            ax.plot(a["t"], phi[:, i] * scale, lw=1.0, label="φ̂")
+        field = spec.plant_fields[i] if spec.plant_fields is not None and i < len(spec.plant_fields) else None
+        if plant is not None and field is not None and isinstance(getattr(plant, field, None), (int, float)):
+            ax.axhline(getattr(plant, field) * scale, color="k", ls="--", lw=0.8, label="emulator value")
+        if spec.lower is not None and spec.upper is not None:
+            ax.axhline(spec.lower[i] * scale, color="r", ls=":", lw=0.8)
+            ax.axhline(spec.upper[i] * scale, color="r", ls=":", lw=0.8, label="projection bounds")
+        ax.set_ylabel(f"φ̂{i + 1} = {spec.names[i]} [{unit}]")
         ax.grid(alpha=0.3)
-    axs[0].legend(loc="best", fontsize=8)
+    if axs[0].get_legend_handles_labels()[0]:
+        axs[0].legend(loc="best", fontsize=8)
     axs[-1].set_xlabel("time [s]")
     return fig
 

@@ -168,9 +168,13 @@ def _leaf_fields(model=None, prefix=""):
 
     from pydantic import BaseModel
 
-    from omni_hil.config import OmniConfig
+    from omni_hil.config import ControllerConfig, OmniConfig
+    from omni_hil.config.schema import installed_laws, law_class
 
     model = model or OmniConfig
+    if model is ControllerConfig:     # the sections: each installed law's own config class
+        for law in installed_laws():
+            yield from _leaf_fields(law_class(law).Config, f"{prefix}{law}.")
     for name, info in model.model_fields.items():
         ann = info.annotation
         sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
@@ -274,19 +278,114 @@ def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
 
 
 def test_a_config_names_only_the_law_it_uses(cfg):
-    import typing
-
     from omni_hil.control import laws
-    from omni_hil.config import LawName
 
-    assert set(laws.LAWS) == set(typing.get_args(LawName))      # one registry line per name
     data = cfg.model_dump(mode="python")
     data["controller"] = {"law": "pd_gravity", "pd_gravity": data["controller"]["pd_gravity"]}
     only_pd = config_from_dict(data)
     assert only_pd.controller.robust_adaptive is None and laws.make(only_pd).init() is None
+    assert only_pd.controller.section() == cfg.controller.pd_gravity and set(only_pd.controller.sections()) == {"pd_gravity"}
     data["controller"] = {"law": "robust_adaptive", "pd_gravity": data["controller"]["pd_gravity"]}
     with pytest.raises(ConfigError, match="needs the section controller.robust_adaptive"):
         config_from_dict(data)
+    data["controller"] = {"law": "pd_gravity", "pd_gravity": data["controller"]["pd_gravity"], "robust_adaptive": None}
+    assert config_from_dict(data).controller.sections().keys() == {"pd_gravity"}   # as logs recorded an absent one
+
+
+def test_the_built_in_laws_come_through_their_entry_points():
+    from omni_hil import plugins
+    from omni_hil.config.schema import installed_laws, law_class
+    from omni_hil.control.laws import Law, pd_gravity, robust_adaptive
+
+    assert {"robust_adaptive", "pd_gravity"} <= set(installed_laws())
+    assert plugins.find(plugins.LAWS, "robust_adaptive").value == "omni_hil.control.laws.robust_adaptive:RobustAdaptive"
+    for module in (robust_adaptive, pd_gravity):
+        cls = law_class(module.NAME)
+        assert issubclass(cls, Law) and cls.name == module.NAME and cls.__module__ == module.__name__
+
+
+def test_an_unknown_law_is_one_line_naming_the_installed_ones(cfg):
+    with pytest.raises(ConfigError) as ei:
+        with_overrides(cfg, {"controller.law": "magic"})
+    msg = str(ei.value)
+    assert "\n" not in msg and "controller.law: no control law named 'magic' is installed" in msg
+    assert "(installed: " in msg and "pd_gravity" in msg and "robust_adaptive" in msg
+
+
+def test_the_controller_refuses_keys_that_are_no_installed_law(cfg):
+    with pytest.raises(ConfigError, match=r"controller\.robust_adaptiv: Extra inputs are not permitted"):
+        with_overrides(cfg, {"controller.robust_adaptiv": {"k": [1, 1, 1]}})
+
+
+LAW_SOURCE = """
+    from pydantic import BaseModel, ConfigDict
+    from omni_hil.control.laws import Law, LawConfig, LawOutput
+
+    class TestLawConfig(LawConfig):
+        gain: float
+
+    class LooseConfig(BaseModel):           # a plugin's class that would let unknown keys in
+        gain: float
+
+    class TestLaw(Law):
+        Config = TestLawConfig
+        name = "test_law"
+
+        def step(self, state, inp):
+            return None, LawOutput(tuple(self.config.gain * e for e in inp.e_m), (0.0, 0.0, 0.0), float("nan"), None)
+
+    class LooseLaw(TestLaw):
+        Config = LooseConfig
+
+    class NoConfig:
+        pass
+
+    raise_on_import = False
+"""
+
+
+def test_a_plugin_law_section_is_validated_by_its_own_class(cfg, tmp_path, monkeypatch):
+    from omni_hil.control import laws
+    from omni_hil.control.cycle import ControlStep, Sample
+    from tests.support.laws import install_law
+
+    install_law(tmp_path, monkeypatch, "test_law", "omni_hil_test_law", LAW_SOURCE, "TestLaw")
+    c = with_overrides(cfg, {"controller": {"law": "test_law", "test_law": {"gain": 2}}})
+    assert c.controller.test_law.gain == 2.0 and type(c.controller.section()).__name__ == "TestLawConfig"
+    assert set(c.controller.model_dump(mode="json")) == {"law", "test_law"}
+    assert type(laws.make(c)).__name__ == "TestLaw"
+    _, cmd, d = ControlStep(c).step(None, Sample(0, 0, (0, -620, -1194)))
+    assert d.phi_hat_m == ()                  # no estimates
+    for bad, where in (({"gain": "x"}, "controller.test_law.gain: Input should be a valid number"),
+                       ({"gain": 1, "typo": 1}, "controller.test_law.typo: Extra inputs are not permitted"),
+                       ({}, "controller.test_law.gain: Field required")):
+        with pytest.raises(ConfigError, match=where):
+            with_overrides(c, {"controller.test_law": bad})
+    # another config may still name the built-in law and carry the plugin's section, validated
+    with pytest.raises(ConfigError, match="controller.test_law.gain"):
+        with_overrides(cfg, {"controller.test_law": {"gain": "x"}})
+
+
+def test_a_plugin_config_class_that_allows_extras_still_refuses_them(cfg, tmp_path, monkeypatch):
+    from tests.support.laws import install_law
+
+    install_law(tmp_path, monkeypatch, "loose", "omni_hil_loose_law", LAW_SOURCE, "LooseLaw")
+    with pytest.raises(ConfigError, match=r"controller\.loose\.typo: Extra inputs are not permitted"):
+        with_overrides(cfg, {"controller": {"law": "loose", "loose": {"gain": 1, "typo": 2}}})
+
+
+@pytest.mark.parametrize("attr, source, message", [
+    ("NoConfig", LAW_SOURCE, "has no config class"),
+    ("TestLaw", LAW_SOURCE.replace("raise_on_import = False", "raise RuntimeError('broken plugin')"),
+     "is installed but does not load: RuntimeError: broken plugin"),
+])
+def test_a_broken_plugin_is_a_one_line_config_error(cfg, tmp_path, monkeypatch, attr, source, message):
+    from tests.support.laws import install_law
+
+    install_law(tmp_path, monkeypatch, "broken", "omni_hil_broken_law", source, attr)
+    with pytest.raises(ConfigError) as ei:
+        with_overrides(cfg, {"controller": {"law": "broken", "broken": {"gain": 1}}})
+    assert message in str(ei.value) and "\n" not in str(ei.value) and "controller.law" in str(ei.value)
 
 
 @pytest.mark.process

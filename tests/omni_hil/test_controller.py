@@ -5,6 +5,7 @@ import pytest
 from omni_hil.control.laws import pd_gravity, robust_adaptive
 from omni_hil.tools import sim
 from omni_hil.control.cycle import ControlStep, Sample
+from omni_hil.testing import check_law
 
 
 def test_torque_is_zero_at_the_first_cycle_from_any_pose(cfg_with):
@@ -75,6 +76,14 @@ def test_pd_gravity_holds_the_nominal_gravity_at_rest(cfg):
     assert out.torque_nm == pytest.approx((0.0, 0.0814 * 0.96639, -0.0486 * 0.47943), rel=1e-4)
 
 
+@pytest.mark.parametrize("law_class", [robust_adaptive.RobustAdaptive, pd_gravity.PdGravity])
+def test_the_built_in_laws_keep_what_every_law_must(cfg, law_class):
+    report = check_law(law_class, cfg)
+    assert report.name == law_class.name and report.cycles == 300
+    assert report.estimates == (2 if law_class is robust_adaptive.RobustAdaptive else 0)
+    assert report.faults < 30           # random poses: a few near-singular Ĵ, refused as such
+
+
 @pytest.mark.parametrize("law_name", ["robust_adaptive", "pd_gravity"])
 def test_same_inputs_give_bit_identical_outputs(cfg_with, law_name):
     c = cfg_with(controller__law=law_name, emulator__noise__encoder_sigma_counts=0.7)
@@ -95,3 +104,44 @@ def test_replaying_recorded_samples_reproduces_every_torque(cfg):
     for s, t in zip(samples, torques):
         state, cmd, _ = step.step(state, s)
         assert cmd.torque_nm == t
+
+
+SPY_LAW = """
+    from omni_hil.control.laws import Law, LawConfig, LawOutput
+
+    SEEN = []
+
+    class SpyConfig(LawConfig):
+        pass
+
+    class Spy(Law):
+        Config = SpyConfig
+        name = "spy"
+
+        def step(self, state, inp):
+            SEEN.append((inp, self.model))
+            return None, LawOutput((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), float("nan"), None)
+"""
+
+
+def test_a_law_is_given_time_the_reference_to_its_acceleration_and_the_model(cfg, tmp_path, monkeypatch):
+    import sys
+
+    from omni_hil.control.reference import reference_with_acceleration
+    from tests.support.laws import install_law
+    from tests.support.config import make_config
+
+    install_law(tmp_path, monkeypatch, "spy", "omni_hil_spy_law", SPY_LAW, "Spy")
+    c = make_config(cfg, **{"controller": {"law": "spy", "spy": {}, "pd_gravity": cfg.controller.pd_gravity.model_dump()}})
+    diags = []
+    sim.run(c, 0.5, on_cycle=lambda s, d: diags.append(d))
+    seen = sys.modules["omni_hil_spy_law"].SEEN
+    assert len(seen) == len(diags) == 50
+    x_start = diags[0].x_m
+    for (inp, model), d in zip(seen, diags):
+        assert (inp.t_s, inp.q_rad, inp.qd_rad_s, inp.x_m, inp.x_ref_m, inp.xd_ref_m_s, inp.e_m) == \
+            (d.t_s, d.q_rad, d.qd_rad_s, d.x_m, d.x_ref_m, d.xd_ref_m_s, d.e_m)
+        assert inp.xdd_ref_m_s2 == reference_with_acceleration(c.reference, d.t_s, x_start)[2]
+        assert inp.dt_s == pytest.approx(0.01) and d.phi_hat_m == ()
+        assert model.kinematics == c.kinematics and model.gravity_nm == cfg.controller.pd_gravity.gravity_nm
+    assert seen[-1][1].forward(seen[-1][0].q_rad) == seen[-1][0].x_m

@@ -12,6 +12,7 @@ from the conftest.py files), never from each other.
 - fakehd, bridge: the fake HD library's control file (ctypes) and omni-bridge on it
 - broken_device: a device side with one clause broken (``python -m tests.support.broken_device``)
 - guard: what keeps the ``process`` marker honest (tests/conftest.py applies it)
+- laws: the example law plugin (examples/law_plugin), and a law installed in-process (install_law)
 """
 
 from pathlib import Path

@@ -7,7 +7,7 @@ import math
 
 from omni_hil.control import kinematics as kin
 from omni_hil.config import KinematicsConfig, PdGravityConfig
-from omni_hil.control.laws.base import NO_ESTIMATES, LawOutput, Vec2
+from omni_hil.control.laws.base import Law, LawInput, LawOutput
 from omni_hil.types import Vec3, ZERO3
 
 NAME = "pd_gravity"
@@ -30,35 +30,12 @@ def step(cfg: PdGravityConfig, kcfg: KinematicsConfig, q: Vec3, qd: Vec3, e: Vec
     return LawOutput((t[0], t[1] + g[1], t[2] + g[2]), ZERO3, math.nan, None)
 
 
-class PdGravity:
-    """The Law interface (laws/base.py)."""
+class PdGravity(Law):
+    """The Law interface (laws/base.py): no state, no estimates."""
 
+    Config = PdGravityConfig
     name = NAME
+    config: PdGravityConfig
 
-    def __init__(self, cfg: PdGravityConfig, kcfg: KinematicsConfig):
-        self.cfg, self.kcfg = cfg, kcfg
-
-    def init(self) -> None:
-        return None
-
-    def step(self, state, q, qd, e, xd_ref, dt_s):
-        return None, step(self.cfg, self.kcfg, q, qd, e, xd_ref)
-
-    def hold_integrals(self, old, new, out, command_nm, limited):
-        return new
-
-    def estimates(self, state) -> Vec2:
-        return NO_ESTIMATES
-
-    def estimate_bounds(self) -> None:
-        return None
-
-    def state_to_dict(self, state) -> None:
-        return None
-
-    def state_from_dict(self, d) -> None:
-        return None
-
-
-def make(cfg, kcfg: KinematicsConfig) -> PdGravity:
-    return PdGravity(cfg.pd_gravity, kcfg)
+    def step(self, state: None, inp: LawInput) -> tuple[None, LawOutput]:
+        return None, step(self.config, self.model.kinematics, inp.q_rad, inp.qd_rad_s, inp.e_m, inp.xd_ref_m_s)

@@ -7,7 +7,7 @@ from typing import NamedTuple
 
 from omni_hil.control import kinematics as kin
 from omni_hil.config import KinematicsConfig, RobustAdaptiveConfig
-from omni_hil.control.laws.base import LawOutput, Vec2
+from omni_hil.control.laws.base import EstimateSpec, Law, LawInput, LawOutput, Vec2
 from omni_hil.control.faults import Fault
 from omni_hil.types import Vec3, ZERO3
 
@@ -97,19 +97,19 @@ def freeze_integrals(old: RobustAdaptiveState, new: RobustAdaptiveState, r: Vec3
     return new._replace(int_r=(ir[0], ir[1], ir[2]), int_sgn_r=(isg[0], isg[1], isg[2]))
 
 
-class RobustAdaptive:
+class RobustAdaptive(Law):
     """The Law interface (laws/base.py) over the functions above."""
 
+    Config = RobustAdaptiveConfig
     name = NAME
-
-    def __init__(self, cfg: RobustAdaptiveConfig, kcfg: KinematicsConfig):
-        self.cfg, self.kcfg = cfg, kcfg
+    config: RobustAdaptiveConfig
 
     def init(self) -> RobustAdaptiveState:
-        return init(self.cfg)
+        return init(self.config)
 
-    def step(self, state, q, qd, e, xd_ref, dt_s):
-        return step(self.cfg, self.kcfg, state, q, qd, e, xd_ref, dt_s)
+    def step(self, state: RobustAdaptiveState, inp: LawInput) -> tuple[RobustAdaptiveState, LawOutput]:
+        return step(self.config, self.model.kinematics, state, inp.q_rad, inp.qd_rad_s, inp.e_m, inp.xd_ref_m_s,
+                    inp.dt_s)
 
     def hold_integrals(self, old, new, out, command_nm, limited):
         return freeze_integrals(old, new, out.r, out.torque_nm, command_nm, limited)
@@ -117,8 +117,9 @@ class RobustAdaptive:
     def estimates(self, state: RobustAdaptiveState) -> Vec2:
         return state.phi_hat_m
 
-    def estimate_bounds(self) -> tuple[Vec2, Vec2]:
-        return self.cfg.phi_min_m, self.cfg.phi_max_m
+    def estimate_spec(self) -> EstimateSpec:
+        c = self.config
+        return EstimateSpec(("l1", "l2"), "m", c.phi_min_m, c.phi_max_m, ("l1_m", "l2_m"), "mm", 1e3)
 
     def state_to_dict(self, s: RobustAdaptiveState) -> dict:
         return {"started": s.started, "r0": list(s.r0), "int_r": list(s.int_r), "int_sgn_r": list(s.int_sgn_r),
@@ -129,7 +130,3 @@ class RobustAdaptive:
             return self.init()
         return RobustAdaptiveState(d["started"], tuple(d["r0"]), tuple(d["int_r"]), tuple(d["int_sgn_r"]),
                                    tuple(d["phi_hat_m"]))  # type: ignore[arg-type]
-
-
-def make(cfg, kcfg: KinematicsConfig) -> RobustAdaptive:
-    return RobustAdaptive(cfg.robust_adaptive, kcfg)
