@@ -166,14 +166,27 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     return config_from_dict(_read_yaml(p), overrides, source=str(p))
 
 
-def _missing_paths(base: dict[str, Any], data: dict[str, Any], prefix: str = "") -> list[str]:
-    out = []
+def _fill(base: dict[str, Any], data: dict[str, Any], prefix: str = "") -> tuple[dict[str, Any], list[str]]:
+    """data with every field it lacks taken from base, and the dotted paths so filled. In a
+    list of sections (bridge.devices) each item is filled from base's first item. A section
+    data sets to null stays null."""
+    out, filled = dict(data), []
     for k, v in base.items():
         if k not in data:
-            out.append(prefix + k)
+            out[k] = copy.deepcopy(v)
+            filled.append(prefix + k)
         elif isinstance(v, dict) and isinstance(data[k], dict):
-            out += _missing_paths(v, data[k], f"{prefix}{k}.")
-    return out
+            out[k], more = _fill(v, data[k], f"{prefix}{k}.")
+            filled += more
+        elif isinstance(v, list) and v and isinstance(v[0], dict) and isinstance(data[k], list):
+            items = []
+            for i, item in enumerate(data[k]):
+                if isinstance(item, dict):
+                    item, more = _fill(v[0], item, f"{prefix}{k}.{i}.")
+                    filled += more
+                items.append(item)
+            out[k] = items
+    return out, filled
 
 
 # Fields that moved, old dotted path -> new: a recorded config, a user's file and a --set
@@ -226,9 +239,8 @@ def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of sections")
     data = _moved(data, source)
-    defaults = _read_yaml(default_config_path())
-    filled = _missing_paths(defaults, data)
-    return config_from_dict(_merge(defaults, data) if filled else data, source=source), filled
+    data, filled = _fill(_read_yaml(default_config_path()), data)
+    return config_from_dict(data, source=source), filled
 
 
 def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:

@@ -419,3 +419,22 @@ def test_a_file_with_both_the_old_and_the_new_name_of_a_field_is_refused(tmp_pat
                         "transport:\n  emulator: {connect: [], listen: []}\n  device: {connect: [], listen: []}\n")
     with pytest.raises(ConfigError, match="transport.emulator and transport.device are the same field"):
         load_config(p)
+
+
+def test_a_recorded_config_older_than_a_field_inside_a_list_of_sections_still_loads(cfg):
+    """A log recorded before bridge.devices[].joint_map.frame_offset_mm (and the bridge's
+    limits) existed: the fields take today's defaults, item by item, and are named."""
+    from omni_hil.config import config_from_recorded
+
+    old = cfg.model_dump(mode="json")
+    for k in ("rated_force_lever_m", "peak_time_s"):
+        del old["bridge"][k]
+    old["bridge"]["devices"] = [dict(old["bridge"]["devices"][0]), dict(old["bridge"]["devices"][0], device_id="omni1")]
+    for d in old["bridge"]["devices"]:
+        d["joint_map"] = {k: v for k, v in d["joint_map"].items() if k != "frame_offset_mm"}
+    old["emulator"] = None                     # a section the log set to null stays null
+    c, filled = config_from_recorded(old, "old log")
+    assert c.bridge.devices[1].joint_map.frame_offset_mm == cfg.bridge.devices[0].joint_map.frame_offset_mm
+    assert c.bridge.devices[1].device_id == "omni1" and c.emulator is None
+    assert set(filled) == {"bridge.rated_force_lever_m", "bridge.peak_time_s", "bridge.devices.0.joint_map.frame_offset_mm",
+                           "bridge.devices.1.joint_map.frame_offset_mm"}
