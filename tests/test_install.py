@@ -122,3 +122,21 @@ def test_check_config_by_name_and_a_users_file_extending_a_shipped_one(installed
 def test_the_device_sides_run(installed):
     assert "tip x" in cmd(installed, "omni-emulator", "--print-model").stdout
     assert "--check-pose" in cmd(installed, "omni-bridge", "--help").stdout
+
+
+def test_the_example_law_plugin_installs_beside_the_wheel_and_runs_sim_and_demo(installed, tmp_path):
+    """examples/law_plugin, from its folder, into the same fresh venv: a third party's law,
+    found by its entry point, runs in sim and in the two-process demo; summary.json names it."""
+    plugin = tmp_path / "law_plugin"
+    shutil.copytree(REPO / "examples" / "law_plugin", plugin, ignore=NOT_SOURCES)
+    quiet = dict(installed["env"], PIP_DISABLE_PIP_VERSION_CHECK="1", PIP_NO_INPUT="1")
+    _run([sys.executable, "-m", "pip", "--python", installed["bin"] / "python", "install", "--quiet", "--no-index",
+          "--no-deps", "--no-build-isolation", plugin], tmp_path, quiet)
+    config = plugin / "joint_pd.yaml"
+    out = installed["run"] / "plugin-sim"
+    cmd(installed, "omni-hil", "sim", "--duration", "3", "--config", str(config), "--out", str(out))
+    assert json.loads((out / "summary.json").read_text())["law"] == "joint_pd"
+    demo = installed["run"] / "plugin-demo"
+    cmd(installed, "omni-hil", "demo", "--duration", "4", "--config", str(config), "--out", str(demo), timeout=180.0)
+    s = json.loads((demo / "summary.json").read_text())
+    assert s["law"] == "joint_pd" and s["cycles"] > 0

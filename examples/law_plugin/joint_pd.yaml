@@ -2,7 +2,7 @@
 # paper's law. Install the plugin first (pip install examples/law_plugin), then:
 #   omni-hil sim --config examples/law_plugin/joint_pd.yaml
 # joint_pd takes its gravity model from controller.pd_gravity.gravity_nm (the default's).
-extends: ../../configs/default.yaml
+extends: default.yaml                  # beside this file, else the shipped default
 
 controller:
   law: joint_pd
