@@ -34,25 +34,34 @@ def _vec(v, scale: float = 1.0, fmt: str = "+.1f") -> str:
     return "[" + ", ".join(f"{x * scale:{fmt}}" for x in v) + "]"
 
 
-def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
-    """Force output stays off; the servo tick only reads. One line per device and sample at
-    bridge.check_pose_rate_hz."""
+def _force_off(cfg: OmniConfig, lib, intro: str, body) -> int:
+    """A bridge with force output off (the servo tick only reads) in the process lifecycle:
+    the intro printed, then ``body(bridge, proc)`` until it returns. 1 when the scheduler
+    did not start or an HD error was fatal, else 0."""
     from .bridge import Bridge
 
     bridge = Bridge(cfg, lib, force=False)
-    k, pd = cfg.kinematics, cfg.controller.pd_gravity
     with Process("omni-bridge") as proc:
         proc.catch_signals()
-        print("force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
-              f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does (or run "
-              "--fit-joint-map), then check two or three known poses: device_mm and x_mm + frame offset should "
-              f"agree within bridge.pose_tolerance_mm = {cfg.bridge.pose_tolerance_mm:g} mm.", flush=True)
+        print(intro, flush=True)
         proc.on_exit(bridge.teardown)
         try:
             bridge.start()
         except Exception as exc:
             proc.say(str(exc))
             return 1
+        body(bridge, proc)
+    if bridge.fatal is not None:
+        print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
+    """One line per device and sample at bridge.check_pose_rate_hz."""
+    k, pd = cfg.kinematics, cfg.controller.pd_gravity
+
+    def body(bridge, proc) -> None:
         n = 0
         while not proc.stop.is_set() and (count is None or n < count) and bridge.fatal is None:
             time.sleep(1.0 / cfg.bridge.check_pose_rate_hz)
@@ -67,31 +76,23 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
                 print(f"{s.device_id}: hd_rad {_vec(q, fmt='+.4f')}  theta_rad {_vec(th, fmt='+.4f')}  "
                       f"x_mm {_vec(x, 1e3)}  device_mm {_vec(pos)}  diff_mm {diff:.1f}{grav}{cal}", flush=True)
             n += 1
-    if bridge.fatal is not None:
-        print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
-        return 1
-    return 0
+
+    return _force_off(cfg, lib, (
+        "force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
+        f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does (or run "
+        "--fit-joint-map), then check two or three known poses: device_mm and x_mm + frame offset should "
+        f"agree within bridge.pose_tolerance_mm = {cfg.bridge.pose_tolerance_mm:g} mm."), body)
 
 
 def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> int:
-    """Force output stays off. Samples the HD angles and the device's tip position at
-    bridge.check_pose_rate_hz × 10 while the operator moves the stylus slowly through the
-    workspace (every joint well over 0.2 rad), then fits each device's joint map."""
-    from .bridge import Bridge
+    """Samples the HD angles and the device's tip position at bridge.check_pose_rate_hz × 10
+    while the operator moves the stylus slowly through the workspace (every joint well over
+    0.2 rad), then fits each device's joint map."""
     from .joint_fit import Geometry, fit_joint_map as fit, fit_to_yaml
 
-    bridge = Bridge(cfg, lib, force=False)
-    samples: dict[str, list] = {s.device_id: [] for s in bridge.served}
-    with Process("omni-bridge") as proc:
-        proc.catch_signals()
-        print(f"force output OFF. Move the stylus slowly through the workspace for {duration_s:g} s: turret, "
-              "shoulder and elbow each through most of their range.", flush=True)
-        proc.on_exit(bridge.teardown)
-        try:
-            bridge.start()
-        except Exception as exc:
-            proc.say(str(exc))
-            return 1
+    samples: dict[str, list] = {d.device_id or cfg.transport.device_id: [] for d in cfg.bridge.devices}
+
+    def body(bridge, proc) -> None:
         end = time.monotonic() + duration_s
         while not proc.stop.is_set() and time.monotonic() < end and bridge.fatal is None:
             time.sleep(0.1 / cfg.bridge.check_pose_rate_hz)
@@ -99,9 +100,12 @@ def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> 
                 q, _th, pos, calibration = bridge.pose(s)
                 if calibration == hd.HD_CALIBRATION_OK:
                     samples[s.device_id].append((q, pos))
-    if bridge.fatal is not None:
-        print(f"omni-bridge: {bridge.fatal}", file=sys.stderr)
-        return 1
+
+    code = _force_off(cfg, lib, (
+        f"force output OFF. Move the stylus slowly through the workspace for {duration_s:g} s: turret, "
+        "shoulder and elbow each through most of their range."), body)
+    if code != 0:
+        return code
     texts = []
     for dev_id, rows in samples.items():
         try:
