@@ -12,8 +12,8 @@ estimator:
   stages: 2
 
 # Timeouts as wall time, not periods: 1.5 periods is 1.5 ms at 1 kHz, below the scheduling
-# noise of Python on a general-purpose kernel (README, "Timing on shared machines").
-# These keep the 100 Hz preset's 10-30 ms windows; the reply deadline stays half a period.
+# noise of Python on a general-purpose kernel (docs/timing.md, "Timing on shared machines").
+# These keep the 100 Hz preset's 10-30 ms windows; the reply deadline is one period (below).
 device:
   watchdog_periods: 10.0              # 10 ms without a fresh command: zero torque
 

@@ -6,7 +6,7 @@
 # near 1e-3 kg·m² at dt = 10 ms is far past the discrete-time stability bound
 # (gain·dt/M ≈ 11 against 2): it saturates or diverges (configs/paper.yaml shows it).
 # Scaling the law's output by 1/20 keeps every printed gain and puts the loop inside
-# the bound. See README "The paper's gains".
+# the bound. See docs/controllers.md "The paper's gains".
 #
 # Units are in every key's name; omni_hil/config/ documents each field.
 
@@ -69,7 +69,7 @@ safety:
   # A healthy run never reaches it (at most 3.8 N·m/s, `omni-hil sim`); it binds only after
   # a disturbance, and there it is a rate limiter inside the loop: at 5 N·m/s the catch of an
   # arm that fell while the device's watchdog had zeroed it (a stall of 50-70 ms and more)
-  # oscillated into joint_velocity; at 20 a 100 ms stall is caught (README "Stalls").
+  # oscillated into joint_velocity; at 20 a 100 ms stall is caught (docs/timing.md "Timing on shared machines: stalls").
   slew_limit_nm_per_s: [20.0, 20.0, 20.0]
   max_joint_velocity_rad_s: 8.0
   workspace_min_m: [-0.25, -0.25, -0.30]
@@ -147,7 +147,7 @@ emulator:
   docked_until_enabled: true
   initial_q_rad: [0.0, -0.26, -0.5]     # paper, Sec. 6
   physics_dt_s: 0.001
-  plant:                                # shared/omni-model.md: plausible, not identified
+  plant:                                # plausible, not identified (docs/emulator.md "The emulated arm")
     l1_m: 0.133
     l2_m: 0.133
     m2_kg: 0.035
@@ -176,7 +176,7 @@ emulator:
   mismatch:
     payload_kg: 0.0
 
-bridge:                                 # omni-bridge: a real Omni through OpenHaptics (README "Running against a real Omni")
+bridge:                                 # omni-bridge: a real Omni through OpenHaptics (docs/real-omni.md)
   library: null                         # null: libHD.so (Linux) or HD.dll (Windows) on the loader's path
   servo_rate_hz: 1000.0                 # the Omni's servo loop; a state every 1000 / loop.rate_hz ticks
   calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose
@@ -191,7 +191,7 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   continuous_torque_nm: null            # null: the unit's continuous rating at the lever
   peak_time_s: 1.0                      # an assumption: no published i²t figure for the Omni
   motor_warm_fraction: 0.8              # normalised temperature: the warm-motors bit before the library's
-  pose_tolerance_mm: 5.0                # the position interlock (README "Running against a real Omni")
+  pose_tolerance_mm: 5.0                # the position interlock (docs/real-omni.md)
   disable_device_on_exit: auto          # skipped on FireWire models, where it crashes
   devices:
     - device_id: null                   # null: transport.device_id

@@ -1,6 +1,6 @@
 # secure.yaml with mutual TLS on every link: the traffic is encrypted, and each process
 # proves who it is with a certificate signed by security.ca_file whose common name is its
-# user (README: Security). The file names are relative: with systemd they come in as
+# user (docs/security.md). The file names are relative: with systemd they come in as
 # credentials ($CREDENTIALS_DIRECTORY).
 extends: secure.yaml
 

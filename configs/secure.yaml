@@ -1,4 +1,4 @@
-# Through a Zenoh router with users, passwords and access control (README: Security).
+# Through a Zenoh router with users, passwords and access control (docs/security.md).
 # Run `omni-hil router --config configs/secure.yaml` (or zenohd with the config that
 # `omni-hil router --print-config` prints) before the bridge and the daemon.
 extends: default.yaml

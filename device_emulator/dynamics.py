@@ -1,4 +1,4 @@
-"""Rigid-body dynamics of the Omni's first three joints (shared/omni-model.md).
+"""Rigid-body dynamics of the Omni's first three joints (docs/emulator.md "The emulated arm").
 
 M(θ)θ̈ + C(θ,θ̇)θ̇ + G(θ) + b θ̇ + f_c tanh(θ̇/v_s) = τ + τ_stop
 

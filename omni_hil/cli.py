@@ -98,7 +98,7 @@ def _compare_parser(sub) -> None:
 
 def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="measure the loop against the transport's floor on this machine")
-    p.add_argument("--quick", action="store_true", help="short runs (about a minute in all)")
+    p.add_argument("--quick", action="store_true", help="short runs (about 30 s in all)")
     p.add_argument("--soak", type=positive_seconds, metavar="MINUTES", help="also run the 100 Hz loop this long; adds memory growth")
     p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field (both rates)")
@@ -246,7 +246,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(format_timing(s))
     if any(f["reason"] == Fault.STALE_INPUT for f in s["faults"]):
         print(f"note: the largest gap between device samples was {s['max_sample_gap_ms']:.1f} ms, longer than "
-              f"daemon.ride_through_s: see README, \"Timing on shared machines\"")
+              f"daemon.ride_through_s: see docs/timing.md, \"Timing on shared machines\"")
     print(f"wrote {out / 'summary.json'}")
     if s["faults"]:       # the run did not end as it should: say so in the exit code (README: exit codes)
         print(f"omni-hil demo: the run ended in FAULT ({s['faults'][-1]['reason']})", file=sys.stderr)

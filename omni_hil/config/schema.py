@@ -336,7 +336,7 @@ class DaemonConfig(_Cfg):
 
 # ------------------------------------------------------------------------- emulator
 class PlantConfig(_Cfg):
-    """Rigid-body parameters of the emulated arm (shared/omni-model.md). Plausible
+    """Rigid-body parameters of the emulated arm (docs/emulator.md "The emulated arm"). Plausible
     assumptions, not identified values."""
 
     l1_m: Pos = Field(description="true upper-arm length [m]")

@@ -10,7 +10,7 @@ Each valid state runs one cycle on the transport's thread that delivered it: the
 clock drives the loop. The main thread serves ``ctl``, runs the stale timer, publishes
 status at a low rate (built under the lock, encoded and put outside it) and pings systemd;
 one lock keeps the two apart. Every input that leads to a decision is recorded on
-/omni/io with the decisions, so replay can re-run them (README "Replay").
+/omni/io with the decisions, so replay can re-run them (docs/logs.md "Replay").
 """
 
 from __future__ import annotations

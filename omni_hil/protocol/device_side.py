@@ -3,7 +3,7 @@ and the OpenHaptics bridge): what it accepts as a command, which torque it appli
 its state says. It decides; it does no IO and reads no clock: the runner passes the time
 (the device side's monotonic clock, ns) and puts the bytes it returns.
 
-The rules (README "Wire protocol", "What a device side does"):
+The rules (docs/wire-protocol.md, "What a device side does, each tick"):
 - intake: a command payload that does not decode, or that answers a state this side
   never sent (or sent longer ago than it remembers), is rejected and counted; a command
   answering an older state than the newest one held is late, counted, and dropped;

@@ -1,5 +1,5 @@
 """The wire protocol between the controller daemon and the device side (the emulator or
-a real OpenHaptics bridge). One definition, imported by both; README "Wire protocol"
+a real OpenHaptics bridge). One definition, imported by both; docs/wire-protocol.md
 documents the same layouts for a C or C++ bridge.
 
 Key expressions, under ``<key_prefix>/<device_id>/``:

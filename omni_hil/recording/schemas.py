@@ -4,7 +4,7 @@ into messages. Used by the MCAP recorder and the live Foxglove server alike.
 Every message is JSON with a JSON Schema (MCAP ``message_encoding: json``, schema encoding
 ``jsonschema``). Foxglove reads these natively, and recognises the ``foxglove.*`` schema
 names (JointStates, FrameTransforms, Log) in its 3D, plot and log panels; any MCAP reader
-can decode and validate them with nothing but a JSON parser. README "Recorded channels"
+can decode and validate them with nothing but a JSON parser. README and docs/logs.md "Recorded channels"
 lists them.
 """
 

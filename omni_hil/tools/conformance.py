@@ -1,6 +1,6 @@
 """``omni-hil conformance``: plays the controller against a running device side (the
-emulator, omni-bridge, or anyone's bridge) and checks it against the contract of README
-"Wire protocol", one clause at a time. It sends only zero torques (ENABLE on or off), so it
+emulator, omni-bridge, or anyone's bridge) and checks it against the contract
+(docs/wire-protocol.md), one clause at a time. It sends only zero torques (ENABLE on or off), so it
 is safe on a real arm; no daemon may run on the same device id meanwhile.
 
 Each clause scripts how the tester answers the states (``Tester.policy``) and judges

@@ -1,5 +1,5 @@
 """The shared device side's decisions, in process, with scripted payloads and times: what
-both the emulator and the OpenHaptics bridge do with a command (README "Wire protocol")."""
+both the emulator and the OpenHaptics bridge do with a command (docs/wire-protocol.md)."""
 
 import pytest
 

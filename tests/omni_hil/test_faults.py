@@ -91,7 +91,7 @@ def test_a_short_stop_is_ridden_through(loop, who, stop_s):
     the device never applies a stale command nor a torque step beyond the slew limit, 2 s
     later the arm tracks within 0.1 mm of how it did before the stop, and the log replays
     exactly. After 100 ms the arm has fallen for 70 ms (a stop of the daemon) and is caught
-    (README "Stalls"; in-process, test_sim.py)."""
+    (docs/timing.md "Timing on shared machines: stalls"; in-process, test_sim.py)."""
     h = loop()
     watcher = h.watch_states()
     emu = start_running(h)

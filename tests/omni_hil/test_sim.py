@@ -80,7 +80,7 @@ def _errors_and_torques(c, stalls, duration_s):
 @pytest.mark.parametrize("preset, stall_s, zeroed", [
     ("default.yaml", 0.03, False),      # three periods: within the device's watchdog, torque held
     ("default.yaml", 0.1, True),        # the device zeroes after 30 ms: the arm falls for 70 ms
-    ("1khz.yaml", 0.03, True),          # 10 ms watchdog at 1 kHz (100 ms: README "Stalls", not caught back to tracking)
+    ("1khz.yaml", 0.03, True),          # 10 ms watchdog at 1 kHz (100 ms: docs/timing.md "Timing on shared machines: stalls", not caught back to tracking)
     ("baseline_pd.yaml", 0.1, True),
 ])
 def test_a_stall_is_caught_and_tracking_comes_back(preset, stall_s, zeroed):
