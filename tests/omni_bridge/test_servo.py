@@ -18,7 +18,10 @@ from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.protocol.device_side import DeviceSide
 
-LIB = servo.load()
+try:
+    LIB = servo.load()
+except servo.ServoLibraryError as exc:          # installed without a C compiler
+    pytest.skip(str(exc), allow_module_level=True)
 WATCHDOG_NS = 30_000_000
 
 
