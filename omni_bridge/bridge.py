@@ -75,8 +75,36 @@ class Served:
         self.side = DeviceSide(wire.Codec.from_config(cfg, self.device_id), cfg.watchdog_ns)
         self.put: Callable[[bytes], None] = lambda data: None
         self.last_seq = -1
-        self.pose_refused: str | None = None     # why the interlock refused torque, once it did
-        self.pose_error_max_mm = 0.0
+        self.interlock: PoseInterlock | None = None     # set by the bridge when force output is on
+
+
+class PoseInterlock:
+    """The position interlock of one device: at every state once calibrated, the device's
+    own tip position against 1000 f(θ) + frame_offset_mm of the joint map. The tick applies
+    no torque until a check has passed (it runs before the first state goes out, so before
+    any command can answer one); a mismatch refuses torque for the rest of the run."""
+
+    def __init__(self, s: Served, geometry: Geometry, tolerance_mm: float, allow: Callable[[bool], None]):
+        self.s, self.geometry, self.tolerance_mm, self.allow = s, geometry, tolerance_mm, allow
+        self.refused: str | None = None          # why it refused torque, once it did
+        self.error_max_mm = 0.0
+
+    def check(self, q_hd, position_mm, calibration: int) -> int:
+        """The fault bits this reading adds (wire.FAULT_POSE once refused)."""
+        if self.refused is None and calibration == hd.HD_CALIBRATION_OK:
+            s = self.s
+            err = pose_error_mm(s.dev.jmap, self.geometry, s.frame_offset_mm, q_hd, position_mm)
+            self.error_max_mm = max(self.error_max_mm, err)
+            if err <= self.tolerance_mm:
+                self.allow(True)
+            else:
+                self.allow(False)
+                self.refused = (
+                    f"{s.device_id}: torque refused: the device's position {_mm(position_mm)} mm and f(θ) of the "
+                    f"joint map differ by {err:.1f} mm (tolerance {self.tolerance_mm:g} mm): "
+                    "check bridge.devices[].joint_map (omni-bridge --check-pose, --fit-joint-map)")
+                print(f"omni-bridge: {self.refused}", flush=True)
+        return wire.FAULT_POSE if self.refused is not None else 0
 
 
 def clamp_limits(cfg: OmniConfig, s: Served) -> tuple[tuple, tuple, tuple]:
@@ -138,6 +166,10 @@ class Bridge:
         self.publisher_failed = False
         self._publisher: threading.Thread | None = None
         self.wake = threading.Event()           # the main thread: a stop, a fatal error out
+        if force:
+            for s in self.served:
+                s.interlock = PoseInterlock(s, self.geometry, cfg.bridge.pose_tolerance_mm,
+                                            lambda ok, i=s.index: setattr(self.servo.dev(i), "torque_allowed", int(ok)))
 
     # ------------------------------------------------------------ the intake (Zenoh's threads)
     def on_command(self, s: Served, payload: bytes) -> None:
@@ -177,7 +209,7 @@ class Bridge:
         if seq <= s.last_seq:
             return
         theta = s.dev.jmap.to_paper(r.q_hd)
-        faults = r.faults | self._interlock(s, r.q_hd, r.position_mm, r.calibration)
+        faults = r.faults | (s.interlock.check(r.q_hd, r.position_mm, r.calibration) if s.interlock else 0)
         side = s.side
         side.flags = r.flags
         s.put(side.state(seq, Reading(seq * self.period_ns, s.dev.counts(theta), r.buttons, faults), time.monotonic_ns()))
@@ -186,25 +218,6 @@ class Bridge:
         if self.fatal is not None:
             self.fatal_published = True        # the fault is out: the main thread stops
             self.wake.set()
-
-    def _interlock(self, s: Served, q_hd, position_mm, calibration: int) -> int:
-        """Before any torque and at every state once calibrated: the device's own tip position
-        against f(θ) of the joint map. The tick applies no torque until a check has passed
-        (it runs before the first state goes out, so before any command can answer one); a
-        mismatch refuses torque for the rest of the run."""
-        if s.pose_refused is None and calibration == hd.HD_CALIBRATION_OK and self.force:
-            err = pose_error_mm(s.dev.jmap, self.geometry, s.frame_offset_mm, q_hd, position_mm)
-            s.pose_error_max_mm = max(s.pose_error_max_mm, err)
-            if err <= self.cfg.bridge.pose_tolerance_mm:
-                self.servo.dev(s.index).torque_allowed = 1
-            else:
-                self.servo.dev(s.index).torque_allowed = 0
-                s.pose_refused = (
-                    f"{s.device_id}: torque refused: the device's position {_mm(position_mm)} mm and f(θ) of the "
-                    f"joint map differ by {err:.1f} mm (tolerance {self.cfg.bridge.pose_tolerance_mm:g} mm): "
-                    "check bridge.devices[].joint_map (omni-bridge --check-pose, --fit-joint-map)")
-                print(f"omni-bridge: {s.pose_refused}", flush=True)
-        return wire.FAULT_POSE if s.pose_refused is not None else 0
 
     def _note_errors(self) -> None:
         """The HD errors the tick recorded, as text per device; the first fatal one, once."""
@@ -286,22 +299,28 @@ class Bridge:
             os.close(self._wake_w)
 
     def report(self) -> dict:
-        sh = self.servo.shared
-        out = {
-            "servo_rate_hz": self.cfg.bridge.servo_rate_hz, "callbacks": sh.callbacks, "states": self.states,
-            "callback_overruns": sh.overruns, "callback_us": self.servo.callback_us(), "tick": "C (servo.c)",
-            "fatal": self.fatal, "devices": {},
-        }
-        for s in self.served:
-            d = self.servo.dev(s.index)
-            out["devices"][s.device_id] = {
-                "model": s.dev.model, "rated_force_n": {"peak": s.dev.rating.peak_n, "continuous": s.dev.rating.continuous_n},
-                **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
-                "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
-                "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
-                "pose_error_max_mm": round(s.pose_error_max_mm, 2), "pose_refused": s.pose_refused,
-                "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
-        return out
+        return report(self)
+
+
+def report(bridge: Bridge) -> dict:
+    """The JSON line printed at exit: the tick's timing, and per device its model, ratings,
+    the protocol counters and what the tick and the interlock saw."""
+    sh = bridge.servo.shared
+    out = {
+        "servo_rate_hz": bridge.cfg.bridge.servo_rate_hz, "callbacks": sh.callbacks, "states": bridge.states,
+        "callback_overruns": sh.overruns, "callback_us": bridge.servo.callback_us(), "tick": "C (servo.c)",
+        "fatal": bridge.fatal, "devices": {},
+    }
+    for s in bridge.served:
+        d, lock = bridge.servo.dev(s.index), s.interlock
+        out["devices"][s.device_id] = {
+            "model": s.dev.model, "rated_force_n": {"peak": s.dev.rating.peak_n, "continuous": s.dev.rating.continuous_n},
+            **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
+            "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
+            "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
+            "pose_error_max_mm": round(lock.error_max_mm, 2) if lock else None, "pose_refused": lock.refused if lock else None,
+            "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
+    return out
 
 
 def _mm(v) -> str:

@@ -153,7 +153,7 @@ class Servo:
             raise ValueError(f"at most {MAX_DEV} devices per bridge")
         d = s.dev[i]
         d.handle, d.watchdog_ns, d.calibration_style = handle, watchdog_ns, calibration_style
-        # no torque until the bridge's position interlock has passed (Bridge._interlock)
+        # no torque until the bridge's position interlock has passed (bridge.PoseInterlock)
         d.torque_allowed, d.read_temperature, d.warm_fraction = 0, int(read_temperature), warm_fraction
         for r in range(3):
             for c in range(3):
