@@ -204,3 +204,5 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
 
 sim:
   error_window_s: 20.0
+  plant: emulator                       # an omni_hil.plants entry point: this one is device_emulator's
+  plant_config: null                    # a plugin plant's own section (its Config validates it)

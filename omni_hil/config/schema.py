@@ -537,6 +537,12 @@ class RecordingConfig(_Cfg):
 # ---------------------------------------------------------------------- sim / root
 class SimConfig(_Cfg):
     error_window_s: Pos = Field(description="the summary's error metrics cover the last this many seconds [s]")
+    plant: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$", description=(
+        "the plant omni-hil sim runs, by its name in the omni_hil.plants entry points: emulator (the "
+        "emulator's, configured by the emulator section), or one an installed package registers"))]
+    plant_config: dict[str, Any] | None = Field(description=(
+        "the section of a plant that brings its own config class (its Config), validated by that class; "
+        "null for the emulator"))
 
 
 class OmniConfig(_Cfg):

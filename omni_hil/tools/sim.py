@@ -19,10 +19,12 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple, Protocol, Sequence
 
+from pydantic import ValidationError
+
 from omni_hil import plugins
 from omni_hil.provenance import provenance
 from omni_hil.protocol import wire
-from omni_hil.config import OmniConfig
+from omni_hil.config import ConfigError, OmniConfig, format_validation_error
 from omni_hil.daemon.stalls import Stalls
 from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
@@ -43,11 +45,25 @@ class SimPlant(Protocol):
     def advance(self, n_steps: int) -> None: ...
 
 
-def make_plant(cfg: OmniConfig, name: str = "emulator") -> SimPlant:
-    """The plant registered under ``name`` in the ``omni_hil.plants`` entry points (the
-    emulator's package registers ``emulator``): omni_hil never imports that package itself."""
-    cfg.require("emulator")
-    return plugins.load(plugins.PLANTS, name)(cfg)
+def make_plant(cfg: OmniConfig) -> SimPlant:
+    """The plant ``sim.plant`` names in the ``omni_hil.plants`` entry points (the emulator's
+    package registers ``emulator``): omni_hil never imports that package itself. A plant
+    class with a ``Config`` (a pydantic model) gets ``sim.plant_config`` validated by it,
+    as ``cls(cfg, config)``; one without (the emulator) reads its section of the tree."""
+    name = cfg.sim.plant
+    try:
+        cls = plugins.load(plugins.PLANTS, name)
+    except plugins.PluginError as exc:
+        raise ConfigError(f"sim.plant: {exc}") from None
+    config_class = getattr(cls, "Config", None)
+    if config_class is None:
+        cfg.require("emulator")
+        return cls(cfg)
+    try:
+        own = config_class.model_validate(cfg.sim.plant_config or {})
+    except ValidationError as err:
+        raise ConfigError(f"sim.plant_config ({name}'s Config): {format_validation_error(err)}") from None
+    return cls(cfg, own)
 
 
 class Stall(NamedTuple):
