@@ -1,4 +1,5 @@
 import math
+import typing
 
 import pytest
 
@@ -202,12 +203,18 @@ def _present(cfg, dotted):
     return True
 
 
-@pytest.mark.parametrize("dotted", [d for d, _ in LEAVES])
-def test_every_field_of_the_wrong_type_names_its_path_in_one_line(cfg, dotted):
+def _takes_a_mapping(info) -> bool:
+    ann = info.annotation
+    return typing.get_origin(ann) is dict or any(typing.get_origin(a) is dict for a in typing.get_args(ann))
+
+
+@pytest.mark.parametrize("dotted, info", LEAVES, ids=[d for d, _ in LEAVES])
+def test_every_field_of_the_wrong_type_names_its_path_in_one_line(cfg, dotted, info):
     if not _present(cfg, dotted):
         pytest.skip(f"{dotted} is not in the default config (a section left out)")
+    wrong = ["not", "a mapping"] if _takes_a_mapping(info) else {"not": "a value"}   # sim.plant_config is one
     with pytest.raises(ConfigError) as ei:
-        with_overrides(cfg, {dotted: {"not": "a value"}})
+        with_overrides(cfg, {dotted: wrong})
     msg = str(ei.value)
     assert dotted in msg and "\n" not in msg, msg
 
