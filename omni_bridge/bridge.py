@@ -306,9 +306,10 @@ def report(bridge: Bridge) -> dict:
     """The JSON line printed at exit: the tick's timing, and per device its model, ratings,
     the protocol counters and what the tick and the interlock saw."""
     sh = bridge.servo.shared
+    timing = bridge.servo.callback_us()      # one snapshot: the tick still runs (the HD teardown comes after)
     out = {
-        "servo_rate_hz": bridge.cfg.bridge.servo_rate_hz, "callbacks": sh.callbacks, "states": bridge.states,
-        "callback_overruns": sh.overruns, "callback_us": bridge.servo.callback_us(), "tick": "C (servo.c)",
+        "servo_rate_hz": bridge.cfg.bridge.servo_rate_hz, "callbacks": timing["count"], "states": bridge.states,
+        "callback_overruns": sh.overruns, "callback_us": timing, "tick": "C (servo.c)",
         "fatal": bridge.fatal, "devices": {},
     }
     for s in bridge.served:
