@@ -180,50 +180,48 @@ int servo_clamp(struct servo_dev *d, const double tau_nm[3], double dt_s, double
     return 1;
 }
 
-/* ------------------------------------------------------------ the Python side's calls */
-void servo_set_command(struct servo_dev *d, int64_t answers_seq, int64_t answered_tx_ns, int64_t enable,
-                       double t0, double t1, double t2) {
-    struct servo_command *c = &d->cmd;
-    uint64_t v = __atomic_load_n(&c->version, __ATOMIC_RELAXED);
-    __atomic_store_n(&c->version, v + 1, __ATOMIC_RELAXED);
+/* ------------------------------------------------------------------------ seqlocks */
+/* The command and the reading are each a seqlock: a struct whose first field is a version,
+ * odd while its one writer copies the rest in. A reader retries until it copied the whole
+ * struct between two equal even versions, at most `tries` times (0: it gave up). */
+static void seq_write(void *dst, const void *src, size_t n) {
+    uint64_t *version = (uint64_t *)dst;
+    uint64_t v = __atomic_load_n(version, __ATOMIC_RELAXED);
+    __atomic_store_n(version, v + 1, __ATOMIC_RELAXED);
     __atomic_thread_fence(__ATOMIC_RELEASE);
-    c->answers_seq = answers_seq;
-    c->answered_tx_ns = answered_tx_ns;
-    c->enable = enable;
-    c->torque_nm[0] = t0; c->torque_nm[1] = t1; c->torque_nm[2] = t2;
-    __atomic_store_n(&c->version, v + 2, __ATOMIC_RELEASE);
+    memcpy((char *)dst + sizeof(uint64_t), (const char *)src + sizeof(uint64_t), n - sizeof(uint64_t));
+    __atomic_store_n(version, v + 2, __ATOMIC_RELEASE);
 }
 
-void servo_clear_faults(struct servo_dev *d) { __atomic_store_n(&d->faults, 0, __ATOMIC_SEQ_CST); }
-
-static int read_command(struct servo_dev *d, struct servo_command *out) {
-    for (int tries = 0; tries < 1000; tries++) {
-        uint64_t v1 = __atomic_load_n(&d->cmd.version, __ATOMIC_ACQUIRE);
+static int seq_read(const void *src, void *dst, size_t n, int tries) {
+    const uint64_t *version = (const uint64_t *)src;
+    for (int i = 0; i < tries; i++) {
+        uint64_t v1 = __atomic_load_n(version, __ATOMIC_ACQUIRE);
         if (v1 & 1) continue;
-        memcpy(out, &d->cmd, sizeof *out);
+        memcpy(dst, src, n);
         __atomic_thread_fence(__ATOMIC_ACQUIRE);
-        if (__atomic_load_n(&d->cmd.version, __ATOMIC_RELAXED) == v1) return 1;
-    }
-    return 0;                       /* a writer that never finishes: treated as no command */
-}
-
-int servo_get_reading(struct servo_dev *d, struct servo_reading *out) {
-    for (int tries = 0; tries < 100000; tries++) {
-        uint64_t v1 = __atomic_load_n(&d->reading.version, __ATOMIC_ACQUIRE);
-        if (v1 & 1) continue;
-        memcpy(out, &d->reading, sizeof *out);
-        __atomic_thread_fence(__ATOMIC_ACQUIRE);
-        if (__atomic_load_n(&d->reading.version, __ATOMIC_RELAXED) == v1) return 1;
+        if (__atomic_load_n(version, __ATOMIC_RELAXED) == v1) return 1;
     }
     return 0;
 }
 
-static void write_reading(struct servo_dev *d, const struct servo_reading *r) {
-    uint64_t v = d->reading.version;
-    __atomic_store_n(&d->reading.version, v + 1, __ATOMIC_RELAXED);
-    __atomic_thread_fence(__ATOMIC_RELEASE);
-    memcpy((char *)&d->reading + sizeof(uint64_t), (const char *)r + sizeof(uint64_t), sizeof *r - sizeof(uint64_t));
-    __atomic_store_n(&d->reading.version, v + 2, __ATOMIC_RELEASE);
+/* ------------------------------------------------------------ the Python side's calls */
+void servo_set_command(struct servo_dev *d, int64_t answers_seq, int64_t answered_tx_ns, int64_t enable,
+                       double t0, double t1, double t2) {
+    struct servo_command c = {0, answers_seq, answered_tx_ns, enable, {t0, t1, t2}};
+    seq_write(&d->cmd, &c, sizeof c);
+}
+
+void servo_clear_faults(struct servo_dev *d) { __atomic_store_n(&d->faults, 0, __ATOMIC_SEQ_CST); }
+
+/* The tick's read: a writer preempted mid-write gives up after 1000 tries (the caller keeps
+ * its last copy); the publisher's may wait longer, the tick never stops mid-write. */
+static int read_command(struct servo_dev *d, struct servo_command *out) {
+    return seq_read(&d->cmd, out, sizeof *out, 1000);
+}
+
+int servo_get_reading(struct servo_dev *d, struct servo_reading *out) {
+    return seq_read(&d->reading, out, sizeof *out, 100000);
 }
 
 /* --------------------------------------------------------------------- the HD errors */
@@ -320,7 +318,7 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     r.calibration = cal;
     r.flags = flags;
     r.faults = (int64_t)faults;
-    write_reading(d, &r);
+    seq_write(&d->reading, &r, sizeof r);
 }
 
 HDCallbackCode servo_tick(void *user) {
