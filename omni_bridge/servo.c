@@ -282,6 +282,7 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     if (d->read_temperature) hd->get_doublev(HD_MOTOR_TEMPERATURE, r.temperature);
     HDenum cal = hd->check_calibration();
     uint64_t noted = bits;
+    if (s->fatal) noted |= FAULT_COMM;      /* a condition from the fatal error on: every state says it */
     if (cal != HD_CALIBRATION_OK) {
         noted |= FAULT_CALIBRATION;             /* no torque until calibrated (the stylus in its inkwell) */
         if (cal == HD_CALIBRATION_NEEDS_UPDATE && d->calibration_style) {
