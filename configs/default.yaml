@@ -206,3 +206,4 @@ sim:
   error_window_s: 20.0
   plant: emulator                       # an omni_hil.plants entry point: this one is device_emulator's
   plant_config: null                    # a plugin plant's own section (its Config validates it)
+  command_delay_periods: 0.0            # the command takes effect this long after its state (1: the next tick)

@@ -543,6 +543,11 @@ class SimConfig(_Cfg):
     plant_config: dict[str, Any] | None = Field(description=(
         "the section of a plant that brings its own config class (its Config), validated by that class; "
         "null for the emulator"))
+    command_delay_periods: Annotated[float, Field(ge=0.0, le=1.0, description=(
+        "lock-step sim: the command answering a state takes effect this many control periods after that state "
+        "(0: at once; 1: at the device's next tick, as the bridge applies it at 1 kHz); the plant holds the "
+        "previous command until then. A multiple of emulator.physics_dt_s. The emulator process has its real "
+        "delay instead [periods]"))] = 0.0
 
 
 class OmniConfig(_Cfg):
@@ -584,6 +589,10 @@ class OmniConfig(_Cfg):
             if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
                 raise ValueError(
                     f"emulator.physics_dt_s ({self.emulator.physics_dt_s}) must divide the control period ({period_s} s)")
+            steps = self.sim.command_delay_periods * ratio
+            if abs(steps - round(steps)) > 1e-6:
+                raise ValueError(f"sim.command_delay_periods ({self.sim.command_delay_periods}) must be a whole number "
+                                 f"of emulator.physics_dt_s steps ({round(ratio)} to a period)")
         if self.estimator.cutoff_hz >= self.loop.rate_hz / 2:
             raise ValueError(
                 f"estimator.cutoff_hz ({self.estimator.cutoff_hz}) must be below the Nyquist rate ({self.loop.rate_hz / 2} Hz)")

@@ -13,10 +13,15 @@ the last command while it is fresh by its watchdog's rule (device_side.fresh,
 ``device.watchdog_periods``) and applies zero after, as every device side does. On resume
 the controller's first sample says WATCHDOG if the device zeroed, as the daemon's would.
 This shows in-process, deterministically, what a stall of a given length does to the
-arm and whether the control recovers."""
+arm and whether the control recovers.
+
+``sim.command_delay_periods`` delays each command within its period: the plant holds the
+previous one that long first (1: the device applies it at its next tick)."""
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from typing import Callable, NamedTuple, Protocol, Sequence
 
 from pydantic import ValidationError
@@ -28,6 +33,7 @@ from omni_hil.config import ConfigError, OmniConfig, format_validation_error
 from omni_hil.daemon.stalls import Stalls
 from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
+from omni_hil.control import kinematics
 from omni_hil.control.cycle import ControlStep, Diagnostics, Sample
 from omni_hil.control.metrics import SummaryAccumulator
 from omni_hil.types import Vec3, ZERO3
@@ -66,6 +72,30 @@ def make_plant(cfg: OmniConfig) -> SimPlant:
     return cls(cfg, own)
 
 
+class _TrueError:
+    """The tracking error of the plant's true angles (no quantisation, no encoder noise), by
+    the controller's kinematics, over the summary's window: what the arm did, where the
+    summary's error is what the controller saw. With one count of encoder noise the seen
+    error alone is about 0.1 mm at the tip. Plants that do not expose ``q`` give none."""
+
+    def __init__(self, cfg: OmniConfig, plant: SimPlant):
+        self.plant = plant if hasattr(plant, "q") else None
+        k = cfg.kinematics
+        self.fk_args = (k.l1_m, k.l2_m, k.ly_m, k.lz_m)
+        self.window: deque[float] = deque(maxlen=max(1, round(cfg.sim.error_window_s * cfg.loop.rate_hz)))
+
+    def add(self, d: Diagnostics) -> None:
+        if self.plant is not None:
+            x, r = kinematics.forward(self.plant.q, *self.fk_args), d.x_ref_m   # type: ignore[attr-defined]
+            self.window.append((r[0] - x[0]) ** 2 + (r[1] - x[1]) ** 2 + (r[2] - x[2]) ** 2)
+
+    def result(self) -> dict:
+        w = self.window
+        if not w:
+            return {"rms_error_true_m": None, "max_abs_error_true_m": None}
+        return {"rms_error_true_m": math.sqrt(sum(w) / len(w)), "max_abs_error_true_m": math.sqrt(max(w))}
+
+
 class Stall(NamedTuple):
     """The controller stopped from at_s (simulated time) for duration_s."""
 
@@ -98,12 +128,14 @@ def run(cfg: OmniConfig, duration_s: float,
     acc = SummaryAccumulator(cfg)
     codec = wire.Codec.from_config(cfg)
     substeps = cfg.physics_substeps
+    delay = round(cfg.sim.command_delay_periods * substeps)   # physics steps the previous command still holds
     rate = cfg.loop.rate_hz
     stalled = {k for s in stalls for k in range(round(s.at_s * rate), round((s.at_s + s.duration_s) * rate))}
     watchdog_ns = cfg.watchdog_ns
     answered_ns = 0           # device time of the state the last command answered
     zeroed = False            # the device applied zero at this tick (its watchdog)
     stall_log: list[dict] = []
+    true_error = _TrueError(cfg, plant)
     state = None
     for seq in range(round(duration_s * rate)):
         if seq in stalled:    # the controller is stopped: the device decides alone
@@ -117,9 +149,13 @@ def run(cfg: OmniConfig, duration_s: float,
             continue
         sample = Sample(seq, plant.t_ns, plant.read_counts(), zeroed)
         state, command, diag = step.step(state, sample)
+        true_error.add(diag)
         answered_ns, zeroed = plant.t_ns, False
+        if delay:
+            plant.advance(delay)
         plant.apply_torque(command.torque_nm)
-        plant.advance(substeps)
+        if substeps > delay:
+            plant.advance(substeps - delay)
         acc.add(diag)
         if on_cycle is not None:
             on_cycle(sample, diag)
@@ -131,6 +167,7 @@ def run(cfg: OmniConfig, duration_s: float,
             recorder.cycle(seq, sample.t_ns, 0, state_bytes, codec.encode_command(seq, sample.t_ns, command),
                            diag, state, None, None)
     result = acc.result()
+    result.update(true_error.result())
     if stall_log:           # the daemon's summary fields (stalls.Stalls), and each stall
         st = Stalls()
         events = []
