@@ -11,7 +11,7 @@ from pathlib import Path
 
 from omni_hil import __version__
 from omni_hil.runtime import cli_args
-from omni_hil.runtime.cli_args import add_config_args, positive_hz, positive_seconds
+from omni_hil.runtime.cli_args import add_config_args, positive_hz, positive_int, positive_mm, positive_seconds
 from omni_hil.control.faults import Fault
 from omni_hil.control.metrics import format_table
 from omni_hil.config import ConfigError, parse_overrides, with_overrides
@@ -25,7 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"omni-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for add in (_sim_parser, _run_parser, _ctl_parser, _demo_parser, _replay_parser, _analyze_parser,
-                _compare_parser, _bench_parser, _router_parser, _check_config_parser, _conformance_parser):
+                _compare_parser, _robustness_parser, _bench_parser, _router_parser, _check_config_parser,
+                _conformance_parser):
         add(sub)
     return parser
 
@@ -94,6 +95,27 @@ def _compare_parser(sub) -> None:
     p.add_argument("runs", nargs="+", metavar="RUN", help="a log (.mcap) or a run directory holding one")
     p.add_argument("--out", metavar="DIR", help="write compare_error.png and compare_torque.png to DIR (default: no figures)")
     p.add_argument("--json", metavar="FILE", help="write everything printed, each run's metrics and the figures' paths to FILE")
+
+
+def _robustness_parser(sub) -> None:
+    p = sub.add_parser("robustness", help=(
+        "the lock-step sim over a family of plants, in parallel: a table, robustness.json and the map; "
+        "--margin: how far the plant can move before the loop fails"))
+    add_config_args(p)
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--family", choices=["default", "small"], help=(
+        "a built-in family (default: default, a grid on friction, inertia and mass plus random corners; "
+        "small: a handful, for a quick look)"))
+    which.add_argument("--plants", metavar="FILE", help="a YAML plant file: plants: [{name, set: {emulator.KEY: VALUE}}]")
+    p.add_argument("--margin", action="store_true", help=(
+        "instead of a family: bisect the torque unit, Coulomb and viscous friction and the command delay of the "
+        "config's own plant to where the loop fails, and print those margins"))
+    p.add_argument("--duration", type=positive_seconds, default=40.0, metavar="S", help="simulated seconds per run (default 40)")
+    p.add_argument("--jobs", type=positive_int, metavar="N", help="parallel processes (default: every core this process may use)")
+    p.add_argument("--max-rms-mm", type=positive_mm, default=0.1, metavar="MM",
+                   help="a plant passes with an rms error of the arm's true pose at most this, over sim.error_window_s (default 0.1)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: out/robustness-<time>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _bench_parser(sub) -> None:
@@ -345,6 +367,30 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from omni_hil.tools.robustness import command
+    from omni_hil.tools.robustness.sweep import Bounds
+
+    cfg = cli_args.config(args, "emulator")
+    if args.margin and (args.family or args.plants):
+        print("omni-hil robustness: --margin searches the config's own plant; it takes no --family or --plants",
+              file=sys.stderr)
+        return EXIT_USAGE
+    name, plants = ("", []) if args.margin else command.plants_of(cfg, args.family, Path(args.plants) if args.plants else None)
+    out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("robustness-%Y%m%d-%H%M%S")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"omni-hil robustness: cannot create output directory {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    jobs = args.jobs or command.default_jobs()
+    bounds = Bounds(max_rms_m=args.max_rms_mm * 1e-3)
+    config_name = args.config or "default"
+    if args.margin:
+        return command.run_margin(cfg, config_name, args.duration, jobs, out, bounds, not args.no_progress)
+    return command.run_sweep(cfg, config_name, name, plants, args.duration, jobs, out, bounds, not args.no_progress)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from omni_hil.tools import bench
 
@@ -371,7 +417,7 @@ def format_timing(s: dict) -> str:
 
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
-            "analyze": cmd_analyze, "compare": cmd_compare, "bench": cmd_bench, "router": cmd_router,
+            "analyze": cmd_analyze, "compare": cmd_compare, "robustness": cmd_robustness, "bench": cmd_bench, "router": cmd_router,
             "check-config": cmd_check_config, "conformance": cmd_conformance}
 
 

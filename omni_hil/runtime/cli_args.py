@@ -32,6 +32,22 @@ def positive_hz(text: str) -> float:
     return _positive(text, "a positive rate in Hz")
 
 
+def positive_mm(text: str) -> float:
+    """argparse type: a finite length > 0, in mm."""
+    return _positive(text, "a positive length in mm")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number ≥ 1 (a count of processes, of runs)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text!r}")
+    return v
+
+
 def add_version_arg(p: argparse.ArgumentParser) -> None:
     """--version: the program's name and omni_hil.__version__, the one version of all three."""
     from omni_hil import __version__
