@@ -1,15 +1,20 @@
-# The Omni's native servo rate. Same law and gains as default.yaml; what changes with
-# the rate: one physics step per period, and a second velocity-filter stage, because at
-# 1 kHz one encoder count per sample is a 0.42 rad/s velocity step.
-# omni-hil sim --duration 100: 0.031 mm rms (100 Hz default: 0.042 mm).
+# The Omni's native servo rate. Same law and printed gains as default.yaml; what changes
+# with the rate: one physics step per period, a second velocity-filter stage (at 1 kHz one
+# encoder count per sample is a 0.42 rad/s velocity step), and torque_unit_nm 0.05, with
+# which every plant of `omni-hil robustness --config 1khz` holds (docs/robustness.md).
+# omni-hil sim --duration 100: 0.045 mm rms (100 Hz default: 0.050 mm).
 extends: default.yaml
 
 loop:
   rate_hz: 1000.0
 
-estimator:
-  cutoff_hz: 10.0
-  stages: 2
+estimator:                            # 30 Hz: above the velocity loop's bandwidth (at 10 Hz the lag
+  cutoff_hz: 30.0                     # limit-cycles a frictionless arm; 20 Hz the lightest late one);
+  stages: 2                           # two stages for the counts
+
+controller:
+  robust_adaptive:
+    torque_unit_nm: 0.05              # at 1 kHz every plant of the family holds with 0.05 (docs/robustness.md)
 
 # Timeouts as wall time, not periods: 1.5 periods is 1.5 ms at 1 kHz, below the scheduling
 # noise of Python on a general-purpose kernel (docs/timing.md, "Timing on shared machines").

@@ -1,12 +1,14 @@
-# omni-hil default configuration: the paper's law (Eq. 19-22) with the paper's printed
+# omni-hil default configuration: the paper's law (Eq. 9, 19-22) with the paper's printed
 # gains, on the emulated PHANToM Omni at 100 Hz.
 #
-# Why torque_unit_nm is 0.05 and not 1: the paper does not state the unit behind its
+# Why torque_unit_nm is 0.035 and not 1: the paper does not state the unit behind its
 # gains. Read as N·m, the velocity feedback (K + I) >= 1 N·m·s/rad against joint inertias
 # near 1e-3 kg·m² at dt = 10 ms is far past the discrete-time stability bound
 # (gain·dt/M ≈ 11 against 2): it saturates or diverges (configs/paper.yaml shows it).
-# Scaling the law's output by 1/20 keeps every printed gain and puts the loop inside
-# the bound. See docs/controllers.md "The paper's gains".
+# 0.035 and the estimator below are the most robust choice found over the family of
+# plausible plants (`omni-hil robustness`, docs/robustness.md): at 100 Hz no torque unit
+# holds every plant of it; 1 kHz (configs/1khz.yaml) does. See docs/controllers.md
+# "The paper's gains".
 #
 # Units are in every key's name; omni_hil/config/ documents each field.
 
@@ -34,9 +36,9 @@ kinematics:
   lz_m: 0.168
   max_condition_number: 30.0            # Frobenius; 2.5-4.5 along the paper's trajectory
 
-estimator:
-  cutoff_hz: 10.0
-  stages: 1
+estimator:                              # at 100 Hz the filter's lag is what destabilises a light or
+  cutoff_hz: 45.0                       # frictionless arm (10 Hz: a limit cycle at the torque limits);
+  stages: 1                             # 45 Hz is nearly the bare backward difference (docs/robustness.md)
 
 reference:                              # paper Eq. 42
   x_amplitude_m: 0.05
@@ -54,7 +56,7 @@ controller:
     gamma_per_s: [0.1, 0.1, 0.1]
     k: [0.12, 0.03, 0.02]
     adaptation_gain: [2.0, 2.0]
-    torque_unit_nm: 0.05
+    torque_unit_nm: 0.035               # the most robust at 100 Hz over the family (docs/robustness.md)
     phi_hat0_m: [0.120, 0.145]          # not given in the paper: about 10 % off the true 0.133
     phi_min_m: [0.100, 0.100]
     phi_max_m: [0.160, 0.160]

@@ -16,6 +16,7 @@ from omni_hil.recording.recorder import Recorder
 from omni_hil.tools import compare, sim
 from tests.support import CONFIGS
 from tests.support.cli import run_cli
+from tests.support.config import make_config
 
 CONFIG_NAMES = ("default", "baseline_pd", "paper")   # README, "The paper's gains"
 
@@ -88,7 +89,8 @@ def test_the_config_differences_are_listed_with_both_values(three_runs, capsys, 
     assert rc == 0
     diffs = {d["path"]: d["values"] for d in json.loads((tmp_path / "c.json").read_text())["config_differences"]}
     assert diffs["controller.law"] == ["robust_adaptive", "pd_gravity", "robust_adaptive"]
-    assert diffs["controller.robust_adaptive.torque_unit_nm"] == [0.05, 0.05, 1.0]
+    unit = make_config().controller.robust_adaptive.torque_unit_nm      # default.yaml's, which baseline_pd keeps
+    assert diffs["controller.robust_adaptive.torque_unit_nm"] == [unit, unit, 1.0]
     assert diffs["reference.blend_s"][2] == 0.0 and diffs["reference.blend_s"][0] > 0
     assert "loop.rate_hz" not in diffs and "controller" not in diffs     # the same, or walked into
     line = next(ln for ln in out.splitlines() if ln.split()[:1] == ["controller.law"])

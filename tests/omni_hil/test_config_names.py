@@ -75,14 +75,14 @@ def test_installed_the_configs_come_from_the_package(tmp_path, monkeypatch):
     shipped = tmp_path / "site-packages" / "omni_hil" / "configs"
     shutil.copytree(CONFIGS, shipped, ignore=shutil.ignore_patterns("*.service"))
     text = (shipped / "default.yaml").read_text()
-    (shipped / "default.yaml").write_text(text.replace("rate_hz: 100", "rate_hz: 50", 1))
+    (shipped / "default.yaml").write_text(text.replace("rate_hz: 100", "rate_hz: 200", 1))
     monkeypatch.setattr(loading, "source_root", lambda: None)
     monkeypatch.setattr(loading, "SHIPPED_DIR", shipped)
     user = tmp_path / "etc" / "lab.yaml"
     user.parent.mkdir()
     user.write_text("extends: 1khz.yaml\n")
     assert default_config_dir() == shipped and config_names() == sorted(p.stem for p in CONFIGS.glob("*.yaml"))
-    assert load_config(None).loop.rate_hz == 50 == load_config("default").loop.rate_hz
+    assert load_config(None).loop.rate_hz == 200 == load_config("default").loop.rate_hz
     assert load_config("1khz").loop.rate_hz == 1000 == load_config(user).loop.rate_hz
     assert load_config(user).device == load_config("1khz").device
 

@@ -7,14 +7,14 @@ import json
 import pytest
 
 from omni_hil import cli
-from omni_hil.config import ConfigError, with_overrides
+from omni_hil.config import ConfigError, load_config, with_overrides
 from omni_hil.tools import sim
 from omni_hil.tools.robustness import family, margin
 from omni_hil.tools.robustness.sweep import Bounds, run_plant, sweep, tally
 from tests.support.config import make_config
 
-LIGHTEST = {"coulomb_scale": 0.0, "viscous_scale": 0.2, "mass_scale": 0.7, "inertia_scale": 0.5, "payload_kg": 0.0}
-HEAVIEST = {"coulomb_scale": 3.0, "viscous_scale": 5.0, "mass_scale": 1.3, "inertia_scale": 1.5, "payload_kg": 0.05}
+AXES = family.Axes().model_dump()
+LIGHTEST, HEAVIEST = family.extreme(AXES, False, False), family.extreme(AXES, True, False)
 
 
 def _spec(cfg, name, dev):
@@ -29,6 +29,10 @@ def test_default_family_spans_the_box_and_is_reproducible():
     assert plants == family.expand(cfg, family.FAMILIES["default"])          # seeded: the same list
     names = [p.name for p in plants]
     assert len(names) == len(set(names)) and len(plants) > 100
+    devs = [p.deviation for p in plants]
+    for heavy in (False, True):
+        for late in (False, True):
+            assert family.extreme(AXES, heavy, late) in devs
     coulomb = [p.overrides["emulator.friction.coulomb_nm"] for p in plants]
     assert [0.0, 0.0, 0.0] in coulomb and [0.03, 0.03, 0.03] in [[round(c, 6) for c in v] for v in coulomb]
     assert any(len(set(v)) > 1 for v in coulomb)                            # corners vary joint by joint
@@ -106,15 +110,32 @@ def test_true_error_leaves_out_the_encoder_noise():
     quiet = sim.run(make_config(), 30.0)
     noisy = sim.run(make_config(**{"emulator.noise.encoder_sigma_counts": 1.0}), 30.0)
     assert quiet["rms_error_true_m"] < quiet["rms_error_m"] * 1.5
-    assert noisy["rms_error_m"] > 2 * noisy["rms_error_true_m"]          # what the controller saw is mostly noise
+    # what the controller saw is the arm's error and the noise, uncorrelated: the noise part
+    # is about the tip's displacement of one count per joint, 0.1 mm
+    noise_part = (noisy["rms_error_m"] ** 2 - noisy["rms_error_true_m"] ** 2) ** 0.5
+    assert 0.06e-3 < noise_part < 0.15e-3 and noisy["rms_error_m"] > 1.4 * noisy["rms_error_true_m"]
 
 
 # --------------------------------------------------------------------------- the default holds
-@pytest.mark.parametrize("dev", [{"coulomb_scale": 0.0}, LIGHTEST, HEAVIEST,
-                                 {**LIGHTEST, "delay_deadlines": 1.0}, {**HEAVIEST, "delay_deadlines": 1.0}],
-                         ids=["frictionless", "lightest", "heaviest", "lightest-late", "heaviest-late"])
-def test_default_holds_on_the_family_extremes(dev):
+@pytest.mark.parametrize("dev", [{"coulomb_scale": 0.0}, LIGHTEST], ids=["frictionless", "lightest"])
+def test_default_holds_without_friction_and_on_the_lightest_corner(dev):
     cfg = make_config()
+    row = run_plant(cfg, _spec(cfg, "p", dev), 40.0, Bounds())
+    assert row["passed"], row
+
+
+def test_default_on_the_heaviest_corner_is_stable_but_outside_the_bound():
+    """At 100 Hz no torque unit holds the whole family (docs/robustness.md): the heaviest
+    corner tracks at about 0.2 mm, stable, without saturating. This pins the map's finding."""
+    cfg = make_config()
+    row = run_plant(cfg, _spec(cfg, "p", HEAVIEST), 40.0, Bounds())
+    assert row["failed_on"] == ["rms"] and row["rms_error_m"] < 0.5e-3 and not row["faults"]
+
+
+@pytest.mark.parametrize("dev", [LIGHTEST, HEAVIEST, family.extreme(AXES, False, True), family.extreme(AXES, True, True)],
+                         ids=["lightest", "heaviest", "lightest-late", "heaviest-late"])
+def test_1khz_holds_on_the_corners(dev):
+    cfg = make_config(load_config("1khz"))
     row = run_plant(cfg, _spec(cfg, "p", dev), 40.0, Bounds())
     assert row["passed"], row
 
@@ -138,13 +159,13 @@ def test_sweep_in_process_and_tally():
 def test_margin_finds_the_torque_unit_where_the_loop_goes_unstable():
     cfg = make_config()
     (up,) = [s for s in margin.searches(cfg) if s.name == "torque_unit_up"]
-    found = margin.find(cfg, up, 20.0, Bounds(), steps=5)
+    found = margin.find(cfg, up, 30.0, Bounds(), steps=5)
     assert found["margin"] is not None and not found["holds_at_end"]
     assert 1.0 <= found["margin"] < found["first_failure"]
     unit = cfg.controller.robust_adaptive.torque_unit_nm
-    past = sim.run(make_config(**{"controller.robust_adaptive.torque_unit_nm": unit * found["first_failure"] * 1.2}), 20.0)
+    past = sim.run(make_config(**{"controller.robust_adaptive.torque_unit_nm": unit * found["first_failure"] * 1.2}), 30.0)
     assert past["faults"] or past["rms_error_m"] > 1e-3 or past["saturated_fraction"] > 0   # diverges past it
-    inside = sim.run(make_config(**{"controller.robust_adaptive.torque_unit_nm": unit * found["margin"]}), 20.0)
+    inside = sim.run(make_config(**{"controller.robust_adaptive.torque_unit_nm": unit * found["margin"]}), 30.0)
     assert not inside["faults"] and inside["rms_error_true_m"] <= 1e-4
 
 

@@ -62,6 +62,9 @@ class Family(BaseModel):
     lines: dict[str, tuple[float, ...]] = Field(default_factory=lambda: {
         "viscous_scale": (0.2, 0.5, 2.0, 5.0), "payload_kg": (0.025, 0.05),
         "noise_counts": (0.5, 1.0), "delay_deadlines": (0.5, 1.0)})
+    extremes: bool = Field(True, description=(
+        "the lightest (no friction, least mass and inertia, no payload) and heaviest corners, each on time "
+        "and at the latest delay, always in the family"))
     corners: int = Field(64, ge=0, description="random corners of the whole box (Coulomb per joint)")
     seed: int = 1
 
@@ -70,7 +73,7 @@ FAMILIES: dict[str, Family] = {
     "default": Family(),
     # a handful of plants for a quick look and the tests: nominal, frictionless, the corners
     "small": Family(grid_coulomb_scale=(0.0, 1.0), grid_inertia_scale=(1.0,), grid_mass_scale=(1.0,),
-                    lines={}, corners=2),
+                    lines={}, extremes=False, corners=2),
 }
 
 _NOMINAL = {"coulomb_scale": (1.0, 1.0, 1.0), "viscous_scale": 1.0, "mass_scale": 1.0, "inertia_scale": 1.0,
@@ -126,6 +129,8 @@ def expand(base: OmniConfig, fam: Family) -> list[PlantSpec]:
     for axis, values in fam.lines.items():
         devs.extend({axis: v} for v in values)
     ax = fam.axes.model_dump()
+    if fam.extremes:
+        devs.extend(extreme(ax, heavy, late) for heavy in (False, True) for late in (False, True))
     dims = ["coulomb_1", "coulomb_2", "coulomb_3"] + [k for k in ax if k != "coulomb_scale"]
     total = 2 ** len(dims)
     picks = random.Random(fam.seed).sample(range(total), min(fam.corners, total))
@@ -142,6 +147,14 @@ def expand(base: OmniConfig, fam: Family) -> list[PlantSpec]:
         seen.add(key)
         out.append(PlantSpec(key, dev, overrides_for(base, dev)))
     return out
+
+
+def extreme(ax: dict[str, Any], heavy: bool, late: bool) -> dict[str, Any]:
+    """The lightest (heavy False) or heaviest corner of the box, noise-free, on time or late."""
+    i = 1 if heavy else 0
+    return {"coulomb_scale": ax["coulomb_scale"][i], "viscous_scale": ax["viscous_scale"][i],
+            "mass_scale": ax["mass_scale"][i], "inertia_scale": ax["inertia_scale"][i],
+            "payload_kg": ax["payload_kg"][i], "delay_deadlines": ax["delay_deadlines"][1 if late else 0]}
 
 
 def _plant_key(key: str) -> bool:
