@@ -9,8 +9,9 @@ Three parts:
   rests in its inkwell, until the first enabled command; from then on it is free (and
   falls if the torque stops).
 - ``RealtimeLoop``: publishes the state at the device rate on a monotonic clock (absolute
-  deadlines, sleep then spin). Each tick integrates the period just ended with the newest
-  command, as a device applies its newest torque, then publishes the new state. Ticks this
+  deadlines, sleep then spin). Each tick integrates the period just ended: the previous
+  torque until the newest command arrived (to the physics step), then that command, as a
+  device applies a command when it comes; then it publishes the new state. Ticks this
   process missed (its own stall) are integrated with the torque it was applying.
 - ``LockstepLoop``: advances one period only once the command answering the last state has
   arrived, so a run over Zenoh is deterministic. While the commands say "disabled" the
@@ -59,21 +60,27 @@ class EmulatedDevice:
         self.last_tx_ns = now = time.monotonic_ns()
         put(self.side.state(self.seq, self.plant.read(), now))
 
-    def apply_and_advance(self, wanted: Vec3, periods: int) -> None:
-        """Hold the torque over the period(s) just ended and integrate them."""
+    def apply_and_advance(self, wanted: Vec3, periods: int, held_ns: int = 0) -> None:
+        """Integrate the period(s) just ended: the torque the plant held until `held_ns` into
+        them (when the newest command arrived, as a device applies it), then `wanted`."""
+        held = min(max(round(held_ns / self.plant.h_ns), 0), self.substeps * periods) if held_ns > 0 else 0
+        if held and not self.docked:
+            self.plant.advance(held)
         self.side.applied(wanted, self.plant.apply_torque(wanted))
         if self.trace is not None:
             self.trace.write(f"{self.seq} {' '.join(float(t).hex() for t in wanted)}\n")
         if self.docked and self.side.flags & wire.FLAG_TORQUE_ON:
             self.docked = False     # a controller has taken the arm out of its inkwell
-        self.advance(periods)
+            held = 0
+        self.advance(periods, held)
 
-    def advance(self, periods: int) -> None:
-        """Integrate `periods` with the torque the plant holds (or rest in the inkwell)."""
+    def advance(self, periods: int, done_steps: int = 0) -> None:
+        """Integrate `periods` (less the physics steps already done) with the torque the
+        plant holds (or rest in the inkwell)."""
         if self.docked:
             self.plant.hold(self.substeps * periods)
-        else:
-            self.plant.advance(self.substeps * periods)
+        elif self.substeps * periods > done_steps:
+            self.plant.advance(self.substeps * periods - done_steps)
         self.seq += periods
 
 
@@ -83,6 +90,7 @@ class RealtimeLoop:
     def __init__(self, cfg: OmniConfig, dev: EmulatedDevice):
         self.dev = dev
         self.rate_hz = cfg.loop.rate_hz
+        self.period_ns = cfg.loop.period_ns
         self.pacer = Pacer(cfg.loop.period_ns, round(cfg.emulator.spin_s * 1e9))
 
     def on_command(self, msg: wire.CommandMsg) -> None:
@@ -99,8 +107,16 @@ class RealtimeLoop:
                 # meanwhile, so the arm went on with the torque it had; the tick it resumes on
                 # chooses as usual (zero if the newest command has gone stale by then).
                 dev.advance(periods - 1)
-            dev.apply_and_advance(dev.side.choose(time.monotonic_ns()), 1)
+            dev.apply_and_advance(dev.side.choose(time.monotonic_ns()), 1,
+                                  self.arrival_into_period() - (periods - 1) * self.period_ns)
             dev.publish(put)
+
+    def arrival_into_period(self) -> int:
+        """How far into the period just ended the newest command arrived [ns] (0: before
+        it began): until then the arm had the previous torque, as on a device that applies a
+        command when it comes."""
+        newest = self.dev.side.newest
+        return 0 if newest is None else newest.tx_ns + newest.latency_ns - self.dev.last_tx_ns
 
     def wake(self) -> None:
         """Nothing waits on a condition: the pacer's next tick sees the stop."""
