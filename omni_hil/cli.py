@@ -11,7 +11,9 @@ from pathlib import Path
 
 from omni_hil import __version__
 from omni_hil.runtime import cli_args
-from omni_hil.runtime.cli_args import add_config_args, positive_hz, positive_int, positive_mm, positive_seconds
+from omni_hil.runtime.cli_args import (
+    add_config_args, positive_hz, positive_int, positive_mm, positive_rad_s, positive_seconds,
+)
 from omni_hil.control.faults import Fault
 from omni_hil.control.metrics import format_table
 from omni_hil.config import ConfigError, parse_overrides, with_overrides
@@ -25,8 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"omni-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for add in (_sim_parser, _run_parser, _ctl_parser, _demo_parser, _replay_parser, _analyze_parser,
-                _compare_parser, _robustness_parser, _bench_parser, _router_parser, _check_config_parser,
-                _conformance_parser):
+                _compare_parser, _robustness_parser, _excite_parser, _identify_parser, _twin_parser, _bench_parser,
+                _router_parser, _check_config_parser, _conformance_parser):
         add(sub)
     return parser
 
@@ -65,6 +67,8 @@ def _demo_parser(sub) -> None:
     p.add_argument("--rate", type=positive_hz, metavar="HZ", help="loop rate (default: loop.rate_hz)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/demo-<time>)")
     p.add_argument("--foxglove", action="store_true", help="the daemon streams its channels live to Foxglove")
+    p.add_argument("--plant-set", metavar="KEY=VALUE", action="append", dest="plant_overrides", help=(
+        "an emulator.* field for the emulator process alone (repeatable): an arm the daemon's config does not know"))
 
 
 def _replay_parser(sub) -> None:
@@ -115,6 +119,33 @@ def _robustness_parser(sub) -> None:
     p.add_argument("--max-rms-mm", type=positive_mm, default=0.1, metavar="MM",
                    help="a plant passes with an rms error of the arm's true pose at most this, over sim.error_window_s (default 0.1)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/robustness-<time>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _excite_parser(sub) -> None:
+    p = sub.add_parser("excite", help="design an excitation trajectory for identify: a config that runs it")
+    add_config_args(p)
+    p.add_argument("--duration", type=positive_seconds, default=60.0, metavar="S", help="the trajectory's length (default 60)")
+    p.add_argument("--out", metavar="FILE", required=True, help="the config fragment to write (e.g. exc.yaml)")
+
+
+def _identify_parser(sub) -> None:
+    p = sub.add_parser("identify", help="the unit's dynamics from its logs: twin.yaml, identification.json, figures")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="logs to fit (.mcap)")
+    p.add_argument("--validate", action="append", default=[], metavar="LOG", help="a log to validate on (repeatable)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--cutoff-hz", type=positive_hz, default=6.0, metavar="HZ",
+                   help="the zero-phase low-pass on θ and τ before differentiating (default 6)")
+    p.add_argument("--min-speed", type=positive_rad_s, default=0.1, metavar="RAD_S", dest="min_speed",
+                   help="a joint's equation is used where it moves at least this fast (default 0.1 rad/s)")
+    p.add_argument("--offsets", action="store_true", help="also fit a constant torque offset per joint")
+
+
+def _twin_parser(sub) -> None:
+    p = sub.add_parser("twin", help="re-run a log's controller on the identified plant and on the nominal one: the gap")
+    p.add_argument("log", metavar="LOG", help="the run to compare (.mcap)")
+    p.add_argument("--plant", metavar="FILE", required=True, help="the identified plant (DIR/twin.yaml of identify)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: beside the log, LOG-twin)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -259,7 +290,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = cli_args.config(args, "emulator", None if args.rate is None else {"loop.rate_hz": args.rate})
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("demo-%Y%m%d-%H%M%S")
     try:
-        s = demo.run(cfg, args.duration, out, foxglove=args.foxglove)
+        s = demo.run(cfg, args.duration, out, foxglove=args.foxglove,
+                     plant_overrides=parse_overrides(args.plant_overrides))
     except RuntimeError as exc:
         print(f"omni-hil demo: {exc} (logs in {out})", file=sys.stderr)
         return EXIT_FAIL
@@ -391,6 +423,100 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     return command.run_sweep(cfg, config_name, name, plants, args.duration, jobs, out, bounds, not args.no_progress)
 
 
+def cmd_excite(args: argparse.Namespace) -> int:
+    from omni_hil.tools import excite
+
+    cfg = cli_args.config(args)
+    design = excite.Design(duration_s=args.duration)
+    ec, ev = excite.design(cfg, design)
+    out = Path(args.out)
+    ref = args.config or "default.yaml"
+    ref = ref if "/" in ref or ref.endswith((".yaml", ".yml")) else f"{ref}.yaml"
+    if "/" in ref:
+        ref = str(Path(ref).resolve())
+    try:
+        excite.write(out, ref, ec, ev)
+    except OSError as exc:
+        print(f"omni-hil excite: cannot write {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"omni-hil excite: {design.harmonics} harmonics of {design.base_frequency_hz:g} Hz over {ec.duration_s:g} s")
+    print(f"  cond(Y)                 {ev['cond']:.1f}")
+    print(f"  peak speeds             {', '.join(f'{v:.2f}' for v in ev['peak_speed_rad_s'])} rad/s")
+    print(f"  peak torques (nominal)  {', '.join(f'{v * 1e3:.0f}' for v in ev['peak_torque_nm'])} mN·m")
+    print(f"  joint range used        {', '.join(f'[{a:.2f}, {b:.2f}]' for a, b in zip(ev['q_min_rad'], ev['q_max_rad']))} rad")
+    print(f"  within its limits       {'yes' if ev['within_limits'] else 'NO: ' + str(ev['over'])}")
+    print(f"wrote {out} (omni-hil run --config {out}, or sim --config {out} --duration {ec.duration_s:g})")
+    return EXIT_OK if ev["within_limits"] else EXIT_FAIL
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from omni_hil.control.metrics import json_safe
+    from omni_hil.tools import identify
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        r = identify.identify([Path(p) for p in args.logs], [Path(p) for p in args.validate],
+                              identify.Options(cutoff_hz=args.cutoff_hz, min_speed_rad_s=args.min_speed,
+                                                               offsets=args.offsets))
+    except identify.IdentifyError as exc:
+        print(f"omni-hil identify: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"omni-hil identify: cannot create {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    s = identify.summary(r)
+    (out / "identification.json").write_text(json.dumps(json_safe(s), indent=2) + "\n", encoding="utf-8")
+    print(f"omni-hil identify: {s['samples']} samples from {len(s['sources'])} log(s), cond(Y) {s['cond_Y']:.1f} "
+          f"({s['conditioning'].split(':')[0]})")
+    for name, v in s["parameters"].items():
+        rel = v["relative_standard_error"]
+        print(f"  {name:<10} {v['value']:>12.5g} {v['unit']:<10} ± {v['standard_error']:.2g}"
+              + (f" ({rel * 100:.1f} %)" if rel is not None else ""))
+    for what in ("fitting", "validation"):
+        res = s[what]
+        if res is not None:
+            print(f"  {what + ' residual':<22} " + ", ".join(
+                f"{a * 1e3:.2f} mN·m ({b * 100:.1f} %)" for a, b in zip(res["residual_rms_nm"], res["relative_error"])))
+    print(f"  M(θ) positive definite  {s['mass_matrix_positive_definite']} (min eigenvalue "
+          f"{s['mass_matrix_min_eigenvalue']:.3g} kg·m² over the fitted poses and the joint ranges)")
+    print(f"wrote {out / 'identification.json'}")
+    if r["twin"] is not None:
+        identify.write_twin(r, out / "twin.yaml")
+        print(f"wrote {out / 'twin.yaml'}")
+    else:
+        print(f"omni-hil identify: no twin.yaml: {r['mapping_error']}", file=sys.stderr)
+    for f in identify.draw(r, out):
+        print(f"wrote {f}")
+    return EXIT_OK if r["twin"] is not None and s["mass_matrix_positive_definite"] else EXIT_FAIL
+
+
+def cmd_twin(args: argparse.Namespace) -> int:
+    from omni_hil.control.metrics import json_safe
+    from omni_hil.tools import twin
+    from omni_hil.tools.robustness.command import progress_bar
+
+    log = Path(args.log)
+    out = Path(args.out) if args.out else log.with_name(log.stem + "-twin")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        run = twin.logged_run(log)
+        with progress_bar(not args.no_progress, 2 * (len(run[1]) // 500), "re-running on the twin, then the nominal") as advance:
+            r = twin.compare(log, Path(args.plant), advance, run)
+    except twin.TwinError as exc:
+        print(f"omni-hil twin: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"omni-hil twin: cannot create {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    (out / "twin.json").write_text(json.dumps(json_safe(twin.body(r)), indent=2) + "\n", encoding="utf-8")
+    print(f"omni-hil twin: {log}, {r['cycles']} cycles, on {args.plant} and on the log's own emulator")
+    print(twin.format_report(r))
+    print(f"wrote {out / 'twin.json'}")
+    print(f"wrote {twin.draw(r, out)}")
+    return EXIT_OK
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from omni_hil.tools import bench
 
@@ -417,7 +543,8 @@ def format_timing(s: dict) -> str:
 
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
-            "analyze": cmd_analyze, "compare": cmd_compare, "robustness": cmd_robustness, "bench": cmd_bench, "router": cmd_router,
+            "analyze": cmd_analyze, "compare": cmd_compare, "robustness": cmd_robustness, "excite": cmd_excite,
+            "identify": cmd_identify, "twin": cmd_twin, "bench": cmd_bench, "router": cmd_router,
             "check-config": cmd_check_config, "conformance": cmd_conformance}
 
 

@@ -37,6 +37,11 @@ def positive_mm(text: str) -> float:
     return _positive(text, "a positive length in mm")
 
 
+def positive_rad_s(text: str) -> float:
+    """argparse type: a finite speed > 0, in rad/s."""
+    return _positive(text, "a positive speed in rad/s")
+
+
 def positive_int(text: str) -> int:
     """argparse type: a whole number ≥ 1 (a count of processes, of runs)."""
     try:

@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from omni_hil.tools import ctl
-from omni_hil.config import OmniConfig, with_overrides
+from omni_hil.config import ConfigError, OmniConfig, with_overrides
 
 
 def free_port() -> int:
@@ -80,19 +80,29 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float, daemo
 
 
 def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False,
-        monitor=None, device: tuple[str, dict[str, str]] | None = None) -> dict[str, Any]:
+        monitor=None, device: tuple[str, dict[str, str]] | None = None,
+        plant_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """monitor(daemon, emulator, cfg), if given, is called about once a second while
     running, with the loopback config the two processes run with. ``device`` = (module,
     extra environment) of another device side than the emulator (the bench runs
-    omni_bridge.cli on a fake HD library); its output goes to emulator.log all the same."""
+    omni_bridge.cli on a fake HD library); its output goes to emulator.log all the same.
+    ``plant_overrides`` (emulator.* keys) go to the emulator alone, in its own
+    emulator-config.yaml: an arm the daemon's config does not know."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = loopback_config(cfg)
     cfg_path = write_config(cfg, out_dir / "config.yaml")
+    device_cfg_path = cfg_path
+    if plant_overrides:
+        bad = [k for k in plant_overrides if not k.startswith("emulator.")]
+        if bad:
+            raise ConfigError(f"--plant-set {bad[0]}: only emulator.* keys describe the emulated arm")
+        device_cfg_path = write_config(with_overrides(cfg, plant_overrides), out_dir / "emulator-config.yaml")
     py = sys.executable
     emu_log = open(out_dir / "emulator.log", "w")
     dmn_log = open(out_dir / "daemon.log", "w")
     if device is None:
-        device_argv, device_env = ["-m", "device_emulator.cli", "--config", str(cfg_path), "--mode", "realtime"], None
+        device_argv, device_env = (["-m", "device_emulator.cli", "--config", str(device_cfg_path), "--mode", "realtime"],
+                                   None)
     else:
         device_argv, device_env = ["-m", device[0], "--config", str(cfg_path)], {**os.environ, **device[1]}
     emulator = subprocess.Popen([py, *device_argv], stdout=emu_log, stderr=subprocess.STDOUT, env=device_env)

@@ -1,0 +1,335 @@
+"""``omni-hil identify LOG [LOG ...] [--validate LOG] --out DIR``: the unit's dynamics from
+its own logs, by weighted least squares on the regressor (omni_hil.control.regressor).
+
+From each log: the encoder counts of every state, and the torque the device applied over
+each period: the command the next state names (applied_cmd_seq), held from its arrival
+(applied_cmd_latency_ns after the state) to the next state, the previous one before it.
+Periods whose closing state says the device zeroed (WATCHDOG), clamped (CLAMPED) or
+faulted, or that follow a gap in the sequence, are left out, with a margin of the
+filter's length around them.
+
+Then: a zero-phase Butterworth low-pass (scipy.signal.filtfilt) on θ and on τ alike, θ̇
+and θ̈ by central differences of the filtered θ; samples where a joint moves slower than
+a few times the friction model's tanh velocity are left out (Coulomb friction is not
+defined at rest). The fit is weighted least squares with bounds (scipy.optimize.lsq_linear:
+friction ≥ 0, M's diagonal terms and the gravity terms ≥ 0), each joint's rows weighted by
+the inverse of its residual's spread in a first pass. Each parameter's standard error
+comes from σ²(AᵀWA)⁻¹; cond(Y) is that of the weighted regressor, columns scaled to unit
+norm. M(θ) is checked positive definite over the fitting poses and a grid of the joint
+ranges."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from omni_hil.config import OmniConfig
+from omni_hil.control import regressor
+from omni_hil.protocol import wire
+from omni_hil.recording import schemas
+from omni_hil.recording.logs import LogInfo, iter_messages, read_info
+
+
+class IdentifyError(Exception):
+    """A log that cannot be used, or data that cannot identify: one line for the user."""
+
+
+@dataclass
+class Samples:
+    """The usable samples of one or more logs, at the states' times."""
+
+    t_s: np.ndarray            # (N,)
+    q: np.ndarray              # (N, 3) filtered [rad]
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray            # (N, 3) filtered applied torque [N·m]
+    rows: np.ndarray           # (N, 3) bool: joint j's equation of sample n is used (the joint moves)
+    sources: list[str] = field(default_factory=list)
+
+
+def read_log(info: LogInfo) -> dict[str, np.ndarray]:
+    """Per state (in seq order): seq, time, θ, the torque applied over the period that
+    ends at it, and whether that period is usable."""
+    cfg = info.config
+    codec = wire.Codec.from_config(cfg)
+    rad = 2.0 * math.pi / cfg.device.counts_per_rev
+    states: dict[int, wire.StateMsg] = {}
+    commands: dict[int, tuple[float, float, float]] = {}
+    for _topic, _t, data in iter_messages(info, [schemas.TOPIC_IO]):
+        seq, _rx, _run, state_bytes, command_bytes, rejected = schemas.decode_io(data)
+        try:
+            msg = codec.decode_state(state_bytes)
+        except wire.WireError:
+            continue
+        states[msg.seq] = msg
+        if command_bytes is not None and rejected is None:
+            try:
+                cmd = codec.decode_command(command_bytes)
+            except wire.WireError:
+                continue
+            commands[cmd.answers_seq] = cmd.torque_nm if cmd.enable else (0.0, 0.0, 0.0)
+    if len(states) < 10:
+        raise IdentifyError(f"{info.path}: {len(states)} states: too few to identify from")
+    seqs = np.array(sorted(states))
+    period_ns = cfg.loop.period_ns
+    n = len(seqs)
+    t = np.array([states[s].device_time_ns for s in seqs], dtype=np.int64)
+    q = np.array([states[s].counts for s in seqs], dtype=float) * rad
+    tau = np.zeros((n, 3))
+    ok = np.zeros(n, dtype=bool)
+    bad_flags = wire.FLAG_WATCHDOG | wire.FLAG_CLAMPED
+    for i in range(1, n):
+        st, prev = states[seqs[i]], states[seqs[i - 1]]
+        if seqs[i] != seqs[i - 1] + 1 or st.flags & bad_flags or st.faults or prev.faults:
+            continue
+        new = commands.get(st.applied_cmd_seq)
+        if new is None:
+            continue
+        # the command arrived `lat` after the state it answers; the period began at state
+        # seqs[i - 1]: before the arrival the previous command held
+        lat, behind = st.applied_cmd_latency_ns, seqs[i - 1] - st.applied_cmd_seq
+        frac = (min(max((lat - behind * period_ns) / period_ns, 0.0), 1.0)
+                if lat is not None and lat >= 0 else 0.0)
+        old = commands.get(st.applied_cmd_seq - 1, new) if frac > 0 else new
+        tau[i] = (1.0 - frac) * np.array(new) + frac * np.array(old)
+        ok[i] = True
+    return {"seq": seqs, "t_s": (t - t[0]) * 1e-9, "q": q, "tau_interval": tau, "ok": ok,
+            "dt_s": period_ns * 1e-9}
+
+
+def prepare(raw: dict[str, np.ndarray], cutoff_hz: float, min_speed_rad_s: float, source: str) -> Samples:
+    """Filtered θ, θ̇, θ̈ and τ at the states' times, on the usable stretches only."""
+    from scipy.signal import butter, filtfilt
+
+    dt = raw["dt_s"]
+    nyq = 0.5 / dt
+    if not 0 < cutoff_hz < nyq:
+        raise IdentifyError(f"filter cutoff {cutoff_hz} Hz must be below the log's Nyquist rate {nyq:g} Hz")
+    b, a = butter(4, cutoff_hz / nyq)
+    pad = 3 * max(len(a), len(b))
+    ok = raw["ok"]
+    out = {k: [] for k in ("t", "q", "qd", "qdd", "tau")}
+    # stretches of consecutive usable periods
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        lo = start - 1                       # the state that opens the first usable period
+        if stop - lo < 4 * pad + 10:
+            continue
+        q = raw["q"][lo:stop]
+        # τ at a state's time: the mean of the periods on either side of it
+        ti = raw["tau_interval"][lo:stop]    # ti[k]: the period ending at state lo + k
+        tau = np.empty_like(q)
+        tau[:-1] = 0.5 * (ti[:-1] + ti[1:])
+        tau[0] = ti[1]
+        tau[-1] = ti[-1]
+        qf = filtfilt(b, a, q, axis=0)
+        tf = filtfilt(b, a, tau, axis=0)
+        qd = np.gradient(qf, dt, axis=0)
+        qdd = np.gradient(qd, dt, axis=0)
+        keep = slice(2 * pad, len(q) - 2 * pad)
+        out["t"].append(raw["t_s"][lo:stop][keep])
+        for k, v in (("q", qf), ("qd", qd), ("qdd", qdd), ("tau", tf)):
+            out[k].append(v[keep])
+    if not out["t"]:
+        raise IdentifyError(f"{source}: no stretch of usable periods long enough to filter")
+    arrays = {k: np.concatenate(v) for k, v in out.items()}
+    # a joint's equation near its reversals is left out: Coulomb friction switches there,
+    # and the filter smears the switch over tens of milliseconds
+    rows = np.abs(arrays["qd"]) >= min_speed_rad_s
+    if rows.sum(axis=0).min() < 50:
+        raise IdentifyError(f"{source}: the arm hardly moves (joint samples faster than {min_speed_rad_s:g} rad/s: "
+                            f"{', '.join(str(n) for n in rows.sum(axis=0))}): nothing to identify "
+                            f"(run an excitation, omni-hil excite)")
+    return Samples(arrays["t"], arrays["q"], arrays["qd"], arrays["qdd"], arrays["tau"], rows, [source])
+
+
+def merge(parts: list[Samples]) -> Samples:
+    return Samples(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("t_s", "q", "qd", "qdd", "tau", "rows")),
+                   sources=[s for p in parts for s in p.sources])
+
+
+def _lower_bounds(offsets: bool) -> np.ndarray:
+    lo = np.full(len(regressor.names(offsets)), -np.inf)
+    for name in ("m11_const", "m22", "m33", "k", "g2", "g3", "b1", "b2", "b3", "f1", "f2", "f3"):
+        lo[regressor.names(offsets).index(name)] = 0.0
+    return lo
+
+
+def fit(s: Samples, tanh_velocity_rad_s: float, offsets: bool = False) -> dict[str, Any]:
+    """Weighted, bounded least squares; the parameters with their standard errors."""
+    from scipy.optimize import lsq_linear
+
+    y = regressor.regressor(s.q, s.qd, s.qdd, tanh_velocity_rad_s, offsets)      # (N, 3, P)
+    npar = y.shape[2]
+    weights = np.ones(3)
+    lo = _lower_bounds(offsets)
+    used = s.rows.reshape(-1)
+    for _ in range(2):                        # 1: unweighted; 2: each joint by 1/σ of its residual
+        a = (y * weights[None, :, None]).reshape(-1, npar)[used]
+        b = (s.tau * weights[None, :]).reshape(-1)[used]
+        scale = np.linalg.norm(a, axis=0)
+        scale[scale == 0] = 1.0
+        sol = lsq_linear(a / scale, b, bounds=(lo * scale, np.full(npar, np.inf)), method="bvls")
+        p = sol.x / scale
+        res = np.where(s.rows, s.tau - np.einsum("nij,j->ni", y, p), np.nan)
+        sigma = np.nanstd(res, axis=0)
+        weights = 1.0 / np.where(sigma > 0, sigma, 1.0)
+    an = a / scale
+    dof = max(a.shape[0] - npar, 1)
+    s2 = float(np.sum((b - a @ p) ** 2) / dof)
+    try:
+        cov = s2 * np.linalg.inv(an.T @ an) / np.outer(scale, scale)
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(npar, np.nan)
+    return {"p": p, "se": se, "cond": float(np.linalg.cond(an)), "weights": weights.tolist(),
+            "samples": int(len(s.t_s)), "equations": int(used.sum()), "names": regressor.names(offsets)}
+
+
+def residuals(s: Samples, p: np.ndarray, tanh_velocity_rad_s: float, offsets: bool = False) -> dict[str, Any]:
+    pred = np.einsum("nij,j->ni", regressor.regressor(s.q, s.qd, s.qdd, tanh_velocity_rad_s, offsets), p)
+    res = np.where(s.rows, s.tau - pred, np.nan)       # over the equations the fit uses
+    tau = np.where(s.rows, s.tau, np.nan)
+    rms_tau = np.sqrt(np.nanmean(tau ** 2, axis=0))
+    rms_res = np.sqrt(np.nanmean(res ** 2, axis=0))
+    return {"residual_rms_nm": rms_res.tolist(), "torque_rms_nm": rms_tau.tolist(),
+            "relative_error": (rms_res / np.where(rms_tau > 0, rms_tau, np.nan)).tolist(),
+            "relative_error_all": float(np.sqrt(np.nanmean(res ** 2)) / np.sqrt(np.nanmean(tau ** 2))),
+            "predicted": pred}
+
+
+def workspace_grid(cfg: OmniConfig, n: int = 9) -> np.ndarray:
+    d = cfg.device
+    axes = [np.linspace(lo, hi, n) for lo, hi in zip(d.joint_min_rad, d.joint_max_rad)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    elbow = g[:, 2] - g[:, 1]
+    return g[(elbow >= d.elbow_min_rad) & (elbow <= d.elbow_max_rad)]
+
+
+@dataclass
+class Options:
+    cutoff_hz: float = 6.0
+    min_speed_rad_s: float = 0.1      # a joint's equation is used where it moves at least this fast
+    offsets: bool = False
+
+
+def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Samples, OmniConfig]:
+    parts, cfg = [], None
+    for path in paths:
+        try:
+            info = read_info(path)
+        except Exception as exc:      # LogError and friends: one line
+            raise IdentifyError(f"{path}: {exc}") from None
+        cfg = cfg or info.config
+        parts.append(prepare(read_log(info), opts.cutoff_hz, opts.min_speed_rad_s, str(path)))
+    if cfg is None:
+        raise IdentifyError(f"no {what} log given")
+    return merge(parts), cfg
+
+
+def _tanh_velocity(cfg: OmniConfig) -> float:
+    return cfg.emulator.friction.tanh_velocity_rad_s if cfg.emulator is not None else 0.01
+
+
+def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) -> dict[str, Any]:
+    """Everything identify reports (and what it needs to write the twin)."""
+    fitting, cfg = load(logs, opts)
+    vs = _tanh_velocity(cfg)
+    f = fit(fitting, vs, opts.offsets)
+    fit_res = residuals(fitting, f["p"], vs, opts.offsets)
+    val = None
+    if validate:
+        vsamples, _ = load(validate, opts, "validation")
+        val = residuals(vsamples, f["p"], vs, opts.offsets)
+        val["samples"] = int(len(vsamples.t_s))
+    poses = np.concatenate([fitting.q, workspace_grid(cfg)])
+    min_eig = regressor.min_eigenvalue(f["p"], poses)
+    like = (cfg.emulator.plant.model_dump() if cfg.emulator is not None else
+            _default_plant())
+    try:
+        mapped = regressor.plant_from_base(f["p"], like, vs)
+        mapping_error = None
+    except regressor.MappingError as exc:
+        mapped, mapping_error = None, str(exc)
+    return {"config": cfg, "fit": f, "fitting": fitting, "fit_residuals": fit_res, "validation": val,
+            "validation_samples": vsamples if validate else None,
+            "mass_matrix_min_eigenvalue": min_eig, "mass_matrix_positive_definite": bool(min_eig > 0),
+            "twin": mapped, "mapping_error": mapping_error, "options": opts}
+
+
+def _default_plant() -> dict[str, Any]:
+    from omni_hil.config import load_config
+
+    return load_config("default").require("emulator").plant.model_dump()
+
+
+# ------------------------------------------------------------------------------ outputs
+def summary(r: dict[str, Any]) -> dict[str, Any]:
+    """identification.json's body."""
+    f = r["fit"]
+    params = {n: {"value": float(v), "standard_error": float(e), "unit": regressor.UNITS[n],
+                  "relative_standard_error": float(e / abs(v)) if v else None}
+              for n, v, e in zip(f["names"], f["p"], f["se"])}
+    strip = lambda d: None if d is None else {k: v for k, v in d.items() if k != "predicted"}   # noqa: E731
+    return {"parameters": params, "cond_Y": f["cond"], "samples": f["samples"], "joint_weights": f["weights"],
+            "fitting": strip(r["fit_residuals"]), "validation": strip(r["validation"]),
+            "sources": r["fitting"].sources, "mass_matrix_min_eigenvalue": r["mass_matrix_min_eigenvalue"],
+            "mass_matrix_positive_definite": r["mass_matrix_positive_definite"],
+            "twin": r["twin"], "mapping_error": r["mapping_error"],
+            "options": {"cutoff_hz": r["options"].cutoff_hz, "min_speed_rad_s": r["options"].min_speed_rad_s,
+                        "offsets": r["options"].offsets},
+            "conditioning": ("good" if f["cond"] < 100 else "poor: the motion excites some parameters little; "
+                             "their standard errors say which (omni-hil excite designs a better motion)")}
+
+
+def write_twin(r: dict[str, Any], path: Path) -> None:
+    """A config fragment: the emulator's plant and friction sections, identified."""
+    import yaml
+
+    body = {"extends": "default.yaml",
+            "emulator": {"plant": r["twin"]["plant"], "friction": r["twin"]["friction"],
+                         "mismatch": {"payload_kg": 0.0}}}
+    head = ("# omni-hil identify: this unit's plant, identified from its logs "
+            f"({', '.join(Path(s).name for s in r['fitting'].sources)}).\n"
+            "# The dynamics are the identified base parameters (identification.json); the split of\n"
+            "# lengths and inertias among links and rotors is one choice of many with the same torques.\n")
+    path.write_text(head + yaml.safe_dump(body, sort_keys=False), encoding="utf-8")
+
+
+def draw(r: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    sets = [("fitting", r["fitting"], r["fit_residuals"])]
+    if r["validation"] is not None:
+        sets.append(("validation", r["validation_samples"], r["validation"]))
+    for name, s, res in sets:
+        fig, axes = plt.subplots(3, 2, figsize=(11, 7.5), sharex="col")
+        order = np.argsort(s.t_s, kind="stable")
+        for j in range(3):
+            ax = axes[j][0]
+            ax.plot(s.tau[order, j] * 1e3, ".", ms=1.5, label="measured (applied)")
+            ax.plot(res["predicted"][order, j] * 1e3, ".", ms=1.5, label="predicted Y·p")
+            ax.set_ylabel(f"τ{j + 1} [mN·m]")
+            axr = axes[j][1]
+            axr.plot((s.tau[order, j] - res["predicted"][order, j]) * 1e3, ".", ms=1.5, color="tab:red")
+            axr.set_ylabel(f"residual {j + 1} [mN·m]")
+            axr.set_title(f"rms {res['residual_rms_nm'][j] * 1e3:.2f} mN·m ({res['relative_error'][j] * 100:.1f} %)",
+                          fontsize=9)
+        axes[0][0].legend(loc="upper right", fontsize=8)
+        axes[2][0].set_xlabel("usable sample")
+        axes[2][1].set_xlabel("usable sample")
+        fig.suptitle(f"identify: measured against predicted torque ({name} data)")
+        fig.tight_layout()
+        p = out / f"identify_{name}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        written.append(p)
+    return written
