@@ -183,15 +183,23 @@ def _stall_arg(text: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _out_dir(given: str | None, command: str) -> Path | None:
+    """--out, or out/COMMAND-<time>, created; None (said on stderr) if it cannot be."""
+    out = Path(given) if given else Path("out") / datetime.now().strftime(f"{command}-%Y%m%d-%H%M%S")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"omni-hil {command}: cannot create output directory {out}: {exc.strerror}", file=sys.stderr)
+        return None
+    return out
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from omni_hil.tools import sim
 
     cfg = cli_args.config(args)
-    out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("sim-%Y%m%d-%H%M%S")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"omni-hil sim: cannot create output directory {out}: {exc.strerror}", file=sys.stderr)
+    out = _out_dir(args.out, "sim")
+    if out is None:
         return EXIT_USAGE
     recorder = None
     if cfg.recording.enabled:
@@ -409,11 +417,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_USAGE
     name, plants = ("", []) if args.margin else command.plants_of(cfg, args.family, Path(args.plants) if args.plants else None)
-    out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("robustness-%Y%m%d-%H%M%S")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"omni-hil robustness: cannot create output directory {out}: {exc.strerror}", file=sys.stderr)
+    out = _out_dir(args.out, "robustness")
+    if out is None:
         return EXIT_USAGE
     jobs = args.jobs or command.default_jobs()
     bounds = Bounds(max_rms_m=args.max_rms_mm * 1e-3)
@@ -453,17 +458,14 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from omni_hil.control.metrics import json_safe
     from omni_hil.tools import identify
 
-    out = Path(args.out)
+    out = _out_dir(args.out, "identify")
+    if out is None:
+        return EXIT_USAGE
+    opts = identify.Options(cutoff_hz=args.cutoff_hz, min_speed_rad_s=args.min_speed, offsets=args.offsets)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        r = identify.identify([Path(p) for p in args.logs], [Path(p) for p in args.validate],
-                              identify.Options(cutoff_hz=args.cutoff_hz, min_speed_rad_s=args.min_speed,
-                                                               offsets=args.offsets))
+        r = identify.identify([Path(p) for p in args.logs], [Path(p) for p in args.validate], opts)
     except identify.IdentifyError as exc:
         print(f"omni-hil identify: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as exc:
-        print(f"omni-hil identify: cannot create {out}: {exc.strerror}", file=sys.stderr)
         return EXIT_USAGE
     s = identify.summary(r)
     (out / "identification.json").write_text(json.dumps(json_safe(s), indent=2) + "\n", encoding="utf-8")
@@ -497,17 +499,16 @@ def cmd_twin(args: argparse.Namespace) -> int:
     from omni_hil.tools.robustness.command import progress_bar
 
     log = Path(args.log)
-    out = Path(args.out) if args.out else log.with_name(log.stem + "-twin")
+    out = _out_dir(args.out or str(log.with_name(log.stem + "-twin")), "twin")
+    if out is None:
+        return EXIT_USAGE
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        twin.plant_sections(Path(args.plant))        # a bad plant file is refused before anything runs
         run = twin.logged_run(log)
         with progress_bar(not args.no_progress, 2 * (len(run[1]) // 500), "re-running on the twin, then the nominal") as advance:
             r = twin.compare(log, Path(args.plant), advance, run)
     except twin.TwinError as exc:
         print(f"omni-hil twin: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as exc:
-        print(f"omni-hil twin: cannot create {out}: {exc.strerror}", file=sys.stderr)
         return EXIT_USAGE
     (out / "twin.json").write_text(json.dumps(json_safe(twin.body(r)), indent=2) + "\n", encoding="utf-8")
     print(f"omni-hil twin: {log}, {r['cycles']} cycles, on {args.plant} and on the log's own emulator")

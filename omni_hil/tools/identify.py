@@ -31,7 +31,7 @@ from omni_hil.config import OmniConfig
 from omni_hil.control import regressor
 from omni_hil.protocol import wire
 from omni_hil.recording import schemas
-from omni_hil.recording.logs import LogInfo, iter_messages, read_info
+from omni_hil.recording.logs import LogError, LogInfo, iter_messages, read_info
 
 
 class IdentifyError(Exception):
@@ -222,8 +222,8 @@ def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Sampl
     for path in paths:
         try:
             info = read_info(path)
-        except Exception as exc:      # LogError and friends: one line
-            raise IdentifyError(f"{path}: {exc}") from None
+        except LogError as exc:       # it names the file
+            raise IdentifyError(str(exc)) from None
         cfg = cfg or info.config
         parts.append(prepare(read_log(info), opts.cutoff_hz, opts.min_speed_rad_s, str(path)))
     if cfg is None:
