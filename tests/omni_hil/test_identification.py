@@ -86,6 +86,17 @@ def test_the_excitation_stays_inside_its_limits_and_ends_at_rest(exc_config):
     assert max(s["max_abs_torque_nm"][i] / d.torque_limit_nm[i] for i in range(3)) < 0.8
 
 
+def test_the_laws_reference_is_the_designed_trajectory(exc_config):
+    from omni_hil.control.laws.excitation import reference_at
+
+    c = load_config(exc_config).controller.section()
+    start = (0.01, -0.25, -0.49)
+    for t in np.linspace(-1.0, c.duration_s + 1.0, 301):
+        q, qd, _ = trajectory(c, np.array([t]), np.array(start))
+        q1, qd1 = reference_at(c, float(t), start)
+        assert np.allclose(q[0], q1, atol=1e-12) and np.allclose(qd[0], qd1, atol=1e-12)
+
+
 def test_the_excitation_faults_rather_than_jump_from_a_far_start(exc_config):
     cfg = with_overrides(load_config(exc_config), {"emulator.initial_q_rad": [0.2, -0.26, -0.5]})
     s = sim.run(cfg, 1.0)

@@ -79,6 +79,33 @@ def trajectory(c: ExcitationConfig, t: np.ndarray, start: np.ndarray | None = No
     return q0 + w * f, wd * f + w * fd, wdd * f + 2 * wd * fd + w * fdd
 
 
+def reference_at(c: ExcitationConfig, t: float, start: Vec3) -> tuple[list[float], list[float]]:
+    """θ_ref and θ̇_ref at one time, in plain floats: the law's per-cycle path (trajectory()
+    is the vectorised one the design uses; the tests hold them equal)."""
+    if not 0.0 <= t <= c.duration_s:
+        return list(start), [0.0, 0.0, 0.0]
+    w0 = 2.0 * math.pi * c.base_frequency_hz
+    r = c.ramp_s
+
+    def rise(x: float) -> tuple[float, float]:
+        x = min(max(x, 0.0), 1.0)
+        return 10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5, (30 * x ** 2 - 60 * x ** 3 + 30 * x ** 4) / r
+    up, dup = rise(t / r)
+    dn, ddn = rise((c.duration_s - t) / r)
+    w, wd = up * dn, dup * dn - up * ddn
+    q, qd = [], []
+    for j in range(3):
+        f = fd = 0.0
+        for h, (a, b) in enumerate(zip(c.sine_rad[j], c.cosine_rad[j]), start=1):
+            lw = h * w0
+            s, co = math.sin(lw * t), math.cos(lw * t)
+            f += a * s + b * (co - 1.0)
+            fd += lw * (a * co - b * s)
+        q.append(start[j] + w * f)
+        qd.append(wd * f + w * fd)
+    return q, qd
+
+
 class ExcitationState(NamedTuple):
     start_rad: Vec3
 
@@ -97,10 +124,10 @@ class Excitation(Law):
             state = ExcitationState(inp.q_rad)
             if any(abs(q - q0) > c.start_tolerance_rad for q, q0 in zip(inp.q_rad, c.center_rad)):
                 return state, LawOutput(ZERO3, ZERO3, math.nan, START_POSE_FAULT)
-        q_ref, qd_ref, _ = trajectory(c, np.array([inp.t_s]), np.array(state.start_rad))
+        q_ref, qd_ref = reference_at(c, inp.t_s, state.start_rad)
         g = self.model.gravity(inp.q_rad) if self.model.gravity_nm is not None else ZERO3
         kp, kd, q, qd = c.kp_nm_per_rad, c.kd_nm_s_per_rad, inp.q_rad, inp.qd_rad_s
-        tau = tuple(float(kp[i] * (q_ref[0, i] - q[i]) + kd[i] * (qd_ref[0, i] - qd[i]) + g[i]) for i in range(3))
+        tau = tuple(kp[i] * (q_ref[i] - q[i]) + kd[i] * (qd_ref[i] - qd[i]) + g[i] for i in range(3))
         return state, LawOutput(tau, ZERO3, math.nan, None)      # type: ignore[arg-type]
 
     def state_to_dict(self, state: ExcitationState | None):
