@@ -126,13 +126,16 @@ def _excite_parser(sub) -> None:
     p = sub.add_parser("excite", help="design an excitation trajectory for identify: a config that runs it")
     add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=60.0, metavar="S", help="the trajectory's length (default 60)")
+    p.add_argument("--seed", type=int, default=1, metavar="N",
+                   help="the search's seed (default 1); another seed gives another motion, to validate on")
     p.add_argument("--out", metavar="FILE", required=True, help="the config fragment to write (e.g. exc.yaml)")
 
 
 def _identify_parser(sub) -> None:
     p = sub.add_parser("identify", help="the unit's dynamics from its logs: twin.yaml, identification.json, figures")
     p.add_argument("logs", nargs="+", metavar="LOG", help="logs to fit (.mcap)")
-    p.add_argument("--validate", action="append", default=[], metavar="LOG", help="a log to validate on (repeatable)")
+    p.add_argument("--validate", action="extend", nargs="+", default=[], metavar="LOG",
+                   help="logs to validate on (not fitted)")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
     p.add_argument("--cutoff-hz", type=positive_hz, default=6.0, metavar="HZ",
                    help="the zero-phase low-pass on θ and τ before differentiating (default 6)")
@@ -429,29 +432,30 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def cmd_excite(args: argparse.Namespace) -> int:
+    from omni_hil.config.loading import is_config_name
     from omni_hil.tools import excite
 
     cfg = cli_args.config(args)
-    design = excite.Design(duration_s=args.duration)
+    design = excite.Design(duration_s=args.duration, seed=args.seed)
     ec, ev = excite.design(cfg, design)
-    out = Path(args.out)
-    ref = args.config or "default.yaml"
-    ref = ref if "/" in ref or ref.endswith((".yaml", ".yml")) else f"{ref}.yaml"
-    if "/" in ref:
-        ref = str(Path(ref).resolve())
-    try:
-        excite.write(out, ref, ec, ev)
-    except OSError as exc:
-        print(f"omni-hil excite: cannot write {out}: {exc.strerror}", file=sys.stderr)
-        return EXIT_USAGE
     print(f"omni-hil excite: {design.harmonics} harmonics of {design.base_frequency_hz:g} Hz over {ec.duration_s:g} s")
     print(f"  cond(Y)                 {ev['cond']:.1f}")
     print(f"  peak speeds             {', '.join(f'{v:.2f}' for v in ev['peak_speed_rad_s'])} rad/s")
     print(f"  peak torques (nominal)  {', '.join(f'{v * 1e3:.0f}' for v in ev['peak_torque_nm'])} mN·m")
     print(f"  joint range used        {', '.join(f'[{a:.2f}, {b:.2f}]' for a, b in zip(ev['q_min_rad'], ev['q_max_rad']))} rad")
-    print(f"  within its limits       {'yes' if ev['within_limits'] else 'NO: ' + str(ev['over'])}")
+    if not ev["within_limits"]:
+        print(f"omni-hil excite: no design within the limits was found ({ev['over']}); nothing written", file=sys.stderr)
+        return EXIT_FAIL
+    given = args.config or "default"
+    ref = f"{given}.yaml" if is_config_name(given) else str(Path(given).resolve())   # from wherever exc.yaml is
+    out = Path(args.out)
+    try:
+        excite.write(out, ref, ec, ev, parse_overrides(args.overrides))
+    except OSError as exc:
+        print(f"omni-hil excite: cannot write {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wrote {out} (omni-hil run --config {out}, or sim --config {out} --duration {ec.duration_s:g})")
-    return EXIT_OK if ev["within_limits"] else EXIT_FAIL
+    return EXIT_OK
 
 
 def cmd_identify(args: argparse.Namespace) -> int:

@@ -114,7 +114,7 @@ def design(cfg: OmniConfig, d: Design = Design()) -> tuple[ExcitationConfig, dic
     assert best is not None
     ec = _config(cfg, d, best.x)
     ev = evaluate(cfg, d, ec, p_nom)
-    if not ev["within_limits"]:     # shrink until it is: a design outside its limits is never written
+    if not ev["within_limits"]:     # shrink until it is (excite writes no design outside its limits)
         for _ in range(30):
             best.x *= 0.95
             ec = _config(cfg, d, best.x)
@@ -124,10 +124,20 @@ def design(cfg: OmniConfig, d: Design = Design()) -> tuple[ExcitationConfig, dic
     return ec, ev
 
 
-def write(path: Path, config_ref: str, ec: ExcitationConfig, ev: dict[str, Any]) -> None:
+def write(path: Path, config_ref: str, ec: ExcitationConfig, ev: dict[str, Any],
+          overrides: dict[str, Any] | None = None) -> None:
+    """The config fragment: extends config_ref (with the design's --set overrides in it),
+    and runs the excitation law with the design."""
     import yaml
 
-    body = {"extends": config_ref, "controller": {"law": "excitation", "excitation": ec.model_dump(mode="json")}}
+    body: dict[str, Any] = {"extends": config_ref}
+    for dotted, value in (overrides or {}).items():
+        node = body
+        *parents, leaf = dotted.split(".")
+        for k in parents:
+            node = node.setdefault(k, {})
+        node[leaf] = value
+    body.setdefault("controller", {}).update({"law": "excitation", "excitation": ec.model_dump(mode="json")})
     head = (f"# omni-hil excite: an excitation trajectory for `omni-hil identify`. cond(Y) {ev['cond']:.1f};\n"
             f"# peak speeds {', '.join(f'{v:.2f}' for v in ev['peak_speed_rad_s'])} rad/s; peak nominal torques "
             f"{', '.join(f'{v * 1e3:.0f}' for v in ev['peak_torque_nm'])} mN·m.\n"
