@@ -9,6 +9,7 @@ import pytest
 from omni_hil.config import OmniConfig
 from tests.support import guard
 from tests.support.config import make_config
+from tests.support.factory import closing_factory
 from tests.support.harness import LoopHarness
 
 
@@ -49,13 +50,7 @@ def cfg_with(cfg):
 def loop(tmp_path):
     """make(**dotted): a LoopHarness on the default config with those overrides; all of
     them closed at teardown."""
-    harnesses: list[LoopHarness] = []
+    def build(**dotted) -> LoopHarness:
+        return LoopHarness(tmp_path, make_config(**dotted))
 
-    def make(**dotted) -> LoopHarness:
-        h = LoopHarness(tmp_path, make_config(**dotted))
-        harnesses.append(h)
-        return h
-
-    yield make
-    for h in harnesses:
-        h.close()
+    yield from closing_factory(build)

@@ -8,6 +8,7 @@ import pytest
 from omni_bridge.fakelib import build
 from tests.support.bridge import BridgeHarness
 from tests.support.config import make_config
+from tests.support.factory import closing_factory
 from tests.support.guard import process_fixture
 
 
@@ -25,13 +26,7 @@ def fake_hd_lib(tmp_path_factory):
 def bridge_loop(tmp_path, fake_hd_lib):
     """make(**dotted): a BridgeHarness on the default config with those overrides; all of
     them closed at teardown."""
-    harnesses: list[BridgeHarness] = []
+    def build(**dotted) -> BridgeHarness:
+        return BridgeHarness(tmp_path, make_config(**{"bridge.library": str(fake_hd_lib), **dotted}))
 
-    def make(**dotted) -> BridgeHarness:
-        h = BridgeHarness(tmp_path, make_config(**{"bridge.library": str(fake_hd_lib), **dotted}))
-        harnesses.append(h)
-        return h
-
-    yield make
-    for h in harnesses:
-        h.close()
+    yield from closing_factory(build)

@@ -18,6 +18,7 @@ from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.runtime.transport import Link
 from tests.support import fakehd
+from tests.support.factory import closing_factory
 from tests.support.notify import NotifyListener
 
 pytestmark = pytest.mark.process
@@ -60,15 +61,7 @@ class Answerer:
 
 @pytest.fixture
 def answerer():
-    made = []
-
-    def make(cfg, *args, **kw):
-        a = Answerer(cfg, *args, **kw)
-        made.append(a)
-        return a
-    yield make
-    for a in made:
-        a.close()
+    yield from closing_factory(Answerer)
 
 
 def test_a_lost_link_ends_the_loop_with_exit_1_and_a_restart_serves_again(bridge_loop, answerer):

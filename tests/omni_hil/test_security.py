@@ -23,6 +23,7 @@ from omni_hil.runtime.transport import Link, TransportError
 from tests.support.cli import run_cli
 from tests.support.config import TOLERANT, make_config
 from tests.support.credentials import write_credentials
+from tests.support.factory import closing_factory
 from tests.support.faults import assert_rearm_without_a_step, assert_zero_after, stop_and_read_log
 from tests.support.guard import process_fixture
 from tests.support.harness import LoopHarness, StateWatcher
@@ -129,16 +130,10 @@ class SecureHarness(LoopHarness):
 @pytest.fixture
 @process_fixture
 def secure(tmp_path):
-    made: list[SecureHarness] = []
+    def build(audit: bool = False, tls: bool = False, **dotted) -> SecureHarness:
+        return SecureHarness(tmp_path, make_config(**dotted), audit, tls)
 
-    def make(audit: bool = False, tls: bool = False, **dotted) -> SecureHarness:
-        h = SecureHarness(tmp_path, make_config(**dotted), audit, tls)
-        made.append(h)
-        return h
-
-    yield make
-    for h in made:
-        h.close()
+    yield from closing_factory(build)
 
 
 def test_the_router_config_denies_by_default_and_lets_each_role_only_its_own_puts(cfg, tmp_path):

@@ -3,6 +3,7 @@ from the conftest.py files), never from each other.
 
 - config: ``make_config(base, **dotted)``, the one config factory, and TOLERANT
 - net: ``free_port()``
+- factory: ``closing_factory(build)``, what a factory fixture yields from (it closes all it made)
 - cli: ``run_cli``, a console entry as a real process
 - harness: LoopHarness (real emulator and daemon processes), StateWatcher, start_running
 - notify: NotifyListener, a stand-in for systemd's notify socket
