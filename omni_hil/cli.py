@@ -500,7 +500,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def cmd_twin(args: argparse.Namespace) -> int:
     from omni_hil.control.metrics import json_safe
     from omni_hil.tools import twin
-    from omni_hil.tools.robustness.command import progress_bar
+    from omni_hil.tools import progress
 
     log = Path(args.log)
     out = _out_dir(args.out or str(log.with_name(log.stem + "-twin")), "twin")
@@ -509,8 +509,8 @@ def cmd_twin(args: argparse.Namespace) -> int:
     try:
         twin.plant_sections(Path(args.plant))        # a bad plant file is refused before anything runs
         run = twin.logged_run(log)
-        with progress_bar(not args.no_progress, 2 * (len(run[1]) // 500), "re-running on the twin, then the nominal") as advance:
-            r = twin.compare(log, Path(args.plant), advance, run)
+        with progress.bar(not args.no_progress, 2 * len(run[1]), "re-running on the twin, then the nominal") as update:
+            r = twin.compare(log, Path(args.plant), update, run)
     except twin.TwinError as exc:
         print(f"omni-hil twin: {exc}", file=sys.stderr)
         return EXIT_USAGE

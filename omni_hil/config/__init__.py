@@ -13,4 +13,5 @@ from omni_hil.config.loading import (  # noqa: F401
     format_validation_error, default_config_dir, default_config_path, config_names, config_path,
     parse_overrides,
     config_from_dict, load_config, MOVED_FIELDS, moved_path, config_from_recorded, with_overrides,
+    emulator_or_default,
 )

@@ -11,7 +11,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from omni_hil.config.schema import ConfigError, OmniConfig
+from omni_hil.config.schema import ConfigError, EmulatorConfig, OmniConfig
 from omni_hil.provenance import source_root
 
 def format_validation_error(err: ValidationError) -> str:
@@ -246,3 +246,9 @@ def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]
 def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:
     """A validated copy of cfg with dotted-path overrides applied."""
     return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>")
+
+
+def emulator_or_default(cfg: OmniConfig) -> EmulatorConfig:
+    """cfg's emulator section, else the shipped default's: the nominal plant a config
+    without one (a real unit's) is designed, identified and compared against."""
+    return cfg.emulator if cfg.emulator is not None else load_config("default").require("emulator")

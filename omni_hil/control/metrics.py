@@ -13,13 +13,34 @@ from typing import Any
 
 from omni_hil.config import OmniConfig
 from omni_hil.control.cycle import Diagnostics
+from omni_hil.types import Vec3
+
+
+class ErrorWindow:
+    """‖e‖² of the last ``sim.error_window_s`` of cycles, and the rms and largest ‖e‖ over it."""
+
+    def __init__(self, cfg: OmniConfig):
+        self._w: deque[float] = deque(maxlen=max(1, round(cfg.sim.error_window_s * cfg.loop.rate_hz)))
+
+    def add(self, e: Vec3) -> None:
+        self._w.append(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+
+    def __len__(self) -> int:
+        return len(self._w)
+
+    def rms(self) -> float:
+        w = self._w
+        return math.sqrt(sum(w) / len(w)) if w else math.nan
+
+    def max(self) -> float:
+        return math.sqrt(max(self._w)) if self._w else math.nan
 
 
 class SummaryAccumulator:
     def __init__(self, cfg: OmniConfig):
         self.cfg = cfg
         self.rate_hz = cfg.loop.rate_hz
-        self._window: deque[float] = deque(maxlen=max(1, round(cfg.sim.error_window_s * cfg.loop.rate_hz)))
+        self._window = ErrorWindow(cfg)
         self.cycles = 0
         self.t_last_s = 0.0
         self.max_abs_torque_nm = [0.0, 0.0, 0.0]
@@ -37,8 +58,7 @@ class SummaryAccumulator:
     def add(self, d: Diagnostics) -> None:
         self.cycles += 1
         self.t_last_s = d.t_s
-        e = d.e_m
-        self._window.append(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        self._window.add(d.e_m)
         for i in range(3):
             a = abs(d.torque_nm[i])
             if a > self.max_abs_torque_nm[i]:
@@ -57,8 +77,7 @@ class SummaryAccumulator:
 
     def result(self) -> dict[str, Any]:
         w = self._window
-        rms = math.sqrt(sum(w) / len(w)) if w else math.nan
-        mx = math.sqrt(max(w)) if w else math.nan
+        rms, mx = w.rms(), w.max()
         spec = self.estimate_spec
         adaptive = self.phi_final is not None
         bounded = adaptive and spec.lower is not None and spec.upper is not None

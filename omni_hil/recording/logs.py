@@ -27,6 +27,8 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Chunk
 
 from omni_hil.config import OmniConfig, config_from_recorded
+from omni_hil.protocol import wire
+from omni_hil.recording import schemas
 
 
 class LogError(Exception):
@@ -163,3 +165,23 @@ def iter_messages(info: LogInfo, topics: list[str] | None = None) -> Iterator[tu
             info.end_note = f"stopped at a damaged record ({exc.__class__.__name__})"
     if info.truncated and not info.end_note:
         info.end_note = "no summary section: the file was not finished (the writer was killed?)"
+
+
+def iter_io(info: LogInfo) -> Iterator[tuple[wire.StateMsg, wire.CommandMsg | None]]:
+    """Each /omni/io record decoded, in file order: the state the daemon got, and the command
+    it sent in answer (None when it sent none, or the payload was rejected). A record whose
+    state does not decode is skipped, and so is a command that does not."""
+    codec = wire.Codec.from_config(info.config)
+    for _topic, _t, data in iter_messages(info, [schemas.TOPIC_IO]):
+        _seq, _rx, _run, state_bytes, command_bytes, rejected = schemas.decode_io(data)
+        try:
+            state = codec.decode_state(state_bytes)
+        except wire.WireError:
+            continue
+        command = None
+        if command_bytes is not None and rejected is None:
+            try:
+                command = codec.decode_command(command_bytes)
+            except wire.WireError:
+                pass
+        yield state, command

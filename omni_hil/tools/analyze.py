@@ -10,15 +10,15 @@ last complete chunk, and the metrics say where it ends.
 
 from __future__ import annotations
 
-import contextlib
 import json
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 import orjson
 
 from omni_hil.recording import schemas
+from omni_hil.tools import progress
 from omni_hil.recording.logs import LogInfo, iter_messages, read_info
 from omni_hil.runtime.stats import LatencyStats
 from omni_hil.control.metrics import SummaryAccumulator, json_safe
@@ -125,28 +125,10 @@ class LogScan:
         return metrics
 
 
-@contextlib.contextmanager
-def _progress(show: bool, info: LogInfo) -> Iterator[Callable[[int], None]]:
-    """A transient progress bar over the log's messages (update(n)); nothing if not shown."""
-    if not show:
-        yield lambda n: None
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    progress = Progress(TextColumn("analyzing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                        transient=True)
-    task = progress.add_task("messages", total=_total_messages(info))
-    progress.start()
-    try:
-        yield lambda n: progress.update(task, completed=n)
-    finally:
-        progress.stop()
-
-
 def analyze(path: Path, out_dir: Path, show_progress: bool = True) -> dict[str, Any]:
     info = read_info(path)
     scan = LogScan(info)
-    with _progress(show_progress, info) as update:
+    with progress.bar(show_progress, _total_messages(info) if show_progress else None, "analyzing") as update:
         for n, (topic, log_ns, data) in enumerate(iter_messages(info, [schemas.TOPIC_CYCLE, schemas.TOPIC_LOG])):
             if n % 2000 == 0:
                 update(n)

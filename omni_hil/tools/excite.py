@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from omni_hil.config import OmniConfig
+from omni_hil.config import OmniConfig, emulator_or_default
 from omni_hil.control import regressor
 from omni_hil.control.laws.excitation import ExcitationConfig, trajectory
 
@@ -53,11 +53,7 @@ def _config(cfg: OmniConfig, d: Design, coeffs: np.ndarray) -> ExcitationConfig:
 
 def nominal_parameters(cfg: OmniConfig) -> np.ndarray:
     """The base parameters of the config's emulated plant (else the shipped default's)."""
-    emu = cfg.emulator
-    if emu is None:
-        from omni_hil.config import load_config
-
-        emu = load_config("default").require("emulator")
+    emu = emulator_or_default(cfg)
     return regressor.base_from_plant(emu.plant.model_dump(), emu.friction.model_dump(), emu.mismatch.payload_kg)
 
 
@@ -65,11 +61,12 @@ def evaluate(cfg: OmniConfig, d: Design, ec: ExcitationConfig, p_nominal: np.nda
     """cond(Y), the peaks, and how far each limit is exceeded (0: within)."""
     t = np.arange(0.0, d.duration_s, 1.0 / d.sample_hz)
     q, qd, qdd = trajectory(ec, t)
-    vs = cfg.emulator.friction.tanh_velocity_rad_s if cfg.emulator is not None else 0.01
-    y = regressor.regressor(q, qd, qdd, vs).reshape(-1, len(regressor.names()))
+    vs = emulator_or_default(cfg).friction.tanh_velocity_rad_s
+    y3 = regressor.regressor(q, qd, qdd, vs)                     # (N, 3, P), once per evaluation
+    y = y3.reshape(-1, y3.shape[2])
     norms = np.linalg.norm(y, axis=0)
     cond = float(np.linalg.cond(y / np.where(norms > 0, norms, 1.0))) if np.all(norms > 0) else math.inf
-    tau = np.einsum("nij,j->ni", regressor.regressor(q, qd, qdd, vs), p_nominal)
+    tau = np.einsum("nij,j->ni", y3, p_nominal)
     dev, s = cfg.device, cfg.safety
     lo, hi = np.array(dev.joint_min_rad) + d.joint_margin_rad, np.array(dev.joint_max_rad) - d.joint_margin_rad
     elbow = q[:, 2] - q[:, 1]
@@ -82,8 +79,9 @@ def evaluate(cfg: OmniConfig, d: Design, ec: ExcitationConfig, p_nominal: np.nda
     }
     rigid = p_nominal.copy()
     rigid[8:] = 0.0                     # the torque the motion itself needs, without the friction
-    tau_rigid = np.einsum("nij,j->ni", regressor.regressor(q, qd, qdd, vs), rigid)
-    return {"cond": cond, "torque_rms_nm": np.sqrt(np.mean(tau_rigid ** 2, axis=0)).tolist(), "peak_speed_rad_s": np.abs(qd).max(axis=0).tolist(),
+    tau_rigid = np.einsum("nij,j->ni", y3, rigid)
+    return {"cond": cond, "torque_rms_nm": np.sqrt(np.mean(tau_rigid ** 2, axis=0)).tolist(),
+            "peak_speed_rad_s": np.abs(qd).max(axis=0).tolist(),
             "peak_torque_nm": np.abs(tau).max(axis=0).tolist(), "q_min_rad": q.min(axis=0).tolist(),
             "q_max_rad": q.max(axis=0).tolist(), "over": over, "within_limits": all(v == 0 for v in over.values())}
 

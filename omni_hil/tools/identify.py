@@ -27,11 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from omni_hil.config import OmniConfig
+from omni_hil.config import OmniConfig, emulator_or_default
 from omni_hil.control import regressor
 from omni_hil.protocol import wire
-from omni_hil.recording import schemas
-from omni_hil.recording.logs import LogError, LogInfo, iter_messages, read_info
+from omni_hil.recording.logs import LogError, LogInfo, iter_io, read_info
 
 
 class IdentifyError(Exception):
@@ -55,22 +54,12 @@ def read_log(info: LogInfo) -> dict[str, np.ndarray]:
     """Per state (in seq order): seq, time, θ, the torque applied over the period that
     ends at it, and whether that period is usable."""
     cfg = info.config
-    codec = wire.Codec.from_config(cfg)
     rad = 2.0 * math.pi / cfg.device.counts_per_rev
     states: dict[int, wire.StateMsg] = {}
     commands: dict[int, tuple[float, float, float]] = {}
-    for _topic, _t, data in iter_messages(info, [schemas.TOPIC_IO]):
-        seq, _rx, _run, state_bytes, command_bytes, rejected = schemas.decode_io(data)
-        try:
-            msg = codec.decode_state(state_bytes)
-        except wire.WireError:
-            continue
+    for msg, cmd in iter_io(info):
         states[msg.seq] = msg
-        if command_bytes is not None and rejected is None:
-            try:
-                cmd = codec.decode_command(command_bytes)
-            except wire.WireError:
-                continue
+        if cmd is not None:
             commands[cmd.answers_seq] = cmd.torque_nm if cmd.enable else (0.0, 0.0, 0.0)
     if len(states) < 10:
         raise IdentifyError(f"{info.path}: {len(states)} states: too few to identify from")
@@ -232,7 +221,8 @@ def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Sampl
 
 
 def _tanh_velocity(cfg: OmniConfig) -> float:
-    return cfg.emulator.friction.tanh_velocity_rad_s if cfg.emulator is not None else 0.01
+    """v_s of the friction model the fit uses: the config's emulator's, else the default's."""
+    return emulator_or_default(cfg).friction.tanh_velocity_rad_s
 
 
 def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) -> dict[str, Any]:
@@ -248,8 +238,7 @@ def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) 
         val["samples"] = int(len(vsamples.t_s))
     poses = np.concatenate([fitting.q, workspace_grid(cfg)])
     min_eig = regressor.min_eigenvalue(f["p"], poses)
-    like = (cfg.emulator.plant.model_dump() if cfg.emulator is not None else
-            _default_plant())
+    like = emulator_or_default(cfg).plant.model_dump()
     try:
         mapped = regressor.plant_from_base(f["p"], like, vs)
         mapping_error = None
@@ -259,12 +248,6 @@ def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) 
             "validation_samples": vsamples if validate else None,
             "mass_matrix_min_eigenvalue": min_eig, "mass_matrix_positive_definite": bool(min_eig > 0),
             "twin": mapped, "mapping_error": mapping_error, "options": opts}
-
-
-def _default_plant() -> dict[str, Any]:
-    from omni_hil.config import load_config
-
-    return load_config("default").require("emulator").plant.model_dump()
 
 
 # ------------------------------------------------------------------------------ outputs

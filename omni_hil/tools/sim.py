@@ -20,8 +20,6 @@ previous one that long first (1: the device applies it at its next tick)."""
 
 from __future__ import annotations
 
-import math
-from collections import deque
 from typing import Callable, NamedTuple, Protocol, Sequence
 
 from pydantic import ValidationError
@@ -35,7 +33,7 @@ from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
 from omni_hil.control import kinematics
 from omni_hil.control.cycle import ControlStep, Diagnostics, Sample
-from omni_hil.control.metrics import SummaryAccumulator
+from omni_hil.control.metrics import ErrorWindow, SummaryAccumulator
 from omni_hil.types import Vec3, ZERO3
 
 
@@ -82,18 +80,18 @@ class _TrueError:
         self.plant = plant if hasattr(plant, "q") else None
         k = cfg.kinematics
         self.fk_args = (k.l1_m, k.l2_m, k.ly_m, k.lz_m)
-        self.window: deque[float] = deque(maxlen=max(1, round(cfg.sim.error_window_s * cfg.loop.rate_hz)))
+        self.window = ErrorWindow(cfg)
 
     def add(self, d: Diagnostics) -> None:
         if self.plant is not None:
             x, r = kinematics.forward(self.plant.q, *self.fk_args), d.x_ref_m   # type: ignore[attr-defined]
-            self.window.append((r[0] - x[0]) ** 2 + (r[1] - x[1]) ** 2 + (r[2] - x[2]) ** 2)
+            self.window.add((r[0] - x[0], r[1] - x[1], r[2] - x[2]))
 
     def result(self) -> dict:
         w = self.window
-        if not w:
+        if not len(w):
             return {"rms_error_true_m": None, "max_abs_error_true_m": None}
-        return {"rms_error_true_m": math.sqrt(sum(w) / len(w)), "max_abs_error_true_m": math.sqrt(max(w))}
+        return {"rms_error_true_m": w.rms(), "max_abs_error_true_m": w.max()}
 
 
 class Stall(NamedTuple):

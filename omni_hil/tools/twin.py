@@ -19,11 +19,11 @@ from typing import Any, Callable
 import numpy as np
 import orjson
 
-from omni_hil.config import ConfigError, OmniConfig, load_config, with_overrides
+from omni_hil.config import ConfigError, OmniConfig, emulator_or_default, load_config, with_overrides
 from omni_hil.control.metrics import SummaryAccumulator
 from omni_hil.protocol import wire
 from omni_hil.recording import schemas
-from omni_hil.recording.logs import LogError, iter_messages, read_info
+from omni_hil.recording.logs import LogError, iter_io, iter_messages, read_info
 from omni_hil.tools import sim
 
 
@@ -59,15 +59,9 @@ def device_zeroed(info, first_seq: int, last_seq: int) -> list[float]:
     """The device times [s from the run's start] of the run's states that say the device
     applied zero torque (its watchdog: a stall of this host or the link). The lock-step
     re-runs have none, so a run with them differs there by more than the plant."""
-    codec = wire.Codec.from_config(info.config)
     t0, out = None, []
-    for _topic, _t, data in iter_messages(info, [schemas.TOPIC_IO]):
-        seq, _rx, _run, state_bytes, _cmd, _rej = schemas.decode_io(data)
-        if not first_seq <= seq <= last_seq:
-            continue
-        try:
-            msg = codec.decode_state(state_bytes)
-        except wire.WireError:
+    for msg, _cmd in iter_io(info):
+        if not first_seq <= msg.seq <= last_seq:
             continue
         t0 = msg.device_time_ns if t0 is None else t0
         if msg.flags & wire.FLAG_WATCHDOG:
@@ -106,8 +100,8 @@ def rerun(cfg: OmniConfig, logged: list, plant: dict[str, Any] | None,
     if plant is not None:
         over.update(plant)
         over["emulator.noise.encoder_sigma_counts"] = 0.0
-    if cfg.emulator is None:
-        cfg = with_overrides(cfg, {"emulator": load_config("default").require("emulator").model_dump()})
+    if cfg.emulator is None:      # a real unit's config: the nominal plant is the default's
+        cfg = with_overrides(cfg, {"emulator": emulator_or_default(cfg).model_dump()})
     run_cfg = with_overrides(cfg, over)
     q_sim, x_sim = [], []
 
@@ -139,11 +133,11 @@ def logged_tracking(cfg: OmniConfig, logged: list) -> float:
 def compare(log: Path, plant_file: Path, progress: Callable[[int], None] | None = None,
             run: tuple[OmniConfig, list, list[float]] | None = None) -> dict[str, Any]:
     """Both re-runs against the log (`run`: the log's logged_run, if read already);
-    `progress` is called every 500 simulated cycles."""
+    `progress(done)` every 500 simulated cycles, counting both re-runs."""
     cfg, logged, zeroed = run or logged_run(log)
     plant = plant_sections(plant_file)
     twin = rerun(cfg, logged, plant, progress)
-    nominal = rerun(cfg, logged, None, progress)
+    nominal = rerun(cfg, logged, None, None if progress is None else (lambda done: progress(len(logged) + done)))
     rms_log = logged_tracking(cfg, logged)
     out = {"log": str(log), "plant": str(plant_file), "cycles": len(logged), "logged_rms_error_m": rms_log,
            "twin": twin, "nominal": nominal, "device_zeroed_periods": len(zeroed),

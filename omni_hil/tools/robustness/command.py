@@ -3,40 +3,22 @@ robustness.json and the figures."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterator
 
 from omni_hil.config import OmniConfig
 from omni_hil.control.metrics import json_safe
 from omni_hil.provenance import provenance
+from omni_hil.tools import progress
 from omni_hil.tools.robustness import family, margin, report
 from omni_hil.tools.robustness.sweep import Bounds, sweep, tally
 
 
 def default_jobs() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-
-
-@contextlib.contextmanager
-def progress_bar(show: bool, total: int, what: str) -> Iterator[Callable[[Any], None]]:
-    """A transient bar advanced once per finished job; nothing if not shown."""
-    if not show:
-        yield lambda _row: None
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    bar = Progress(TextColumn(what), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True)
-    task = bar.add_task(what, total=total)
-    bar.start()
-    try:
-        yield lambda _row: bar.advance(task)
-    finally:
-        bar.stop()
 
 
 def plants_of(cfg: OmniConfig, family_name: str | None, plants_file: Path | None) -> tuple[str, list[family.PlantSpec]]:
@@ -50,8 +32,8 @@ def plants_of(cfg: OmniConfig, family_name: str | None, plants_file: Path | None
 def run_sweep(cfg: OmniConfig, config_name: str, family_name: str, plants: list[family.PlantSpec],
               duration_s: float, jobs: int, out: Path, bounds: Bounds, show_progress: bool) -> int:
     t0 = time.perf_counter()
-    with progress_bar(show_progress, len(plants), f"{len(plants)} plants") as advance:
-        rows = sweep(cfg, plants, duration_s, bounds, jobs, advance)
+    with progress.bar(show_progress, len(plants), f"{len(plants)} plants") as update:
+        rows = sweep(cfg, plants, duration_s, bounds, jobs, lambda _row: update())
     wall = time.perf_counter() - t0
     t = tally(rows)
     title = f"{config_name} on family {Path(family_name).name}"
@@ -74,8 +56,8 @@ def run_margin(cfg: OmniConfig, config_name: str, duration_s: float, jobs: int, 
                show_progress: bool) -> int:
     t0 = time.perf_counter()
     n = len(margin.searches(cfg))
-    with progress_bar(show_progress, n, f"{n} margin searches") as advance:
-        results = margin.margins(cfg, duration_s, bounds, jobs, advance)
+    with progress.bar(show_progress, n, f"{n} margin searches") as update:
+        results = margin.margins(cfg, duration_s, bounds, jobs, lambda _result: update())
     print(f"omni-hil robustness --margin: {config_name}, {duration_s:g} s runs, "
           f"{time.perf_counter() - t0:.0f} s wall; where the loop leaves the bounds:")
     print(report.format_margins(results))
