@@ -188,6 +188,67 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
     return s
 
 
+# ---------------------------------------------- b. the floor: a stand-in in the daemon's place
+def standin_loop(cfg: OmniConfig, duration_s: float, out: Path) -> dict[str, Any]:
+    """The emulator (realtime) with ``omni_hil.tools.standin`` in the daemon's place: the
+    same config, transport and miss rule, and nothing between a state and its reply but a
+    decode, an encode and a put. Its summary has the daemon's fields."""
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = demo.loopback_config(cfg)
+    path = demo.write_config(cfg, out / "config.yaml")
+    py = sys.executable
+    with open(out / "emulator.log", "w") as emu_log:
+        emulator = subprocess.Popen([py, "-m", "device_emulator.cli", "--config", str(path), "--mode", "realtime"],
+                                    stdout=emu_log, stderr=subprocess.STDOUT)
+        try:
+            res = subprocess.run([py, "-m", "omni_hil.tools.standin", "--config", str(path), "--duration",
+                                  str(duration_s)], capture_output=True, text=True, timeout=duration_s + 60)
+        finally:
+            demo._stop(emulator)
+    if res.returncode != 0:
+        raise RuntimeError(f"the stand-in exited {res.returncode}: {res.stderr.strip()[-400:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def pairs(cfg: OmniConfig, n: int, pair_s: float, tmp: Path, log=lambda *_: None) -> list[dict[str, Any]]:
+    """n interleaved A/B pairs on cfg: the stand-in (the floor), then the daemon, each for
+    pair_s, so that the machine's drift hits both alike."""
+    out = []
+    for i in range(n):
+        log(f"   pair {i + 1} of {n}: stand-in, then daemon, {pair_s:g} s each")
+        floor = standin_loop(cfg, pair_s, tmp / f"pair{i}-standin")
+        daemon = full_loop(cfg, pair_s, tmp / f"pair{i}-daemon")
+        daemon.pop("mcap", None)
+        out.append({"standin": floor, "daemon": daemon})
+    return out
+
+
+def _per10k(s: dict) -> float:
+    return s["deadline_misses"] / max(1, s["cycles"]) * 10_000
+
+
+def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
+    """The daemon against the floor over the pairs: misses pooled over all cycles, the
+    latency percentiles as the median of each run's, and each pair's own ratios."""
+    def pooled(side: str) -> float:
+        return sum(p[side]["deadline_misses"] for p in ps) / max(1, sum(p[side]["cycles"] for p in ps)) * 10_000
+
+    def median(side: str, pct: str) -> float:
+        return statistics.median(p[side]["latency_us"][pct] for p in ps)
+
+    r: dict[str, Any] = {"pairs": len(ps)}
+    for side in ("standin", "daemon"):
+        r[side] = {"misses_per_10k": pooled(side), "p50_us": median(side, "p50"), "p99_us": median(side, "p99"),
+                   "faults": sum(len(p[side]["faults"]) for p in ps)}
+    f, d = r["standin"], r["daemon"]
+    r["ratio"] = {"misses": d["misses_per_10k"] / f["misses_per_10k"] if f["misses_per_10k"] else math.inf,
+                  "p50": d["p50_us"] / f["p50_us"], "p99": d["p99_us"] / f["p99_us"]}
+    r["each"] = [{"standin_per_10k": _per10k(p["standin"]), "daemon_per_10k": _per10k(p["daemon"]),
+                  "p50": p["daemon"]["latency_us"]["p50"] / p["standin"]["latency_us"]["p50"],
+                  "p99": p["daemon"]["latency_us"]["p99"] / p["standin"]["latency_us"]["p99"]} for p in ps]
+    return r
+
+
 # ------------------------------------------------------------ h. the real device side
 FAKE_SERVO_FIFO_PRIORITY = 80      # refused quietly where the process may not (no RLIMIT_RTPRIO)
 
