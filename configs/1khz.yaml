@@ -13,6 +13,7 @@ estimator:                            # 30 Hz: above the velocity loop's bandwid
   stages: 2                           # two stages for the counts
 
 controller:
+  step: compiled                      # the same cycle in C, bit-identical: about 3x faster (docs/timing.md)
   robust_adaptive:
     torque_unit_nm: 0.05              # at 1 kHz every plant of the family holds with 0.05 (docs/robustness.md)
 

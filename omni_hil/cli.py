@@ -51,6 +51,8 @@ def _run_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
     p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
+    p.add_argument("--profile", action="store_true",
+                   help="time each stage of every cycle, into summary.json's profile (docs/timing.md)")
 
 
 def _ctl_parser(sub) -> None:
@@ -157,6 +159,8 @@ def _bench_parser(sub) -> None:
     p.add_argument("--quick", action="store_true", help="short runs (about 30 s in all)")
     p.add_argument("--soak", type=positive_seconds, metavar="MINUTES", help="also run the 100 Hz loop this long; adds memory growth")
     p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
+    p.add_argument("--profile", action="store_true",
+                   help="only the 1 kHz loop with the daemon timing each stage of its cycles (omni-hil run --profile)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", dest="overrides", help="override a config field (both rates)")
 
 
@@ -246,7 +250,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     cfg = cli_args.config(args)
     try:
-        return run(Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove), args.duration)
+        d = Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove)
+        if args.profile:
+            from omni_hil.daemon.profile import instrument
+
+            d.profile = instrument(d)
+        return run(d, args.duration)
     except TransportError as exc:
         print(f"omni-hil run: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -527,7 +536,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     try:
         return bench.main_bench(args.quick, args.soak, Path(args.json) if args.json else None,
-                                parse_overrides(args.overrides))
+                                parse_overrides(args.overrides), with_profile=args.profile)
     except RuntimeError as exc:   # a loop that could not run: say why, in one line
         print(f"omni-hil bench: {exc}", file=sys.stderr)
         return EXIT_FAIL

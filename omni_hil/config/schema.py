@@ -186,6 +186,9 @@ class ControllerConfig(_Cfg):
     model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False)   # the sections; checked below
 
     law: str = Field(description="which control law runs: the name of an installed law (entry-point group omni_hil.laws)")
+    step: Literal["python", "compiled"] = Field(default="python", description=(
+        "python: the control cycle in Python, the reference; compiled: the same cycle in C "
+        "(omni_hil/control/_step.c), bit-identical, for robust_adaptive only (docs/timing.md)"))
 
     @field_validator("law")
     @classmethod
@@ -203,7 +206,7 @@ class ControllerConfig(_Cfg):
         errors: list[InitErrorDetails] = []
         sections: dict[str, Any] = {}
         for key, value in data.items():
-            if key == "law" or value is None:      # None: an absent section, as logs before plugins recorded it
+            if key in ("law", "step") or value is None:      # None: an absent section, as logs before plugins recorded it
                 continue
             try:
                 config = law_class(key).Config
@@ -228,7 +231,7 @@ class ControllerConfig(_Cfg):
             except ValidationError as err:
                 errors += _line_errors(err, (key,))
         try:
-            model = handler({k: v for k, v in data.items() if k == "law"} | sections)
+            model = handler({k: v for k, v in data.items() if k in ("law", "step")} | sections)
         except ValidationError as err:
             errors = _line_errors(err, ()) + errors
             model = None
@@ -240,6 +243,9 @@ class ControllerConfig(_Cfg):
     def _law_has_its_section(self) -> "ControllerConfig":
         if self.section() is None:
             raise ValueError(f"controller.law is {self.law}: it needs the section controller.{self.law}")
+        if self.step == "compiled" and self.law != "robust_adaptive":
+            raise ValueError(f"controller.step compiled exists for robust_adaptive only, not {self.law}: "
+                             "set controller.step: python")
         return self
 
     def sections(self) -> dict[str, BaseModel]:

@@ -137,3 +137,13 @@ class ControlStep:
         diag = Diagnostics(cycle, t_s, dt, q, qd, x, x_ref, xd_ref, e, out.r, out.torque_nm, command.torque_nm,
                            phi, safe.saturated, out.condition, new_safety.fault, safe.new_fault)
         return new_state, command, diag
+
+
+def make_step(cfg: OmniConfig) -> ControlStep:
+    """The control cycle ``controller.step`` names: this module's (python, the reference), or
+    the same cycle compiled (compiled.CompiledStep)."""
+    if cfg.controller.step == "compiled":
+        from omni_hil.control.compiled import CompiledStep
+
+        return CompiledStep(cfg)
+    return ControlStep(cfg)

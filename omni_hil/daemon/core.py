@@ -24,7 +24,7 @@ from omni_hil.daemon.misses import Miss
 from omni_hil.daemon.stalls import StallReport
 from omni_hil.daemon.input_gate import InputGate
 from omni_hil.daemon.mode_controller import ModeController
-from omni_hil.control.cycle import ControlStep, CycleState, Diagnostics, Sample
+from omni_hil.control.cycle import CycleState, Diagnostics, Sample, make_step
 from omni_hil.control.metrics import SummaryAccumulator
 from omni_hil.daemon.supervisor import Event, Mode
 from omni_hil.types import Named
@@ -96,7 +96,7 @@ class DaemonCore:
     def __init__(self, cfg: OmniConfig):
         self.cfg = cfg
         self.codec = wire.Codec.from_config(cfg)
-        self.control = ControlStep(cfg)
+        self.control = make_step(cfg)
         self.gate = InputGate(self.codec, cfg.daemon.max_out_of_order_samples)
         self.timing = DeadlineMonitor(cfg)
         self.modes = ModeController(cfg, self.control.rad_per_count)

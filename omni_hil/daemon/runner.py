@@ -63,6 +63,7 @@ class Daemon:
         self._recording_error_seen = False
         self.journal = Journal()
         self.recording: dict[str, Any] | None = None
+        self.profile: Any = None       # profile.Profile when run with --profile (profile.instrument)
         provenance.git_commit()    # asked now, once: no git process once states flow (summary, recorder)
 
     # ------------------------------------------------------------------ inputs
@@ -123,7 +124,10 @@ class Daemon:
         return report.status(self.core, self.cfg, now_ns, self._t_start_ns, self._device_alive, self.rec)
 
     def summary(self) -> dict[str, Any]:
-        return report.summary(self.core, self._t_start_ns, self._mode_at_stop, self.rec)
+        s = report.summary(self.core, self._t_start_ns, self._mode_at_stop, self.rec)
+        if self.profile is not None:
+            s["profile"] = self.profile.summary()
+        return s
 
     def write_summary(self) -> Path | None:
         return None if self.out_dir is None else report.write_summary(self.summary(), self.out_dir)

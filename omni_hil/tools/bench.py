@@ -2,7 +2,10 @@
 
 Sections, all measured in one run:
   a. transport floor: a bare Zenoh echo between two processes, the loop's payload sizes;
-  b. the full loop: emulator + daemon processes, recording on, at 100 Hz and 1 kHz;
+  b. the full loop: emulator + daemon processes, recording on, at 100 Hz and 1 kHz, in
+     interleaved A/B pairs with a stand-in in the daemon's place (omni_hil.tools.standin:
+     decode, encode, put, and the daemon's miss rule): every loop figure is also given as
+     a ratio to that floor;
   c. scheduling: a naive ``sleep(period − elapsed)`` loop against the emulator's Pacer;
   d. compute: the control step, and lock-step simulation in process and over Zenoh;
   e. recording cost: the 1 kHz loop with recording off, and bytes per cycle;
@@ -10,6 +13,8 @@ Sections, all measured in one run:
   g. tracking: the same law at 100 Hz and at 1 kHz, in simulation;
   h. omni-bridge on the tests' fake HD library (never a real device) with the daemon, at
      100 Hz and 1 kHz: the servo callback's duration and the loop's misses.
+``--profile`` runs only a 1 kHz loop with ``omni-hil run --profile`` and prints where a
+cycle's time goes, stage by stage (omni_hil.daemon.profile).
 ``--soak MINUTES`` runs the 100 Hz loop that long and adds the daemon's memory growth.
 The figures are printed as a table (and written with ``--json``); the issue's targets
 are listed with each figure. This is a benchmark, not a test: it asserts nothing.
@@ -34,7 +39,7 @@ from omni_hil.runtime import security
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig, default_config_dir, load_config, with_overrides
 from omni_hil.runtime.stats import LatencyStats
-from omni_hil.control.cycle import ControlStep
+from omni_hil.control.cycle import make_step
 from omni_hil.runtime.transport import Link, operator_link
 
 
@@ -42,6 +47,8 @@ class Durations:
     def __init__(self, quick: bool):
         self.echo_s = 2.0 if quick else 10.0
         self.loop100_s = 3.0 if quick else 20.0
+        self.pairs = 2 if quick else 4           # 1 kHz A/B pairs, stand-in then daemon
+        self.pair_s = 3.0 if quick else 8.0
         self.loop1k_s = 3.0 if quick else 60.0
         self.loop1k_norec_s = 3.0 if quick else 30.0
         self.sched_s = 1.0 if quick else 5.0
@@ -147,7 +154,7 @@ REARM_AFTER_S = 2.0   # the bench's operator waits this long after a fault befor
 
 
 def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None,
-              device: tuple[str, dict[str, str]] | None = None) -> dict[str, Any]:
+              device: tuple[str, dict[str, str]] | None = None, daemon_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """The demo's two processes for duration_s. A fault (a stall of a shared machine) is
     reset and re-armed, as an operator would, so the figures cover the whole duration:
     the summary's misses and latencies are over every RUNNING cycle, its faults list each."""
@@ -177,7 +184,7 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
             ctl.request(run_cfg, "enable")
 
     try:
-        s = demo.run(cfg, duration_s, out, log=log, monitor=monitor, device=device)
+        s = demo.run(cfg, duration_s, out, log=log, monitor=monitor, device=device, daemon_args=daemon_args)
     finally:
         for link in watch:
             link.close()
@@ -306,7 +313,7 @@ def _pct(values: list[float]) -> dict[str, float]:
 def step_time(cfg: OmniConfig, steps: int) -> dict[str, float]:
     samples = []
     sim.run(cfg, steps / cfg.loop.rate_hz, on_cycle=lambda s, d: samples.append(s))
-    step, state, times = ControlStep(cfg), None, []
+    step, state, times = make_step(cfg), None, []
     for s in samples:
         t = time.perf_counter_ns()
         state, _, _ = step.step(state, s)
@@ -356,8 +363,11 @@ def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | No
         tmp = Path(tmpdir)
         log("a. transport floor (bare Zenoh echo between two processes)")
         r["echo"] = {f"{hz:g}": echo_floor(base, hz, d.echo_s, tmp) for hz in (100.0, 1000.0)}
-        log("b. full loop, recording on: 100 Hz")
-        r["loop_100"] = full_loop(base, d.loop100_s, tmp / "loop100")
+        log("b. full loop, recording on, against the stand-in: 100 Hz, one pair")
+        r["pairs_100"] = pairs(base, 1, d.loop100_s, tmp / "pairs100", log)
+        r["loop_100"] = r["pairs_100"][0]["daemon"]
+        log(f"b. full loop, recording on, against the stand-in: 1 kHz, {d.pairs} pairs")
+        r["pairs_1k"] = pairs(one_khz, d.pairs, d.pair_s, tmp / "pairs1k", log)
         log("b. full loop, recording on: 1 kHz")
         r["loop_1k"] = full_loop(one_khz, d.loop1k_s, tmp / "loop1k")
         log("e. full loop, recording off: 1 kHz")
@@ -386,7 +396,7 @@ def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | No
         if soak_min:
             log(f"soak: 100 Hz loop for {soak_min:g} min")
             r["soak"] = full_loop(base, soak_min * 60.0, tmp / "soak")
-        for k in ("loop_100", "loop_1k", "loop_1k_norec", "soak"):
+        for k in ("loop_1k", "loop_1k_norec", "soak"):
             if k in r:
                 r[k].pop("mcap", None)
         for b in r["bridge"].values():
@@ -422,6 +432,8 @@ def report(r: dict[str, Any]) -> tuple[list[Row], dict[str, Any]]:
     """Rows (figure, value, target) and the derived figures."""
     derived: dict[str, Any] = {}
     rows = _echo_rows(r["echo"]["100"], r["echo"]["1000"], derived)
+    for name, ps in (("100 Hz", r["pairs_100"]), ("1 kHz", r["pairs_1k"])):
+        rows += _pair_rows(name, pair_ratios(ps), derived)
     for name, loop, echo in (("100 Hz", r["loop_100"], r["echo"]["100"]), ("1 kHz", r["loop_1k"], r["echo"]["1000"])):
         rows += _loop_rows(name, loop, echo, derived)
     rows += _scheduling_rows(r["scheduling"]) + _compute_rows(r["compute"])
@@ -446,6 +458,20 @@ def _echo_rows(e100: dict, e1k: dict, derived: dict[str, Any]) -> list[Row]:
             ("a. echo 1 kHz, RTT p50/p99/max µs", _lat(e1k), ""),
             ("a. echo 1 kHz: round trips over 1 ms (per 10k)", f"{e1k['over_period']} ({floor10k:.1f})",
              "the floor of b's misses")]
+
+
+def _pair_rows(name: str, pr: dict[str, Any], derived: dict[str, Any]) -> list[Row]:
+    """The daemon against the stand-in in its place (the floor), over interleaved pairs."""
+    f, d, x = pr["standin"], pr["daemon"], pr["ratio"]
+    derived[f"floor_ratios_{name}"] = x
+    target = ("misses ≤ 1.5×, p50 ≤ 1.15×, p99 ≤ 1.5×, no fault" if name == "1 kHz"
+              else "0 misses, p50 ≤ 1.25×, no fault")
+    each = "; ".join(f"{e['standin_per_10k']:.0f}/{e['daemon_per_10k']:.0f}" for e in pr["each"])
+    return [(f"b. {name} floor (stand-in) and daemon: misses per 10k, latency p50, p99 µs",
+             f"{f['misses_per_10k']:.1f}, {_f(f['p50_us'])}, {_f(f['p99_us'])} | "
+             f"{d['misses_per_10k']:.1f}, {_f(d['p50_us'])}, {_f(d['p99_us'])}", f"{pr['pairs']} pairs: {each} per 10k"),
+            (f"b. {name} daemon ÷ floor: misses, p50, p99; faults",
+             f"{x['misses']:.2f}×, {x['p50']:.2f}×, {x['p99']:.2f}×; {d['faults']}", target)]
 
 
 def _loop_rows(name: str, l: dict, e: dict, derived: dict[str, Any]) -> list[Row]:
@@ -511,11 +537,11 @@ def _soak_rows(s: dict, derived: dict[str, Any]) -> list[Row]:
             ("soak: daemon memory growth (with its recorder)", _f(g, "{:.2f} MB"), "≤ 5 MB")]
 
 
-def print_table(rows: list[Row]) -> None:
+def print_table(rows: list[Row], title: str = "omni-hil bench") -> None:
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title="omni-hil bench")
+    t = Table(title=title)
     t.add_column("figure")
     t.add_column("measured", justify="right")
     t.add_column("target")
@@ -524,10 +550,43 @@ def print_table(rows: list[Row]) -> None:
     Console().print(t)
 
 
-def main_bench(quick: bool, soak_min: float | None, json_path: Path | None, overrides: dict) -> int:
+def profile(cfg: OmniConfig, duration_s: float, log=print) -> dict[str, Any]:
+    """The 1 kHz loop with ``omni-hil run --profile``: the daemon's summary, with its stages."""
+    with tempfile.TemporaryDirectory(prefix="omni-bench-") as tmpdir:
+        log(f"profile: the 1 kHz loop for {duration_s:g} s, the daemon timing each stage")
+        s = full_loop(cfg, duration_s, Path(tmpdir) / "profile", daemon_args=("--profile",))
+    s.pop("mcap", None)
+    return s
+
+
+def profile_rows(s: dict[str, Any]) -> list[Row]:
+    from omni_hil.daemon.profile import CYCLE_STAGES, MAIN_STAGES
+
+    p = s["profile"]
+    rows: list[Row] = [(f"{name} p50/p99/max µs", _lat(p[name]), f"{p[name]['count']} calls")
+                       for name in CYCLE_STAGES + MAIN_STAGES]
+    rows.append(("main thread busy (GIL held off the receive thread)", f"{_f(p['main_busy_per_s_us'])} µs per s", ""))
+    per10k = s["deadline_misses"] / max(1, s["cycles"]) * 10_000
+    rows.append(("loop: cycles, misses (per 10k), reply latency p50/p99 µs",
+                 f"{s['cycles']}, {s['deadline_misses']} ({per10k:.1f}), {_f(s['latency_us']['p50'])} / "
+                 f"{_f(s['latency_us']['p99'])}", "profiling adds its own cost"))
+    return rows
+
+
+def main_bench(quick: bool, soak_min: float | None, json_path: Path | None, overrides: dict,
+               with_profile: bool = False) -> int:
     base = load_config(None, overrides)
     one_khz = load_config(default_config_dir() / "1khz.yaml", overrides)
-    r = run(base, one_khz, quick, soak_min, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)   # noqa: E731
+    if with_profile:
+        r = {"profile": profile(one_khz, Durations(quick).loop1k_s, log)}
+        print_table(profile_rows(r["profile"]), "omni-hil bench --profile: the daemon's stages per cycle, 1 kHz")
+        if json_path is not None:
+            from omni_hil.control.metrics import json_safe
+
+            json_path.write_text(json.dumps(json_safe(r), indent=2, sort_keys=True) + "\n")
+        return 0
+    r = run(base, one_khz, quick, soak_min, log=log)
     rows, derived = report(r)
     r["derived"] = derived
     print_table(rows)

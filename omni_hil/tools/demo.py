@@ -81,13 +81,14 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float, daemo
 
 def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False,
         monitor=None, device: tuple[str, dict[str, str]] | None = None,
-        plant_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        plant_overrides: dict[str, Any] | None = None, daemon_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """monitor(daemon, emulator, cfg), if given, is called about once a second while
     running, with the loopback config the two processes run with. ``device`` = (module,
     extra environment) of another device side than the emulator (the bench runs
     omni_bridge.cli on a fake HD library); its output goes to emulator.log all the same.
     ``plant_overrides`` (emulator.* keys) go to the emulator alone, in its own
-    emulator-config.yaml: an arm the daemon's config does not know."""
+    emulator-config.yaml: an arm the daemon's config does not know. ``daemon_args`` go to
+    ``omni-hil run`` (the bench's ``--profile``)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = loopback_config(cfg)
     cfg_path = write_config(cfg, out_dir / "config.yaml")
@@ -107,7 +108,7 @@ def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: 
         device_argv, device_env = ["-m", device[0], "--config", str(cfg_path)], {**os.environ, **device[1]}
     emulator = subprocess.Popen([py, *device_argv], stdout=emu_log, stderr=subprocess.STDOUT, env=device_env)
     daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(cfg_path), "--out", str(out_dir)]
-                              + (["--foxglove"] if foxglove else []), stdout=dmn_log, stderr=subprocess.STDOUT)
+                              + (["--foxglove"] if foxglove else []) + list(daemon_args), stdout=dmn_log, stderr=subprocess.STDOUT)
     try:
         wait_link(cfg, daemon, 30.0, out_dir / "daemon.log")
         reply = ctl.request(cfg, "enable")

@@ -22,7 +22,7 @@ from omni_hil.recording import schemas
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
 from omni_hil.recording.logs import LogInfo, iter_messages, read_info
-from omni_hil.control.cycle import ControlStep, CycleState, Sample
+from omni_hil.control.cycle import CycleState, Sample, make_step
 
 # The daemon time field of a command (bytes 32-40): when it was sent, not a decision.
 _CMD_TIME = slice(32, 40)
@@ -58,7 +58,7 @@ def replay(path: Path, config: OmniConfig | None = None, recorder=None,
     info = read_info(path)
     cfg = config or info.config
     codec = wire.Codec.from_config(info.config)
-    step = ControlStep(cfg)
+    step = make_step(cfg)
     compare = config is None
     state: CycleState | None = None
     run_of_state: int | None = None

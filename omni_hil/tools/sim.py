@@ -32,7 +32,7 @@ from omni_hil.daemon.stalls import Stalls
 from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
 from omni_hil.control import kinematics
-from omni_hil.control.cycle import ControlStep, Diagnostics, Sample
+from omni_hil.control.cycle import Diagnostics, Sample, make_step
 from omni_hil.control.metrics import ErrorWindow, SummaryAccumulator
 from omni_hil.types import Vec3, ZERO3
 
@@ -121,7 +121,7 @@ def run(cfg: OmniConfig, duration_s: float,
     controller stopped during each of `stalls`; returns the summary dict (with a
     ``stalls`` entry when there were any: the daemon's stall fields, and each stall's
     time, length and whether the device zeroed)."""
-    step = ControlStep(cfg)
+    step = make_step(cfg)
     plant = plant if plant is not None else make_plant(cfg)
     acc = SummaryAccumulator(cfg)
     codec = wire.Codec.from_config(cfg)
