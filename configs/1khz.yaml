@@ -33,3 +33,8 @@ daemon:
   reply_deadline_periods: 1.0         # the device applies the newest command at its next tick
   stale_after_periods: 10.0           # 10 ms without a sample: a stall (FAULT past daemon.ride_through_s)
   max_consecutive_misses: 10          # 10 ms of missed deadlines in a row: FAULT
+
+recording:
+  batch_records: 10                   # records go to the recorder process 10 at a time: its wake-ups
+                                      # and the loop's pickling cost the 1 kHz loop half its misses
+                                      # (docs/timing.md); a kill -9 of the daemon loses <= 10 ms more

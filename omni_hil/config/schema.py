@@ -538,6 +538,10 @@ class RecordingConfig(_Cfg):
     writer_nice: Annotated[int, Field(ge=0, le=19, description=(
         "with writer_sched normal (or where SCHED_IDLE is refused), the recorder process runs this much "
         "nicer than the daemon [nice steps]"))]
+    batch_records: Annotated[int, Field(ge=1, le=1000, description=(
+        "the daemon hands its records to the recorder process this many at a time, in one pickle and one "
+        "write: fewer wake-ups of that process and half the pickling at 1 kHz; a kill -9 of the daemon "
+        "loses the records of an unfinished batch [records]"))] = 1
 
 
 # ---------------------------------------------------------------------- sim / root

@@ -21,7 +21,10 @@ killed daemon still leaves a complete log up to its last cycle. Only a kill of b
 loses the last chunk (``recording.chunk_interval_s``).
 
 Frames on the pipe: a 4-byte little-endian length, then the pickled record tuple (the
-same tuples ``RecordIntake`` builds); the first frame is the child's setup.
+same tuples ``RecordIntake`` builds), or a list of them (``recording.batch_records``: at
+1 kHz one pickle and one write per batch halve the pickling and wake the child a tenth as
+often; a kill -9 of the daemon then loses its unfinished batch too); the first frame is
+the child's setup.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import select
 import signal
 import subprocess
 import sys
+import termios
 import threading
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -45,6 +49,7 @@ REPORT_PERIOD_S = 0.2
 CHILD_TIMEOUT_S = 60.0        # the child's start, and its drain and finish at close
 PIPE_BYTES = 1 << 20          # the pipe's capacity (Linux F_SETPIPE_SZ; the default 64 KiB is 70 ms at 1 kHz)
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
+_F_GETPIPE_SZ = getattr(fcntl, "F_GETPIPE_SZ", 1032)
 
 
 def _frame(obj: Any) -> bytes:
@@ -65,6 +70,8 @@ class RecorderProcess(RecordIntake):
         self._finished = False            # the child's final report came: the file is finished
         self._done = threading.Event()
         self._lock = threading.Lock()     # the loop's thread and the main thread both put
+        self._batch_size = cfg.recording.batch_records
+        self._batch: list[tuple] = []     # records not yet written (batch_records > 1)
         self._proc = subprocess.Popen([sys.executable, "-m", "omni_hil.recording.recorder_process"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         assert self._proc.stdin is not None and self._proc.stdout is not None
@@ -90,6 +97,10 @@ class RecorderProcess(RecordIntake):
             fcntl.fcntl(self._fd, _F_SETPIPE_SZ, PIPE_BYTES)
         except OSError:
             pass                          # a smaller pipe drops sooner; the counters say so
+        try:
+            self._capacity = fcntl.fcntl(self._fd, _F_GETPIPE_SZ)
+        except OSError:
+            self._capacity = 1 << 16      # Linux's default
         self._reader = threading.Thread(target=self._read_reports, name="recorder-reports", daemon=True)
         self._reader.start()
 
@@ -98,20 +109,50 @@ class RecorderProcess(RecordIntake):
         if self.error is not None:
             self._dropped_here += 1
             return
-        frame = _frame(item)
+        if self._batch_size == 1:
+            frame = _frame(item)
+            with self._lock:
+                self._write(frame, 1)
+            return
         with self._lock:
-            try:
-                n = os.write(self._fd, frame)
-            except BlockingIOError:
-                self._dropped_here += 1   # the pipe is full: the child is behind
-                return
-            except (OSError, ValueError):     # the child is gone (EPIPE), or the pipe closed
-                self._dropped_here += 1
-                self._error_here = self._error_here or self._gone()
-                return
-            if n < len(frame):            # only a frame over PIPE_BUF can be split: finish it
-                self._write_rest(memoryview(frame)[n:])
-            self.enqueued += 1
+            self._batch.append(item)
+            if len(self._batch) >= self._batch_size:
+                self._flush()
+
+    def _flush(self) -> None:
+        """The pending batch as one frame (a list of records). Holds the lock."""
+        if self._batch:
+            batch, self._batch = self._batch, []
+            self._write(_frame(batch), len(batch))
+
+    def _write(self, frame: bytes, records: int) -> None:
+        """One frame of `records` records into the pipe, or all of them dropped. Holds the lock.
+        A frame over PIPE_BUF could be written in part and leave the loop waiting for the
+        rest: one that would not fit whole in the pipe now is dropped instead."""
+        if len(frame) > select.PIPE_BUF and self._unread() + len(frame) > self._capacity:
+            self._dropped_here += records
+            return
+        try:
+            n = os.write(self._fd, frame)
+        except BlockingIOError:
+            self._dropped_here += records   # the pipe is full: the child is behind
+            return
+        except (OSError, ValueError):     # the child is gone (EPIPE), or the pipe closed
+            self._dropped_here += records
+            self._error_here = self._error_here or self._gone()
+            return
+        if n < len(frame):            # only a frame over PIPE_BUF can be split: finish it
+            self._write_rest(memoryview(frame)[n:])
+        self.enqueued += records
+
+    def _unread(self) -> int:
+        """Bytes in the pipe the child has not read yet (Linux FIONREAD; 0 where refused)."""
+        try:
+            buf = bytearray(4)
+            fcntl.ioctl(self._fd, termios.FIONREAD, buf)
+            return int.from_bytes(buf, sys.byteorder)
+        except OSError:
+            return 0
 
     def _write_rest(self, rest: memoryview) -> None:
         while rest:
@@ -173,6 +214,9 @@ class RecorderProcess(RecordIntake):
         """Close the pipe; the child drains, finishes the file and reports. Safe to call twice."""
         with self._lock:
             if self._proc.stdin is not None and not self._proc.stdin.closed:
+                if self.error is None:
+                    os.set_blocking(self._fd, True)    # the last batch, however full the pipe
+                    self._flush()
                 try:
                     self._proc.stdin.close()
                 except OSError:
@@ -253,7 +297,11 @@ def child_main() -> int:
     t = threading.Thread(target=reporter, name="reports", daemon=True)
     t.start()
     while (item := _read_frame(inp)) is not None:
-        rec.put(item)
+        if type(item) is list:            # a batch (recording.batch_records)
+            for one in item:
+                rec.put(one)
+        else:
+            rec.put(item)
     stop.set()
     t.join()
     report({"final": rec.close()})

@@ -9,6 +9,7 @@ import signal
 
 import pytest
 
+from omni_hil.config import with_overrides
 from omni_hil.recording import logs, schemas
 from omni_hil.tools import sim
 from omni_hil.recording.recorder_process import RecorderProcess
@@ -28,8 +29,11 @@ def _records(cfg, n_s: float = 1.0) -> list[tuple]:
     return items
 
 
-def test_every_record_reaches_the_file_and_the_counters_say_so(cfg, tmp_path):
+@pytest.mark.parametrize("batch", [1, 7])     # 7: the last batch is not full, and close writes it
+def test_every_record_reaches_the_file_and_the_counters_say_so(cfg, tmp_path, batch):
     items = _records(cfg)
+    assert len(items) % batch or batch == 1
+    cfg = with_overrides(cfg, {"recording.batch_records": batch})
     rec = RecorderProcess(cfg, tmp_path, "p", "daemon")
     for args in items:
         rec.cycle(*args)
@@ -46,9 +50,11 @@ def test_every_record_reaches_the_file_and_the_counters_say_so(cfg, tmp_path):
     assert rec.close() == c                       # twice is fine
 
 
-def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop(cfg, tmp_path):
+@pytest.mark.parametrize("batch", [1, 10])    # 10: frames over PIPE_BUF, dropped whole, never half-written
+def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop(cfg, tmp_path, batch):
     """The child stopped (SIGSTOP): the pipe fills, the loop's puts drop and count."""
     items = _records(cfg, 2.0)
+    cfg = with_overrides(cfg, {"recording.batch_records": batch})
     rec = RecorderProcess(cfg, tmp_path, "s", "daemon")
     os.kill(rec._proc.pid, signal.SIGSTOP)
     try:
@@ -61,6 +67,7 @@ def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop
         os.kill(rec._proc.pid, signal.SIGCONT)
     c = rec.close()
     assert c["records_enqueued"] + c["records_dropped"] == n
+    assert c["records_dropped"] % batch == 0 or batch == 1     # a batch goes whole or not at all
     assert c["messages_written"] >= c["records_enqueued"]     # each cycle record is at least one message
     assert c["error"] is None
 
