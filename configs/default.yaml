@@ -128,6 +128,7 @@ realtime:                               # all off: opt in on a machine that allo
   lock_memory: false
   daemon_cpus: []
   emulator_cpus: []
+  gil_switch_interval_s: 0.0005         # Python's 5 ms lets a Zenoh callback wait whole periods for the GIL
 
 recording:
   enabled: true

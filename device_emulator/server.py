@@ -236,7 +236,7 @@ class Emulator:
             link.subscribe(self.keys.command, self._on_command)
             link.watch_liveliness(self.keys.alive_controller, self._on_controller)
             link.token(self.keys.alive_device)
-            realtime.prepare_loop()
+            realtime.prepare_loop(self.cfg.realtime)
             self.loop.run(put, duration_s, self.stop)
         return 0
 

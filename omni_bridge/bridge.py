@@ -358,7 +358,7 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
 
 def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
     """Start the servo loop and watch it until a stop, the end, or a fatal error."""
-    realtime.prepare_loop()
+    realtime.prepare_loop(bridge.cfg.realtime)
     try:
         bridge.start()
     except Exception as exc:

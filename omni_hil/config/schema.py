@@ -469,6 +469,9 @@ class RealtimeConfig(_Cfg):
     lock_memory: bool = Field(description="mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop")
     daemon_cpus: list[Annotated[int, Field(ge=0)]] = Field(description="CPUs the daemon may run on; empty: any")
     emulator_cpus: list[Annotated[int, Field(ge=0)]] = Field(description="CPUs the emulator may run on; empty: any")
+    gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1, description=(
+        "sys.setswitchinterval in every process of the loop: a thread that wants the GIL waits at most "
+        "about this long for the thread holding it [s]"))] = 0.0005
 
 
 # ------------------------------------------------------------------------- security

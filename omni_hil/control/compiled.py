@@ -17,8 +17,6 @@ at start, saying so.
 
 from __future__ import annotations
 
-import importlib
-
 from omni_hil.config import ConfigError, OmniConfig
 from omni_hil.control import estimator, safety
 from omni_hil.control.cycle import ControlStep, CycleState, Diagnostics
@@ -53,7 +51,7 @@ class CompiledStep(ControlStep):
         if self.law.name != "robust_adaptive":
             raise ConfigError(f"controller.step compiled exists for robust_adaptive only, not {self.law.name}")
         try:
-            _step = importlib.import_module("omni_hil.control._step")
+            from omni_hil.control import _step
         except ImportError as exc:
             raise ConfigError("controller.step is compiled, but omni_hil.control._step was not built "
                               f"({exc}): reinstall with a C compiler, or set controller.step: python") from None

@@ -138,12 +138,3 @@ class ControlStep:
                            phi, safe.saturated, out.condition, new_safety.fault, safe.new_fault)
         return new_state, command, diag
 
-
-def make_step(cfg: OmniConfig) -> ControlStep:
-    """The control cycle ``controller.step`` names: this module's (python, the reference), or
-    the same cycle compiled (compiled.CompiledStep)."""
-    if cfg.controller.step == "compiled":
-        from omni_hil.control.compiled import CompiledStep
-
-        return CompiledStep(cfg)
-    return ControlStep(cfg)

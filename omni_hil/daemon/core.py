@@ -24,7 +24,8 @@ from omni_hil.daemon.misses import Miss
 from omni_hil.daemon.stalls import StallReport
 from omni_hil.daemon.input_gate import InputGate
 from omni_hil.daemon.mode_controller import ModeController
-from omni_hil.control.cycle import CycleState, Diagnostics, Sample, make_step
+from omni_hil.control.cycle import CycleState, Diagnostics, Sample
+from omni_hil.control.steps import make_step
 from omni_hil.control.metrics import SummaryAccumulator
 from omni_hil.daemon.supervisor import Event, Mode
 from omni_hil.types import Named
@@ -166,17 +167,19 @@ class DaemonCore:
         ctrl, command, diag = self.control.step(self.modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts,
                                                                         bool(m.flags & wire.FLAG_WATCHDOG)))
         self.modes.ran(ctrl)
-        self.acc.add(diag)
         run = self.modes.run_index
         if diag.new_fault is not None:
             self._fault(rx_ns, diag.new_fault, out)
             command = safety.ZERO
         return Outcome(m, command, diag, ctrl, run, out)
 
-    def replied(self, seq: int, rx_ns: int, done_ns: int) -> list[Decision]:
-        """The reply to `seq` (received at rx_ns) left at done_ns."""
+    def replied(self, o: Outcome, rx_ns: int, done_ns: int) -> list[Decision]:
+        """The reply to o's state (received at rx_ns) left at done_ns: its deadline, and the
+        run's metrics. Nothing here changes the command, so the runner calls it after the put."""
+        if o.diag is not None:
+            self.acc.add(o.diag)
         out: list[Decision] = []
-        self._timing(self.timing.on_reply(seq, rx_ns, done_ns, self.modes.mode is Mode.RUNNING), done_ns, out)
+        self._timing(self.timing.on_reply(o.msg.seq, rx_ns, done_ns, self.modes.mode is Mode.RUNNING), done_ns, out)
         return out
 
     # ------------------------------------------------------------------ other inputs

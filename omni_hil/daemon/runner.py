@@ -92,7 +92,7 @@ class Daemon:
         out = self.codec.encode_command(o.msg.seq, self.clock(), o.command)
         self._port.put_command(out)
         done_ns = self.clock()
-        self.journal.cycle(o, rx_ns, payload, out, done_ns, o.decisions + core.replied(o.msg.seq, rx_ns, done_ns))
+        self.journal.cycle(o, rx_ns, payload, out, done_ns, o.decisions + core.replied(o, rx_ns, done_ns))
         rec = self.journal.rec
         if rec is not None and rec.error is not None and not self._recording_error_seen:
             self._recording_error_seen = True
@@ -142,11 +142,11 @@ class Daemon:
     def rec(self, rec) -> None:
         self.journal.rec = rec
 
-    def attach(self, port: Any, prepare: Callable[[], None] = realtime.prepare_loop) -> None:
+    def attach(self, port: Any, prepare: Callable[[], None] | None = None) -> None:
         """Wire to a transport (DaemonPort, MemoryPort): from here on states run cycles.
         ``prepare`` readies the process for the loop (realtime.prepare_loop) in between."""
         self._port = port.open(self._on_device)
-        prepare()
+        (prepare or (lambda: realtime.prepare_loop(self.cfg.realtime)))()
         port.receive_states(self.on_state)
 
     def leave_at_zero(self) -> None:

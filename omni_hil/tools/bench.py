@@ -39,7 +39,7 @@ from omni_hil.runtime import security
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig, default_config_dir, load_config, with_overrides
 from omni_hil.runtime.stats import LatencyStats
-from omni_hil.control.cycle import make_step
+from omni_hil.control.steps import make_step
 from omni_hil.runtime.transport import Link, operator_link
 
 
@@ -73,7 +73,7 @@ def _echo_child(cfg_path: str) -> None:
     link.token(keys.alive_controller)
     from omni_hil.runtime import realtime
 
-    realtime.prepare_loop()
+    realtime.prepare_loop(cfg.realtime)
     try:
         sys.stdin.read()      # until the parent closes our stdin
     finally:
@@ -108,7 +108,7 @@ def echo_floor(cfg: OmniConfig, rate_hz: float, duration_s: float, tmp: Path) ->
         link.watch_liveliness(keys.alive_controller, lambda up: alive.set() if up else None)
         if not alive.wait(20.0):
             raise RuntimeError("the echo process did not come up")
-        realtime.prepare_loop()
+        realtime.prepare_loop(cfg.realtime)
         payload = b"\0" * wire.STATE_SIZE
         pacer = Pacer(period_ns, round(cfg.emulator.spin_s * 1e9))
         n = 0

@@ -22,7 +22,8 @@ from omni_hil.recording import schemas
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
 from omni_hil.recording.logs import LogInfo, iter_messages, read_info
-from omni_hil.control.cycle import CycleState, Sample, make_step
+from omni_hil.control.cycle import CycleState, Sample
+from omni_hil.control.steps import make_step
 
 # The daemon time field of a command (bytes 32-40): when it was sent, not a decision.
 _CMD_TIME = slice(32, 40)
@@ -161,7 +162,7 @@ def replay_decisions(path: Path, info: LogInfo | None = None) -> DecisionResult:
             if o.msg is not None:
                 cmd = core.codec.encode_command(o.msg.seq, 0, o.command)
                 sent = schemas.base64.b64decode(rec["command"]) if rec["command"] else b""
-                got = got + core.replied(o.msg.seq, t, t + (rec["compute_ns"] or 0))
+                got = got + core.replied(o, t, t + (rec["compute_ns"] or 0))
         elif kind == "ctl":
             got = core.on_ctl((rec["request"] or "").encode(), t)[1]
         elif kind == "timer":

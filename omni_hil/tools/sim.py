@@ -32,7 +32,8 @@ from omni_hil.daemon.stalls import Stalls
 from omni_hil.protocol.device_side import fresh
 from omni_hil.recording.recorder import Recorder
 from omni_hil.control import kinematics
-from omni_hil.control.cycle import Diagnostics, Sample, make_step
+from omni_hil.control.cycle import Diagnostics, Sample
+from omni_hil.control.steps import make_step
 from omni_hil.control.metrics import ErrorWindow, SummaryAccumulator
 from omni_hil.types import Vec3, ZERO3
 

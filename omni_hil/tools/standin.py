@@ -90,7 +90,7 @@ def run(cfg: OmniConfig, duration_s: float, first_state_timeout_s: float = 30.0)
             with lock:
                 standin.on_state(payload, rx_ns)
 
-        realtime.prepare_loop()
+        realtime.prepare_loop(cfg.realtime)
         port.receive_states(on_state)
         end = time.monotonic() + first_state_timeout_s
         while standin.first_rx_ns is None:

@@ -15,7 +15,8 @@ import pytest
 
 from omni_hil.config import ConfigError, default_config_dir, load_config, with_overrides
 from omni_hil.control import safety
-from omni_hil.control.cycle import ControlStep, CycleState, Sample, make_step
+from omni_hil.control.cycle import ControlStep, CycleState, Sample
+from omni_hil.control.steps import make_step
 from omni_hil.control.estimator import EstimatorState
 from omni_hil.control.faults import Fault
 from omni_hil.control.laws.robust_adaptive import RobustAdaptiveState
@@ -175,6 +176,9 @@ def test_compiled_refuses_another_law_and_a_missing_build(monkeypatch):
     cfg = load_config(None)
     with pytest.raises(ConfigError, match="robust_adaptive only"):
         with_overrides(cfg, {"controller.step": "compiled", "controller.law": "pd_gravity"})
+    import omni_hil.control
+
+    monkeypatch.delattr(omni_hil.control, "_step", raising=False)
     monkeypatch.setitem(sys.modules, "omni_hil.control._step", None)     # as if never built
     with pytest.raises(ConfigError, match="was not built"):
         make_step(with_overrides(cfg, {"controller.step": "compiled"}))

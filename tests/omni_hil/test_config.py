@@ -359,7 +359,7 @@ def test_a_plugin_law_section_is_validated_by_its_own_class(cfg, tmp_path, monke
     install_law(tmp_path, monkeypatch, "test_law", "omni_hil_test_law", LAW_SOURCE, "TestLaw")
     c = with_overrides(cfg, {"controller": {"law": "test_law", "test_law": {"gain": 2}}})
     assert c.controller.test_law.gain == 2.0 and type(c.controller.section()).__name__ == "TestLawConfig"
-    assert set(c.controller.model_dump(mode="json")) == {"law", "test_law"}
+    assert set(c.controller.model_dump(mode="json")) == {"law", "step", "test_law"}
     assert type(laws.make(c)).__name__ == "TestLaw"
     _, cmd, d = ControlStep(c).step(None, Sample(0, 0, (0, -620, -1194)))
     assert d.phi_hat_m == ()                  # no estimates
