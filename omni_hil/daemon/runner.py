@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+import orjson
+
 from omni_hil.runtime import realtime, security
 from omni_hil.runtime.lifecycle import Process
 from omni_hil.daemon import report
@@ -119,7 +121,7 @@ class Daemon:
         return self.core.timing.deadline_misses
 
     def status(self, now_ns: int | None = None) -> dict[str, Any]:
-        """A snapshot; strict JSON once through json_safe (no NaN before the first measurement)."""
+        """A snapshot; NaN before the first measurement (strict JSON once through json_safe or orjson)."""
         now_ns = self.clock() if now_ns is None else now_ns
         return report.status(self.core, self.cfg, now_ns, self._t_start_ns, self._device_alive, self.rec)
 
@@ -192,7 +194,7 @@ class Daemon:
                 self.on_timer(now_ns)
                 if now_ns >= next_status_ns:
                     next_status_ns = now_ns + status_period_ns
-                    st = json_safe(self.status(now_ns))
+                    st = self.status(now_ns)
                 if not self.core.timing.in_a_run_of_misses:
                     self.notify.watchdog()
                 # wake when the input would turn stale (or a stall end), or to serve ctl and status
@@ -203,8 +205,10 @@ class Daemon:
 
 
 def publish_status(st: dict[str, Any], now_ns: int, port: Any, rec: Any, notify: SdNotify) -> None:
-    """A status snapshot out: on the status channel, in the log, and as systemd's line."""
-    port.put_status(json.dumps(st, allow_nan=False).encode())
+    """A status snapshot out: on the status channel, in the log, and as systemd's line.
+    orjson writes NaN as null (strict JSON) in a microsecond; json.dumps took 20 (warm),
+    and everything the main thread does holds the GIL the next state's cycle waits for."""
+    port.put_status(orjson.dumps(st))
     if rec is not None:
         rec.status(now_ns, st)
     notify.status(f"{st['mode']} cycles={st['cycles']} misses={st['deadline_misses']}"

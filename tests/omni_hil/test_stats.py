@@ -22,3 +22,21 @@ def test_empty_and_overflow():
     assert np.isnan(st.summary()["p50"])
     st.add_ns(10 * 1_000_000_000)  # 10 s: beyond the last tier
     assert st.summary()["p50"] == pytest.approx(10e6)
+
+
+def test_every_rank_lands_in_the_bin_numpy_finds():
+    """The two-level walk against a cumsum over the bins, at every percentile, with samples
+    in every tier and on block edges."""
+    rng = np.random.default_rng(3)
+    st = LatencyStats()
+    values_ns = np.concatenate([rng.integers(0, 2_000_000, 3000), rng.integers(2_000_000, 250_000_000, 500),
+                                np.arange(0, 5_000_000, 100_000)])
+    for v in values_ns:
+        st.add_ns(int(v))
+    edges, counts = st.histogram()
+    cum = np.cumsum(np.append(counts, st.count - counts.sum()))
+    for p in np.linspace(0.1, 100.0, 300):
+        k = max(1, int(np.ceil(st.count * p / 100.0)))
+        i = int(np.searchsorted(cum, k))
+        want = float(edges[i]) if i < len(edges) else st.max_ns / 1000.0
+        assert st.percentile_us(p) == want, p
