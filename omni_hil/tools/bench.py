@@ -25,6 +25,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -196,17 +197,20 @@ def full_loop(cfg: OmniConfig, duration_s: float, out: Path, log=lambda *_: None
 
 
 # ---------------------------------------------- b. the floor: a stand-in in the daemon's place
-def standin_loop(cfg: OmniConfig, duration_s: float, out: Path) -> dict[str, Any]:
-    """The emulator (realtime) with ``omni_hil.tools.standin`` in the daemon's place: the
-    same config, transport and miss rule, and nothing between a state and its reply but a
-    decode, an encode and a put. Its summary has the daemon's fields."""
+def standin_loop(cfg: OmniConfig, duration_s: float, out: Path,
+                 device: tuple[str, dict[str, str]] | None = None) -> dict[str, Any]:
+    """The device side (the emulator in realtime, or ``device`` = (module, extra environment)
+    as in demo.run) with ``omni_hil.tools.standin`` in the daemon's place: the same config,
+    transport and miss rule, and nothing between a state and its reply but a decode, an
+    encode and a put. Its summary has the daemon's fields."""
     out.mkdir(parents=True, exist_ok=True)
     cfg = demo.loopback_config(cfg)
     path = demo.write_config(cfg, out / "config.yaml")
     py = sys.executable
+    argv, env = ((["-m", "device_emulator.cli", "--config", str(path), "--mode", "realtime"], None) if device is None
+                 else (["-m", device[0], "--config", str(path)], {**os.environ, **device[1]}))
     with open(out / "emulator.log", "w") as emu_log:
-        emulator = subprocess.Popen([py, "-m", "device_emulator.cli", "--config", str(path), "--mode", "realtime"],
-                                    stdout=emu_log, stderr=subprocess.STDOUT)
+        emulator = subprocess.Popen([py, *argv], stdout=emu_log, stderr=subprocess.STDOUT, env=env)
         try:
             res = subprocess.run([py, "-m", "omni_hil.tools.standin", "--config", str(path), "--duration",
                                   str(duration_s)], capture_output=True, text=True, timeout=duration_s + 60)
@@ -217,16 +221,18 @@ def standin_loop(cfg: OmniConfig, duration_s: float, out: Path) -> dict[str, Any
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def pairs(cfg: OmniConfig, n: int, pair_s: float, tmp: Path, log=lambda *_: None) -> list[dict[str, Any]]:
+def pairs(cfg: OmniConfig, n: int, pair_s: float, tmp: Path, log=lambda *_: None,
+          device: tuple[str, dict[str, str]] | None = None) -> list[dict[str, Any]]:
     """n interleaved A/B pairs on cfg: the stand-in (the floor), then the daemon, each for
-    pair_s, so that the machine's drift hits both alike."""
+    pair_s, so that the machine's drift hits both alike. Each pair's daemon run leaves its
+    directory (``daemon_dir``: the device side's output is its emulator.log)."""
     out = []
     for i in range(n):
         log(f"   pair {i + 1} of {n}: stand-in, then daemon, {pair_s:g} s each")
-        floor = standin_loop(cfg, pair_s, tmp / f"pair{i}-standin")
-        daemon = full_loop(cfg, pair_s, tmp / f"pair{i}-daemon")
+        floor = standin_loop(cfg, pair_s, tmp / f"pair{i}-standin", device)
+        daemon = full_loop(cfg, pair_s, tmp / f"pair{i}-daemon", device=device)
         daemon.pop("mcap", None)
-        out.append({"standin": floor, "daemon": daemon})
+        out.append({"standin": floor, "daemon": daemon, "daemon_dir": str(tmp / f"pair{i}-daemon")})
     return out
 
 
@@ -248,7 +254,9 @@ def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
         r[side] = {"misses_per_10k": pooled(side), "p50_us": median(side, "p50"), "p99_us": median(side, "p99"),
                    "faults": sum(len(p[side]["faults"]) for p in ps)}
     f, d = r["standin"], r["daemon"]
-    r["ratio"] = {"misses": d["misses_per_10k"] / f["misses_per_10k"] if f["misses_per_10k"] else math.inf,
+    # no miss on either side: the ratio is 1 (nothing to tell them apart); none on the floor's only: inf
+    r["ratio"] = {"misses": (d["misses_per_10k"] / f["misses_per_10k"] if f["misses_per_10k"]
+                             else 1.0 if not d["misses_per_10k"] else math.inf),
                   "p50": d["p50_us"] / f["p50_us"], "p99": d["p99_us"] / f["p99_us"]}
     r["each"] = [{"standin_per_10k": _per10k(p["standin"]), "daemon_per_10k": _per10k(p["daemon"]),
                   "p50": p["daemon"]["latency_us"]["p50"] / p["standin"]["latency_us"]["p50"],
@@ -260,21 +268,24 @@ def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
 FAKE_SERVO_FIFO_PRIORITY = 80      # refused quietly where the process may not (no RLIMIT_RTPRIO)
 
 
-def bridge_on_fake(cfg: OmniConfig, duration_s: float, tmp: Path) -> dict[str, Any]:
-    """omni-bridge on the tests' fake HD library (1 kHz servo loop) with the daemon: the
-    servo callback's duration from the bridge's exit report, and the loop's misses."""
+def bridge_on_fake(cfg: OmniConfig, n: int, pair_s: float, tmp: Path, log=lambda *_: None) -> dict[str, Any]:
+    """omni-bridge on the tests' fake HD library (1 kHz servo loop) in n pairs, the stand-in
+    then the daemon: the servo callback's duration from the bridge's exit report (the last
+    daemon run's), the loop's misses, and the daemon against the floor."""
     # built by the bridge's package in a process of its own: omni_hil never imports it
     res = subprocess.run([sys.executable, "-m", "omni_bridge.fakelib", str(tmp)], capture_output=True, text=True)
     if res.returncode != 0:
         return {"skipped": (res.stdout + res.stderr).strip() or f"omni_bridge.fakelib exited {res.returncode}"}
     lib = res.stdout.strip()
-    out = tmp / f"bridge-{cfg.loop.rate_hz:g}"
-    s = full_loop(with_overrides(cfg, {"bridge.library": str(lib)}), duration_s, out,
-                  device=("omni_bridge.cli", {"FAKEHD_CONTROL": str(tmp / f"fakehd-{cfg.loop.rate_hz:g}.ctl"),
-                                            # the fake's servo thread real-time, as the library runs its own
-                                            "FAKEHD_SCHED_FIFO": str(FAKE_SERVO_FIFO_PRIORITY)}))
-    lines = [ln for ln in (out / "emulator.log").read_text().splitlines() if ln.startswith("{")]
+    hz = f"{cfg.loop.rate_hz:g}"
+    device = ("omni_bridge.cli", {"FAKEHD_CONTROL": str(tmp / f"fakehd-{hz}.ctl"),
+                                  # the fake's servo thread real-time, as the library runs its own
+                                  "FAKEHD_SCHED_FIFO": str(FAKE_SERVO_FIFO_PRIORITY)})
+    ps = pairs(with_overrides(cfg, {"bridge.library": str(lib)}), n, pair_s, tmp / f"bridge-{hz}", log, device)
+    s = dict(ps[-1]["daemon"])
+    lines = [ln for ln in (Path(ps[-1]["daemon_dir"]) / "emulator.log").read_text().splitlines() if ln.startswith("{")]
     s["bridge"] = json.loads(lines[-1]) if lines else {}
+    s["pairs"] = ps
     return s
 
 
@@ -374,7 +385,8 @@ def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | No
         r["loop_1k_norec"] = full_loop(with_overrides(one_khz, {"recording.enabled": False}), d.loop1k_norec_s,
                                        tmp / "loop1k-norec")
         log("h. omni-bridge on the fake HD library, with the daemon: 100 Hz and 1 kHz")
-        r["bridge"] = {f"{c.loop.rate_hz:g}": bridge_on_fake(c, d.bridge_s, tmp) for c in (base, one_khz)}
+        r["bridge"] = {"100": bridge_on_fake(base, 1, d.bridge_s, tmp, log),
+                       "1000": bridge_on_fake(one_khz, d.pairs, d.pair_s, tmp, log)}
         log("f. replay of the 1 kHz log")
         if r["loop_1k"]["mcap"]:
             from omni_hil.tools.replay import replay
@@ -396,11 +408,15 @@ def run(base: OmniConfig, one_khz: OmniConfig, quick: bool, soak_min: float | No
         if soak_min:
             log(f"soak: 100 Hz loop for {soak_min:g} min")
             r["soak"] = full_loop(base, soak_min * 60.0, tmp / "soak")
+        for p in r["pairs_100"] + r["pairs_1k"]:
+            p.pop("daemon_dir", None)
         for k in ("loop_1k", "loop_1k_norec", "soak"):
             if k in r:
                 r[k].pop("mcap", None)
         for b in r["bridge"].values():
             b.pop("mcap", None)
+            for p in b.get("pairs", []):
+                p.pop("daemon_dir", None)
     return r
 
 
@@ -457,20 +473,20 @@ def _echo_rows(e100: dict, e1k: dict, derived: dict[str, Any]) -> list[Row]:
     return [("a. echo 100 Hz, RTT p50/p99/max µs", _lat(e100), ""),
             ("a. echo 1 kHz, RTT p50/p99/max µs", _lat(e1k), ""),
             ("a. echo 1 kHz: round trips over 1 ms (per 10k)", f"{e1k['over_period']} ({floor10k:.1f})",
-             "the floor of b's misses")]
+             "not the daemon's rule (b's stand-in is)")]
 
 
-def _pair_rows(name: str, pr: dict[str, Any], derived: dict[str, Any]) -> list[Row]:
+def _pair_rows(name: str, pr: dict[str, Any], derived: dict[str, Any], section: str = "b") -> list[Row]:
     """The daemon against the stand-in in its place (the floor), over interleaved pairs."""
     f, d, x = pr["standin"], pr["daemon"], pr["ratio"]
     derived[f"floor_ratios_{name}"] = x
-    target = ("misses ≤ 1.5×, p50 ≤ 1.15×, p99 ≤ 1.5×, no fault" if name == "1 kHz"
+    target = ("" if section != "b" else "misses ≤ 1.5×, p50 ≤ 1.15×, p99 ≤ 1.5×, no fault" if name == "1 kHz"
               else "0 misses, p50 ≤ 1.25×, no fault")
     each = "; ".join(f"{e['standin_per_10k']:.0f}/{e['daemon_per_10k']:.0f}" for e in pr["each"])
-    return [(f"b. {name} floor (stand-in) and daemon: misses per 10k, latency p50, p99 µs",
+    return [(f"{section}. {name} floor (stand-in) and daemon: misses per 10k, latency p50, p99 µs",
              f"{f['misses_per_10k']:.1f}, {_f(f['p50_us'])}, {_f(f['p99_us'])} | "
              f"{d['misses_per_10k']:.1f}, {_f(d['p50_us'])}, {_f(d['p99_us'])}", f"{pr['pairs']} pairs: {each} per 10k"),
-            (f"b. {name} daemon ÷ floor: misses, p50, p99; faults",
+            (f"{section}. {name} daemon ÷ floor: misses, p50, p99; faults",
              f"{x['misses']:.2f}×, {x['p50']:.2f}×, {x['p99']:.2f}×; {d['faults']}", target)]
 
 
@@ -487,11 +503,11 @@ def _loop_rows(name: str, l: dict, e: dict, derived: dict[str, Any]) -> list[Row
             (f"b. loop {name}: period p50/p99/max µs", _lat(l.get("period_us", {})), ""),
             (f"b. loop {name}: cycles, misses (per 10k), gaps, faults re-armed",
              f"{l['cycles']}, {l['deadline_misses']} ({per10k:.1f}), {l['seq_gaps']}, {_faults(l)}",
-             "≤ 10 per 10k, no fault" if target else ""),
+             "no fault; the misses against the floor's: above" if target else ""),
             (f"b. loop {name}: misses by kind", ", ".join(f"{n} {k}" for k, n in by_kind.items() if n) or "none",
              "after_next_tick: the reply came after the device's next tick" if target else ""),
-            (f"b. loop {name}: latency ÷ echo, p50 and p99", f"{ratio:.2f}×, {ratio99:.2f}×",
-             "p50 ≤ 1.25×, p99 ≤ 1.5×" if target else "")]
+            (f"b. loop {name}: latency ÷ bare echo, p50 and p99", f"{ratio:.2f}×, {ratio99:.2f}×",
+             "the echo has no device side: the stand-in is the floor" if target else "")]
 
 
 def _scheduling_rows(sc: dict) -> list[Row]:
@@ -522,7 +538,8 @@ def _bridge_rows(hz: str, b: dict) -> list[Row]:
         return [(f"h. bridge (fake HD) {hz} Hz", f"not run: {b['skipped']}", "")]
     br = b.get("bridge", {})
     per10k = 1e4 * b["deadline_misses"] / max(1, b["cycles"])
-    return [(f"h. bridge {hz} Hz: servo callback p50/p99/max µs, overruns",
+    return _pair_rows(f"bridge {hz} Hz", pair_ratios(b["pairs"]), {}, "h") + [
+            (f"h. bridge {hz} Hz: servo callback p50/p99/max µs, overruns",
              f"{_lat(br.get('callback_us', {}))}, {br.get('callback_overruns', '?')} of {br.get('callbacks', '?')}",
              "p99 well under 1000"),
             (f"h. bridge {hz} Hz: loop cycles, misses (per 10k), gaps, faults re-armed",

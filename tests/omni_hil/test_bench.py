@@ -37,7 +37,36 @@ def test_bench_quick_reports_every_section(tmp_path):
         assert b["samples_handled"] > 0 and b["bridge"]["callbacks"] > 0.9 * 2.0 * 1000   # (a fault may cut cycles)
         cb = b["bridge"]["callback_us"]
         assert cb["count"] == b["bridge"]["callbacks"] and 0 < cb["p50"] <= cb["p99"] <= cb["max"]
+    for key, n in (("pairs_100", 1), ("pairs_1k", 2)):       # the floor: the stand-in, then the daemon
+        assert len(r[key]) == n
+        for p in r[key]:
+            f, d = p["standin"], p["daemon"]
+            assert f["cycles"] > 0.8 * d["cycles"] > 0 and f["latency_us"]["count"] > 0
+            assert sum(f["deadline_misses_by_kind"].values()) == f["deadline_misses"]
+    for name in ("100 Hz", "1 kHz"):
+        x = r["derived"][f"floor_ratios_{name}"]
+        assert all(v > 0 for v in x.values()) and math.isfinite(x["p50"]) and math.isfinite(x["p99"])
+    assert len(r["bridge"]["1000"]["pairs"]) == 2
     assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr
+
+
+def test_bench_profile_times_every_stage_of_every_cycle(tmp_path):
+    from omni_hil.daemon.profile import CYCLE_STAGES, MAIN_STAGES
+
+    out = tmp_path / "profile.json"
+    res = run_cli("omni_hil.cli", "bench", "--profile", "--quick", "--json", str(out), timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    s = json.loads(out.read_text())["profile"]
+    p = s["profile"]
+    assert set(CYCLE_STAGES + MAIN_STAGES) <= set(p)
+    handled = s["samples_handled"]
+    for stage in ("receive", "decode", "core", "journal", "cycle"):
+        assert p[stage]["count"] == handled, stage          # once per state, every state
+    assert p["step"]["count"] == s["cycles"] > 1000 and p["put"]["count"] >= handled
+    assert p["deadlines"]["count"] == 2 * handled           # on the state, and on its reply
+    assert p["main_pass"]["count"] > 0 and p["status"]["count"] > 0 and p["main_busy_per_s_us"] > 0
+    assert p["cycle"]["p50"] >= p["core"]["p50"] >= p["step"]["p50"] > 0
+    assert "the daemon's stages per cycle" in res.stdout
 
 
 def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_path):

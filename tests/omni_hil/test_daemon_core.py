@@ -13,6 +13,7 @@ from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.daemon.runner import Daemon
 from omni_hil.daemon.memory_port import MemoryPort
+from omni_hil.daemon.profile import CYCLE_STAGES, MAIN_STAGES, instrument
 
 MS = 1_000_000
 STILL = (0, -620, -1194)          # the paper's θ(0) in counts
@@ -21,11 +22,13 @@ STILL = (0, -620, -1194)          # the paper's θ(0) in counts
 class Rig:
     """A daemon on a MemoryPort, a clock in the test's hand, and a scripted device."""
 
-    def __init__(self, cfg, port: MemoryPort | None = None):
+    def __init__(self, cfg, port: MemoryPort | None = None, profile: bool = False):
         self.cfg = cfg
         self.now = 1_000 * MS
         self.period = cfg.loop.period_ns
         self.d = Daemon(cfg, clock=lambda: self.now)
+        if profile:
+            self.d.profile = instrument(self.d)
         self.port = port or MemoryPort()
         self.d.attach(self.port, prepare=lambda: None)
         self.codec = wire.Codec.from_config(cfg)
@@ -510,3 +513,31 @@ def test_the_law_does_not_wind_up_on_a_gap(cfg):
     assert dg.dt_s == pytest.approx(11 * p * 1e-9)             # the true gap, for the record
     inc = [a - b for a, b in zip(gap.law.int_r, st.law.int_r)]
     assert inc == pytest.approx([r * p * 1e-9 for r in dg.r], rel=1e-9)    # r × one period, not × the gap
+
+
+# ------------------------------------------------------------------ --profile
+def test_the_profile_times_each_stage_once_per_cycle_and_is_absent_without_it(cfg):
+    plain = Rig(cfg)
+    assert not {"_cycle", "serve", "attach", "status"} & set(vars(plain.d))     # the class's own methods
+    assert "step" not in vars(plain.d.core.control) and "on_state" not in vars(plain.d.core)
+    rig = Rig(cfg, profile=True)
+    rig.running()
+    for _ in range(20):
+        rig.state()
+    handled = rig.d.core.samples_handled
+    p = rig.d.profile.stages
+    for stage in ("receive", "decode", "core", "encode", "journal", "cycle"):
+        assert p[stage].count == handled, stage
+    assert p["put"].count == len(rig.port.commands) == handled
+    assert p["step"].count == rig.d.core.modes.running_cycles == 21
+    assert p["deadlines"].count == 2 * handled
+    ticks = iter(range(1000))
+
+    def sleep(s: float) -> None:     # the main thread's sleeps, on the test's clock
+        next(ticks)
+        rig.now += max(round(s * 1e9), MS)
+
+    rig.d.serve(0.3, sleep=sleep)
+    assert p["main_pass"].count == p["main_cpu"].count > 0 and p["status"].count >= 2
+    s = rig.d.summary()["profile"]
+    assert set(CYCLE_STAGES + MAIN_STAGES) <= set(s) and s["cycle"]["p50"] >= s["core"]["p50"] > 0

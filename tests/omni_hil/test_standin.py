@@ -1,0 +1,51 @@
+"""The stand-in (omni_hil/tools/standin.py), the floor the bench measures the daemon
+against, judged by the daemon's own rule: in process with scripted states, and as a real
+process against the emulator."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from omni_hil.protocol import wire
+from omni_hil.tools.standin import StandIn
+
+MS = 1_000_000
+
+
+def _state(codec, seq, applied, latency_ns=300_000):
+    return codec.encode_state(wire.StateMsg(seq, seq * MS, (0, 0, 0), 0, 0, 0, applied,
+                                            latency_ns if applied != wire.NO_SEQ else -1, 0, 0))
+
+
+def test_it_answers_every_state_at_once_with_zero_and_counts_misses_as_the_daemon_does(cfg_with):
+    cfg = cfg_with(loop__rate_hz=1000.0, daemon__reply_deadline_periods=1.0)
+    sent = []
+    s = StandIn(cfg, sent.append)
+    codec = wire.Codec.from_config(cfg)
+    s.on_state(_state(codec, 0, wire.NO_SEQ), time.monotonic_ns())
+    s.on_state(_state(codec, 1, 0), time.monotonic_ns())               # our reply to 0 applied: on time
+    s.on_state(_state(codec, 2, 0), time.monotonic_ns())               # still 0: the reply to 1 came after the tick
+    s.on_state(_state(codec, 3, 2, 2_000_000), time.monotonic_ns())    # applied, but 2 ms after its state
+    s.on_state(_state(codec, 6, 3), time.monotonic_ns())               # 4 and 5 never came
+    s.on_state(b"junk", time.monotonic_ns())
+    assert [codec.decode_command(c).answers_seq for c in sent] == [0, 1, 2, 3, 6]
+    assert all(codec.decode_command(c) == wire.CommandMsg(c_seq, codec.decode_command(c).daemon_time_ns,
+                                                          (0.0, 0.0, 0.0), False)
+               for c, c_seq in zip(sent, [0, 1, 2, 3, 6]))
+    r = s.summary()
+    assert r["cycles"] == 5 and r["rejected"] == 1 and r["seq_gaps"] == 2
+    assert r["deadline_misses_by_kind"] == {"gap": 1, "after_next_tick": 1, "reply_latency": 1, "compute": 0}
+    assert r["deadline_misses"] == 3
+
+
+@pytest.mark.process
+def test_the_stand_in_process_runs_against_the_emulator(tmp_path):
+    from omni_hil.config import default_config_dir, load_config
+    from omni_hil.tools import bench
+
+    s = bench.standin_loop(load_config(default_config_dir() / "1khz.yaml"), 1.5, tmp_path / "standin")
+    assert s["cycles"] > 1000 and s["latency_us"]["count"] > 0.9 * s["cycles"]
+    assert sum(s["deadline_misses_by_kind"].values()) == s["deadline_misses"] < s["cycles"]
+    assert 0 < s["latency_us"]["p50"] < 1000
