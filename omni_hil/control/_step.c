@@ -34,6 +34,7 @@ typedef struct {
     PyObject *types[T_COUNT];
     PyObject *faults[F_COUNT];
     PyObject *apply;            /* safety.apply */
+    PyObject *reference;        /* ControlStep.step, for a cycle whose ints do not fit in int64 */
     PyObject *safety_cfg;       /* cfg.safety */
     PyObject *fresh_safety;     /* safety.SafetyState() */
 } Kernel;
@@ -77,8 +78,13 @@ static int read_vec(PyObject *t, int n, double *out) {
     return 0;
 }
 
+/* An int that fits in int64 (-1 and an exception: not an int; -2: it does not fit, no
+ * exception set: the caller hands the cycle to the Python reference, whose ints have no
+ * bounds; a seq is a uint64 on the wire). */
 static int read_i64(PyObject *o, int64_t *out) {
-    long long v = PyLong_AsLongLong(o);
+    int overflow = 0;
+    long long v = PyLong_AsLongLongAndOverflow(o, &overflow);
+    if (overflow) return -2;
     if (v == -1 && PyErr_Occurred()) return -1;
     *out = (int64_t)v;
     return 0;
@@ -211,6 +217,14 @@ static PyObject *fault_object(Kernel *k, int f) {
     return o;
 }
 
+/* read an int64 field, or return the Python reference's result for the whole cycle */
+#define READ_I64(obj, dst)                                                        \
+    do {                                                                          \
+        int rc_ = read_i64((obj), (dst));                                         \
+        if (rc_ == -2) return PyObject_CallFunctionObjArgs(k->reference, state, sample, NULL); \
+        if (rc_ < 0) return NULL;                                                 \
+    } while (0)
+
 static PyObject *Kernel_step(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "step(state, sample)");
@@ -221,8 +235,10 @@ static PyObject *Kernel_step(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     int64_t seq, t_ns;
     double counts[3], q[3], x[3];
     PyObject *o;
-    if (!(o = item(sample, 0)) || read_i64(o, &seq) < 0) return NULL;
-    if (!(o = item(sample, 1)) || read_i64(o, &t_ns) < 0) return NULL;
+    if (!(o = item(sample, 0))) return NULL;
+    READ_I64(o, &seq);
+    if (!(o = item(sample, 1))) return NULL;
+    READ_I64(o, &t_ns);
     if (!(o = item(sample, 2)) || read_vec(o, 3, counts) < 0) return NULL;
     if (!(o = item(sample, 3))) return NULL;
     int zeroed = PyObject_IsTrue(o);
@@ -232,7 +248,8 @@ static PyObject *Kernel_step(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
 
     int upstream = F_NONE;
     int64_t cycle, t0_ns;
-    double dt, x_start[3], q_prev[3], qd[3], v1[3], last[3] = {0.0, 0.0, 0.0};   /* last: from zero */
+    double dt, x_start[3], q_prev[3], qd[3], v1[3];
+    double last[3] = {0.0, 0.0, 0.0};    /* the slew limit's start when the device zeroed (from_zero) */
     LawState law;
     PyObject *latched = Py_None;    /* the safety's latched fault (borrowed) */
     PyObject *saf_obj = NULL;       /* the state's SafetyState (borrowed) */
@@ -248,10 +265,14 @@ static PyObject *Kernel_step(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     } else {
         int64_t prev_cycle, t_prev_ns, seq_prev;
         PyObject *est, *lawo;
-        if (!(o = item(state, 0)) || read_i64(o, &prev_cycle) < 0) return NULL;
-        if (!(o = item(state, 1)) || read_i64(o, &t0_ns) < 0) return NULL;
-        if (!(o = item(state, 2)) || read_i64(o, &t_prev_ns) < 0) return NULL;
-        if (!(o = item(state, 3)) || read_i64(o, &seq_prev) < 0) return NULL;
+        if (!(o = item(state, 0))) return NULL;
+        READ_I64(o, &prev_cycle);
+        if (!(o = item(state, 1))) return NULL;
+        READ_I64(o, &t0_ns);
+        if (!(o = item(state, 2))) return NULL;
+        READ_I64(o, &t_prev_ns);
+        if (!(o = item(state, 3))) return NULL;
+        READ_I64(o, &seq_prev);
         if (!(o = item(state, 4)) || read_vec(o, 3, x_start) < 0) return NULL;
         if (!(est = item(state, 5)) || !(lawo = item(state, 6)) || !(saf_obj = item(state, 7))) return NULL;
         PyObject *saf = saf_obj;
@@ -266,8 +287,8 @@ static PyObject *Kernel_step(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
         if (!(o = item(lawo, 3)) || read_vec(o, 3, law.isg) < 0) return NULL;
         if (!(o = item(lawo, 4)) || read_vec(o, 2, law.phi) < 0) return NULL;
         if (!(latched = item(saf, 0))) return NULL;
-        if (!(o = item(saf, 1)) || read_i64(o, &fault_cycle) < 0) return NULL;
-        (void)last;
+        if (!(o = item(saf, 1))) return NULL;
+        READ_I64(o, &fault_cycle);
 
         cycle = prev_cycle + 1;
         dt = (double)(t_ns - t_prev_ns) * 1e-9;
@@ -364,12 +385,12 @@ static PyObject *Kernel_step(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
 
 /* ------------------------------------------------------------------ the type */
 static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds) {
-    PyObject *params, *types, *faults, *apply, *safety_cfg, *fresh;
-    if (!PyArg_ParseTuple(args, "O!O!O!OOO", &PyTuple_Type, &params, &PyTuple_Type, &types, &PyTuple_Type, &faults,
-                          &apply, &safety_cfg, &fresh))
+    PyObject *params, *types, *faults, *apply, *safety_cfg, *fresh, *reference;
+    if (!PyArg_ParseTuple(args, "O!O!O!OOOO", &PyTuple_Type, &params, &PyTuple_Type, &types, &PyTuple_Type, &faults,
+                          &apply, &safety_cfg, &fresh, &reference))
         return -1;
     if (PyTuple_GET_SIZE(params) != P_COUNT || PyTuple_GET_SIZE(types) != T_COUNT || PyTuple_GET_SIZE(faults) != F_COUNT) {
-        PyErr_Format(PyExc_ValueError, "Kernel(params[%d], types[%d], faults[%d], apply, safety_cfg, fresh_safety)",
+        PyErr_Format(PyExc_ValueError, "Kernel(params[%d], types[%d], faults[%d], apply, safety_cfg, fresh_safety, reference)",
                      P_COUNT, T_COUNT, F_COUNT);
         return -1;
     }
@@ -388,10 +409,12 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds) {
         Py_INCREF(f);
         Py_XSETREF(k->faults[i], f);
     }
-    if (!PyCallable_Check(apply)) {
-        PyErr_SetString(PyExc_TypeError, "apply must be safety.apply");
+    if (!PyCallable_Check(apply) || !PyCallable_Check(reference)) {
+        PyErr_SetString(PyExc_TypeError, "apply must be safety.apply and reference ControlStep.step");
         return -1;
     }
+    Py_INCREF(reference);
+    Py_XSETREF(k->reference, reference);
     Py_INCREF(apply);
     Py_XSETREF(k->apply, apply);
     Py_INCREF(safety_cfg);
@@ -405,6 +428,7 @@ static void Kernel_dealloc(Kernel *k) {
     for (int i = 0; i < T_COUNT; i++) Py_XDECREF(k->types[i]);
     for (int i = 0; i < F_COUNT; i++) Py_XDECREF(k->faults[i]);
     Py_XDECREF(k->apply);
+    Py_XDECREF(k->reference);
     Py_XDECREF(k->safety_cfg);
     Py_XDECREF(k->fresh_safety);
     Py_TYPE(k)->tp_free((PyObject *)k);

@@ -55,7 +55,10 @@ class CompiledStep(ControlStep):
         except ImportError as exc:
             raise ConfigError("controller.step is compiled, but omni_hil.control._step was not built "
                               f"({exc}): reinstall with a C compiler, or set controller.step: python") from None
+        # the Python reference, for a cycle whose ints do not fit in int64 (a seq is a uint64
+        # on the wire): it runs that one cycle, with the same result by definition
+        reference = ControlStep.step.__get__(self)
         self.kernel = _step.Kernel(tuple(float(v) for v in params(self)), TYPES, FAULTS, safety.apply, cfg.safety,
-                                   safety.SafetyState())
+                                   safety.SafetyState(), reference)
         self.step = self.kernel.step      # type: ignore[method-assign]
 

@@ -192,3 +192,16 @@ def test_a_bad_state_is_a_type_error_not_a_crash():
         c.step(state._replace(est=(1.0, 2.0)), Sample(1, 1_000_000, (0, 0, 0)))
     with pytest.raises(TypeError):
         c.step(state, Sample(1, 1_000_000, (0, 0)))
+
+
+def test_ints_past_int64_take_the_python_reference_for_that_cycle():
+    """A seq is a uint64 on the wire: past 2^63 the Kernel cannot hold it, and the cycle
+    runs in Python, with the same result."""
+    cfg = _cfg("1khz.yaml")
+    py, c = ControlStep(cfg), CompiledStep(cfg)
+    big = (1 << 63) + 5
+    s0 = Sample(big, 1_000_000, (0, -620, -1194))
+    a, b = py.step(None, s0), c.step(None, s0)
+    assert _bits(a) == _bits(b) and a[0].seq_prev == big
+    s1 = Sample(big + 1, 2_000_000, (1, -620, -1194))
+    assert _bits(py.step(a[0], s1)) == _bits(c.step(b[0], s1))
