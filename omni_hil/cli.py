@@ -156,7 +156,7 @@ def _twin_parser(sub) -> None:
 
 def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="measure the loop against the transport's floor on this machine")
-    p.add_argument("--quick", action="store_true", help="short runs (about 30 s in all)")
+    p.add_argument("--quick", action="store_true", help="short runs (about a minute in all)")
     p.add_argument("--soak", type=positive_seconds, metavar="MINUTES", help="also run the 100 Hz loop this long; adds memory growth")
     p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
     p.add_argument("--profile", action="store_true",
