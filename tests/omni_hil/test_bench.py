@@ -45,7 +45,8 @@ def test_bench_quick_reports_every_section(tmp_path):
             assert sum(f["deadline_misses_by_kind"].values()) == f["deadline_misses"]
     for name in ("100 Hz", "1 kHz"):
         x = r["derived"][f"floor_ratios_{name}"]
-        assert all(v > 0 for v in x.values()) and math.isfinite(x["p50"]) and math.isfinite(x["p99"])
+        assert x["misses"] >= 0                     # 0: the floor missed and the daemon did not
+        assert 0 < x["p50"] < math.inf and 0 < x["p99"] < math.inf
     assert len(r["bridge"]["1000"]["pairs"]) == 2
     assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr
 
