@@ -61,8 +61,10 @@ def test_bench_profile_times_every_stage_of_every_cycle(tmp_path):
     p = s["profile"]
     assert set(CYCLE_STAGES + MAIN_STAGES) <= set(p)
     handled = s["samples_handled"]
-    for stage in ("receive", "decode", "core", "journal", "cycle"):
-        assert p[stage]["count"] == handled, stage          # once per state, every state
+    states = handled + sum(s["rejected"].values())          # a rejected state is received and decoded too
+    for stage in ("receive", "decode", "core", "cycle"):
+        assert p[stage]["count"] == states, stage           # once per state, every state
+    assert p["journal"]["count"] == handled                 # (a rejected one is journaled as such)
     assert p["step"]["count"] == s["cycles"] > 1000 and p["put"]["count"] >= handled
     assert p["deadlines"]["count"] == 2 * handled           # on the state, and on its reply
     assert p["main_pass"]["count"] > 0 and p["status"]["count"] > 0 and p["main_busy_per_s_us"] > 0

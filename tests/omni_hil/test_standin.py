@@ -20,14 +20,16 @@ def _state(codec, seq, applied, latency_ns=300_000):
 
 
 def test_it_answers_every_state_at_once_with_zero_and_counts_misses_as_the_daemon_does(cfg_with):
-    cfg = cfg_with(loop__rate_hz=1000.0, daemon__reply_deadline_periods=1.0)
+    # a 10 ms deadline: the stand-in's own compute (real clock) never reaches it, unless the
+    # machine stalls for that long between two lines
+    cfg = cfg_with(loop__rate_hz=100.0, daemon__reply_deadline_periods=1.0)
     sent = []
     s = StandIn(cfg, sent.append)
     codec = wire.Codec.from_config(cfg)
     s.on_state(_state(codec, 0, wire.NO_SEQ), time.monotonic_ns())
     s.on_state(_state(codec, 1, 0), time.monotonic_ns())               # our reply to 0 applied: on time
     s.on_state(_state(codec, 2, 0), time.monotonic_ns())               # still 0: the reply to 1 came after the tick
-    s.on_state(_state(codec, 3, 2, 2_000_000), time.monotonic_ns())    # applied, but 2 ms after its state
+    s.on_state(_state(codec, 3, 2, 20_000_000), time.monotonic_ns())   # applied, but 20 ms after its state
     s.on_state(_state(codec, 6, 3), time.monotonic_ns())               # 4 and 5 never came
     s.on_state(b"junk", time.monotonic_ns())
     assert [codec.decode_command(c).answers_seq for c in sent] == [0, 1, 2, 3, 6]
