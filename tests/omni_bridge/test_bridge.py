@@ -64,7 +64,8 @@ def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the
     h.running()
     time.sleep(3.0)
     st = h.status()
-    assert st["mode"] == "RUNNING", st
+    # the fault, its time, the misses and stalls: what a loaded machine did to the run
+    assert st["mode"] == "RUNNING", (st["fault"], st["faults"], st["deadline_misses_by_kind"], st["stalls"])
     assert st["cycles_this_run"] >= 0.5 * 2.5 * rate, st
     logged = [t for _, dev, on, t in h.fake.torques() if on and any(t)]
     assert len(logged) > 100
