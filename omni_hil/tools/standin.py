@@ -1,9 +1,9 @@
 """The floor of the loop: a controller that does nothing, in the daemon's place.
 
 ``python -m omni_hil.tools.standin --config C --duration S`` answers every state at once
-with a zero command (ENABLE off), through the daemon's own transport (``DaemonPort``) and
-codec, and judges every cycle by the daemon's own rule (``misses.MissClassifier``,
-``deadlines.TimingStats``), after the put, as the daemon's journal comes after its put.
+with a zero command (ENABLE off), through the daemon's own transport (``DaemonPort``),
+input gate and codec, and judges every cycle by the daemon's own rule (its
+``DeadlineMonitor``), after the put, as the daemon's reply timing comes after its put.
 What it does per state is what any controller in Python must do: a decode, an encode and
 a put. So its misses and latencies are the floor that the daemon's are measured against
 (``omni-hil bench``, section b: interleaved pairs). It prints one JSON line, the daemon's
@@ -21,58 +21,60 @@ import time
 from omni_hil.config import OmniConfig, load_config
 from omni_hil.control import safety
 from omni_hil.control.metrics import json_safe
-from omni_hil.daemon.deadlines import TimingStats
-from omni_hil.daemon.misses import MissClassifier
+from omni_hil.daemon.deadlines import DeadlineMonitor, Verdict
+from omni_hil.daemon.input_gate import InputGate
 from omni_hil.protocol import wire
 from omni_hil.runtime import realtime, security
 from omni_hil.runtime.transport import DaemonPort
 
 
 class StandIn:
-    """The per-state work of the stand-in: decode, encode, put; then the daemon's rule."""
+    """The per-state work of the stand-in: the daemon's input gate (decode, order, gaps),
+    encode, put; then the daemon's deadline monitor on the state and on the reply. A fault
+    the monitor would latch is counted and the run starts again at once, as the bench's
+    operator re-arms the daemon (the stand-in has no stale timer: a stall is seen when the
+    states resume)."""
 
     def __init__(self, cfg: OmniConfig, put):
         self.codec = wire.Codec.from_config(cfg)
         self.put = put
-        self.stats = TimingStats()
-        self.misses = MissClassifier(round(cfg.daemon.reply_deadline_periods * cfg.loop.period_ns), 1 << 30)
+        self.gate = InputGate(self.codec, cfg.daemon.max_out_of_order_samples)
+        self.timing = DeadlineMonitor(cfg)
         self.cycles = 0
-        self.rejected = 0
+        self.rejected: dict[str, int] = {}
+        self.faults: list[dict] = []
         self.first_rx_ns: int | None = None
-        self._last_seq: int | None = None
-        self._last_rx_ns: int | None = None
+        self._answered = False            # a reply left in this run: the next state reports on it
+
+    def _verdict(self, v: Verdict, t_ns: int) -> None:
+        if v.fault is not None:
+            self.faults.append({"t_mono_s": t_ns * 1e-9, "reason": str(v.fault)})
+            self.timing.new_run()
+            self.gate.new_run()
+            self._answered = False
 
     def on_state(self, payload: bytes, rx_ns: int) -> None:
-        try:
-            m = self.codec.decode_state(payload)
-        except wire.WireError:
-            self.rejected += 1
+        a = self.gate.admit(payload, rx_ns, True)
+        if a.msg is None:
+            self.rejected[a.reject] = self.rejected.get(a.reject, 0) + 1    # type: ignore[index]
             return
+        m = a.msg
         self.put(self.codec.encode_command(m.seq, time.monotonic_ns(), safety.ZERO))
         done_ns = time.monotonic_ns()
-        # the daemon's judgement, in its order (deadlines.DeadlineMonitor._running_sample)
-        if self._last_seq is not None:
-            gap = m.seq - self._last_seq - 1
-            if gap > 0:
-                self.stats.seq_gaps += gap
-                self.misses.gap(m.seq, gap)
-            self.stats.interval(rx_ns - self._last_rx_ns)
-            self.misses.reply_fared(m)
-            self.stats.reply_latency(m)
-        else:
+        if self.first_rx_ns is None:
             self.first_rx_ns = rx_ns
-        self.stats.seen(m)
-        self.stats.compute.add_ns(done_ns - rx_ns)
-        self.misses.replied(m.seq, done_ns - rx_ns, True)
-        self._last_seq, self._last_rx_ns = m.seq, rx_ns
+        answered, self._answered = self._answered, True
+        self._verdict(self.timing.on_sample(m, rx_ns, a.gap, a.interval_ns, True, answered), rx_ns)
+        self._verdict(self.timing.on_reply(m.seq, rx_ns, done_ns, True), done_ns)
         self.cycles += 1
 
     def summary(self) -> dict:
-        return {"cycles": self.cycles, "deadline_misses": self.misses.total,
-                "deadline_misses_by_kind": self.misses.counts(), "seq_gaps": self.stats.seq_gaps,
-                "rejected": self.rejected, "latency_us": self.stats.latency.summary(),
-                "compute_us": self.stats.compute.summary(), "period_us": self.stats.period.summary(),
-                "faults": []}
+        t = self.timing
+        return {"cycles": self.cycles, "deadline_misses": t.deadline_misses,
+                "deadline_misses_by_kind": t.misses_by_kind, "seq_gaps": t.seq_gaps,
+                "rejected": dict(self.rejected), "latency_us": t.latency.summary(),
+                "compute_us": t.compute.summary(), "period_us": t.period.summary(),
+                "stalls": t.stalls.summary(), "faults": list(self.faults)}
 
 
 def run(cfg: OmniConfig, duration_s: float, first_state_timeout_s: float = 30.0) -> dict:

@@ -22,7 +22,7 @@ def _state(codec, seq, applied, latency_ns=300_000):
 def test_it_answers_every_state_at_once_with_zero_and_counts_misses_as_the_daemon_does(cfg_with):
     # a 10 ms deadline: the stand-in's own compute (real clock) never reaches it, unless the
     # machine stalls for that long between two lines
-    cfg = cfg_with(loop__rate_hz=100.0, daemon__reply_deadline_periods=1.0)
+    cfg = cfg_with(loop__rate_hz=100.0, daemon__reply_deadline_periods=1.0, daemon__max_consecutive_misses=100)
     sent = []
     s = StandIn(cfg, sent.append)
     codec = wire.Codec.from_config(cfg)
@@ -37,9 +37,23 @@ def test_it_answers_every_state_at_once_with_zero_and_counts_misses_as_the_daemo
                                                           (0.0, 0.0, 0.0), False)
                for c, c_seq in zip(sent, [0, 1, 2, 3, 6]))
     r = s.summary()
-    assert r["cycles"] == 5 and r["rejected"] == 1 and r["seq_gaps"] == 2
+    assert r["cycles"] == 5 and r["rejected"] == {"length": 1} and r["seq_gaps"] == 2 and r["faults"] == []
     assert r["deadline_misses_by_kind"] == {"gap": 1, "after_next_tick": 1, "reply_latency": 1, "compute": 0}
     assert r["deadline_misses"] == 3
+
+
+def test_a_fault_the_daemon_would_latch_is_counted_and_the_run_goes_on(cfg_with):
+    """The ride-through off and one miss a run: the daemon would be in FAULT (the bench
+    re-arms it); the stand-in counts the fault and starts its run again."""
+    cfg = cfg_with(loop__rate_hz=100.0, daemon__max_consecutive_misses=1, daemon__ride_through_s=0.001)
+    s = StandIn(cfg, lambda _: None)
+    codec = wire.Codec.from_config(cfg)
+    s.on_state(_state(codec, 0, wire.NO_SEQ), time.monotonic_ns())
+    s.on_state(_state(codec, 1, wire.NO_SEQ), time.monotonic_ns())    # our reply to 0 never applied
+    s.on_state(_state(codec, 2, 1), time.monotonic_ns())
+    r = s.summary()
+    assert [f["reason"] for f in r["faults"]] == ["deadline_misses"]
+    assert r["cycles"] == 3 and r["deadline_misses"] == 1
 
 
 @pytest.mark.process
