@@ -148,7 +148,10 @@ class Daemon:
         """Wire to a transport (DaemonPort, MemoryPort): from here on states run cycles.
         ``prepare`` readies the process for the loop (realtime.prepare_loop) in between."""
         self._port = port.open(self._on_device)
-        (prepare or (lambda: realtime.prepare_loop(self.cfg.realtime)))()
+        if prepare is None:
+            realtime.prepare_loop(self.cfg.realtime)
+        else:
+            prepare()
         port.receive_states(self.on_state)
 
     def leave_at_zero(self) -> None:

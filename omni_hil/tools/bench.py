@@ -25,7 +25,6 @@ from __future__ import annotations
 import collections
 import json
 import math
-import os
 import statistics
 import subprocess
 import sys
@@ -207,8 +206,7 @@ def standin_loop(cfg: OmniConfig, duration_s: float, out: Path,
     cfg = demo.loopback_config(cfg)
     path = demo.write_config(cfg, out / "config.yaml")
     py = sys.executable
-    argv, env = ((["-m", "device_emulator.cli", "--config", str(path), "--mode", "realtime"], None) if device is None
-                 else (["-m", device[0], "--config", str(path)], {**os.environ, **device[1]}))
+    argv, env = demo.device_command(device, path)
     with open(out / "emulator.log", "w") as emu_log:
         emulator = subprocess.Popen([py, *argv], stdout=emu_log, stderr=subprocess.STDOUT, env=env)
         try:

@@ -79,6 +79,14 @@ def wait_link(cfg: OmniConfig, daemon: subprocess.Popen, timeout_s: float, daemo
     raise RuntimeError(f"no link between daemon and emulator within {timeout_s:g} s")
 
 
+def device_command(device: tuple[str, dict[str, str]] | None, cfg_path: Path) -> tuple[list[str], dict | None]:
+    """(python arguments, environment or None) of the device side: the emulator in
+    realtime, or ``device`` = (module, extra environment), with the config at cfg_path."""
+    if device is None:
+        return ["-m", "device_emulator.cli", "--config", str(cfg_path), "--mode", "realtime"], None
+    return ["-m", device[0], "--config", str(cfg_path)], {**os.environ, **device[1]}
+
+
 def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: bool = False,
         monitor=None, device: tuple[str, dict[str, str]] | None = None,
         plant_overrides: dict[str, Any] | None = None, daemon_args: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -101,11 +109,7 @@ def run(cfg: OmniConfig, duration_s: float, out_dir: Path, log=print, foxglove: 
     py = sys.executable
     emu_log = open(out_dir / "emulator.log", "w")
     dmn_log = open(out_dir / "daemon.log", "w")
-    if device is None:
-        device_argv, device_env = (["-m", "device_emulator.cli", "--config", str(device_cfg_path), "--mode", "realtime"],
-                                   None)
-    else:
-        device_argv, device_env = ["-m", device[0], "--config", str(cfg_path)], {**os.environ, **device[1]}
+    device_argv, device_env = device_command(device, device_cfg_path if device is None else cfg_path)
     emulator = subprocess.Popen([py, *device_argv], stdout=emu_log, stderr=subprocess.STDOUT, env=device_env)
     daemon = subprocess.Popen([py, "-m", "omni_hil.cli", "run", "--config", str(cfg_path), "--out", str(out_dir)]
                               + (["--foxglove"] if foxglove else []) + list(daemon_args), stdout=dmn_log, stderr=subprocess.STDOUT)
