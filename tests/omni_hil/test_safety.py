@@ -1,4 +1,6 @@
 import math
+import random
+import struct
 
 import pytest
 
@@ -32,6 +34,29 @@ def test_slew_limit(cfg):
     assert out.command.torque_nm[0] == pytest.approx(2 * step)
     s, out = apply(cfg, s, (-0.2, 0.0, 0.0), dt=dt)
     assert out.command.torque_nm[0] == pytest.approx(step)
+
+
+def test_the_clamp_is_the_builtins_bit_for_bit():
+    """safety._clamp replaces min(max(min(max(raw, lo), hi), -limit), limit): the same float,
+    signed zeros and ties included (compared by their bytes)."""
+    rng = random.Random(7)
+    specials = [0.0, -0.0, 0.2, -0.2, 0.35, 1e-300, -1e-300, 5e-324]
+
+    def v() -> float:
+        return rng.choice(specials) if rng.random() < 0.4 else rng.uniform(-0.5, 0.5)
+
+    for _ in range(200_000):
+        raw, a, b, limit = v(), v(), v(), abs(v())
+        lo, hi = min(a, b), max(a, b)
+        want = min(max(min(max(raw, lo), hi), -limit), limit)
+        assert struct.pack("<d", safety._clamp(raw, lo, hi, limit)) == struct.pack("<d", want), (raw, lo, hi, limit)
+
+
+def test_the_results_are_the_named_types(cfg):
+    """apply builds its tuples with tuple.__new__: they are still Command, SafetyState, SafetyOutput."""
+    s, out = apply(cfg, safety.SafetyState(), (0.1, -0.1, 0.0))
+    assert type(s) is safety.SafetyState and type(out) is safety.SafetyOutput
+    assert type(out.command) is safety.Command and out.command.enable and s.last_nm == out.command.torque_nm
 
 
 @pytest.mark.parametrize("kwargs, reason", [
