@@ -12,6 +12,10 @@ estimator:                            # 30 Hz: above the velocity loop's bandwid
   cutoff_hz: 30.0                     # limit-cycles a frictionless arm; 20 Hz the lightest late one);
   stages: 2                           # two stages for the counts
 
+transport:
+  low_latency: true                   # no transmission queue and thread hand-off per put, on both ends
+                                      # that enable it: about 15% off the reply latency (docs/timing.md)
+
 controller:
   step: compiled                      # the same cycle in C, bit-identical: about 3x faster (docs/timing.md)
   robust_adaptive:

@@ -84,6 +84,7 @@ transport:
   device_id: omni0
   mode: peer
   multicast_scouting: false
+  low_latency: false                    # Zenoh's low-latency transport (configs/1khz.yaml turns it on)
   reconnect_initial_s: 0.1
   reconnect_max_s: 1.0
   daemon:                               # the controller connects to the device side,

@@ -301,6 +301,11 @@ class TransportConfig(_Cfg):
                                     description="device id: one key chunk, at most 16 ASCII characters (it is on the wire)")]
     mode: Literal["peer", "client"] = Field(description="Zenoh mode: peer, or client through a router")
     multicast_scouting: bool = Field(description="Zenoh multicast scouting (off on a lab network you do not own)")
+    low_latency: bool = Field(description=(
+        "Zenoh's low-latency unicast transport: a put is written to the link on the caller's thread, with no "
+        "transmission queue, and without Zenoh QoS (priorities), which it excludes. Used on a link only when both "
+        "ends enable it; with one end off the link opens with the default transport, without QoS "
+        "(docs/wire-protocol.md)"))
     reconnect_initial_s: Pos = Field(description="first retry period of a lost connect endpoint [s]")
     reconnect_max_s: Pos = Field(description="longest retry period of a lost connect endpoint [s]")
     daemon: EndpointsConfig

@@ -150,6 +150,8 @@ def router_config(cfg: OmniConfig) -> dict[str, Any]:
         raise SecurityError("security.enabled is false: a router without authentication would let anyone in")
     sec = cfg.security
     transport: dict[str, Any] = {"auth": {"usrpwd": {"dictionary_file": str(_users_file(cfg))}}}
+    if cfg.transport.low_latency:      # the router's links to both sides, as the sides' own (transport.low_latency)
+        transport["unicast"] = {"lowlatency": True, "qos": {"enabled": False}}
     if sec.tls:
         transport["link"] = {"tls": {
             "root_ca_certificate": _existing("security.ca_file", sec.ca_file),

@@ -34,9 +34,15 @@ def _zenoh_config(entries: dict[str, Any]) -> zenoh.Config:
     return conf
 
 
+def low_latency(tcfg: TransportConfig) -> dict[str, Any]:
+    """The Zenoh entries of ``transport.low_latency``: the low-latency transport needs QoS off."""
+    return {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False} if tcfg.low_latency else {}
+
+
 def session_config(tcfg: TransportConfig, endpoints: EndpointsConfig, login: Login | None = None) -> zenoh.Config:
     return _zenoh_config({
         **(login or {}),
+        **low_latency(tcfg),
         "mode": tcfg.mode,
         "scouting/multicast/enabled": tcfg.multicast_scouting,
         "connect/endpoints": list(endpoints.connect),

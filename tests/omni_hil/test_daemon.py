@@ -41,6 +41,31 @@ def test_lockstep_over_zenoh_gives_the_sims_torques_bit_for_bit(loop, tmp_path):
     assert got == expected
 
 
+@pytest.mark.parametrize("emulator_low_latency", [True, False], ids=["both", "daemon-only"])
+def test_low_latency_on_one_end_or_both_runs_the_loop_bit_for_bit(loop, tmp_path, emulator_low_latency):
+    """transport.low_latency is negotiated: with both ends on, Zenoh's low-latency transport;
+    with one, the default one. Either way the loop runs, and the torques are the sim's."""
+    from omni_hil.config import with_overrides
+    from omni_hil.tools.demo import write_config
+
+    h = loop(daemon__stale_after_periods=1000.0, transport__low_latency=True)
+    emu_cfg = write_config(with_overrides(h.cfg, {"transport.low_latency": emulator_low_latency}), tmp_path / "emu.yaml")
+    trace = tmp_path / "trace.txt"
+    h.start_daemon(env={"RUST_LOG": "error,zenoh_transport::unicast::manager=debug"})   # it logs the transport it opened
+    emu = h.start_emulator("--mode", "lockstep", "--duration", "3", "--trace", str(trace), config=emu_cfg)
+    h.wait_status(lambda s: s["link_up"], what="link up")
+    assert h.ctl("enable")["ok"]
+    assert emu.wait(timeout=120) == 0
+    got = [line.split() for line in trace.read_text().splitlines()]
+    expected = []
+    sim.run(h.cfg, 3.0, on_cycle=lambda s, d: expected.append([str(s.seq)] + [t.hex() for t in d.torque_nm]))
+    assert len(got) == 300 and got == expected
+    # the daemon's transport to its peer, the emulator (the others are the test's ctl clients)
+    opened = [line for line in (tmp_path / "daemon.log").read_text().splitlines()
+              if "New transport opened" in line and "whatami: peer" in line]
+    assert opened and all(f"lowlatency: {str(emulator_low_latency).lower()}" in line for line in opened), opened
+
+
 def test_an_idle_lockstep_device_repeats_its_state_at_the_loop_rate_not_faster(loop):
     h = loop(daemon__stale_after_periods=1000.0)
     h.start_daemon()

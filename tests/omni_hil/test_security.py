@@ -301,3 +301,14 @@ def _status_eventually(h, pred, what: str, after_router) -> dict:
     time.sleep(1.0)
     after_router()
     return h.wait_status(pred, timeout_s=20.0, what=what)
+
+
+def test_the_loop_runs_through_the_router_over_tls_with_low_latency(secure):
+    """transport.low_latency with security: the router's links to both sides open the
+    low-latency transport too (router_config), and the loop runs through it."""
+    h = secure(tls=True, transport__low_latency=True, **TOLERANT)
+    assert security.router_config(h.cfg)["transport"]["unicast"] == {"lowlatency": True, "qos": {"enabled": False}}
+    h.start_router()
+    _running_behind(h)
+    st = h.wait_status(lambda s: s["cycles_this_run"] > 200, what="200 cycles")
+    assert st["mode"] == "RUNNING" and not st["fault"]

@@ -33,9 +33,10 @@ class LoopHarness:
     def _env(self, extra: dict | None = None) -> dict:
         return cli.env(extra)
 
-    def start_emulator(self, *args: str, name: str = "emulator") -> subprocess.Popen:
+    def start_emulator(self, *args: str, name: str = "emulator", config: Path | None = None) -> subprocess.Popen:
+        """The emulator on the loop's config, or on ``config`` (a file written by the test)."""
         log = open(self.tmp / f"{name}.log", "a")
-        p = subprocess.Popen([sys.executable, "-m", "device_emulator.cli", "--config", str(self.cfg_path), *args],
+        p = subprocess.Popen([sys.executable, "-m", "device_emulator.cli", "--config", str(config or self.cfg_path), *args],
                              env=self._env(), stdout=log, stderr=subprocess.STDOUT)
         self.procs.append(p)
         return p
