@@ -19,7 +19,7 @@ from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.config import OmniConfig
 from omni_hil.control.faults import DeviceFault, Fault, Reason
-from omni_hil.daemon.deadlines import DeadlineMonitor, Verdict
+from omni_hil.daemon.deadlines import NONE, DeadlineMonitor, Verdict
 from omni_hil.daemon.misses import Miss
 from omni_hil.daemon.stalls import StallReport
 from omni_hil.daemon.input_gate import InputGate
@@ -122,6 +122,8 @@ class DaemonCore:
         out.append(Decision.rejected(reason))
 
     def _timing(self, verdict: Verdict, t_ns: int, out: list[Decision]) -> None:
+        if verdict is NONE:          # most cycles: nothing to decide (and no generator to build)
+            return
         out.extend(Decision.missed(m) for m in verdict.misses)
         if verdict.stall is not None:
             out.append(Decision.stalled(verdict.stall))
@@ -138,36 +140,40 @@ class DaemonCore:
 
     # ------------------------------------------------------------------ one state
     def on_state(self, payload: bytes, rx_ns: int) -> Outcome:
+        # Every line here runs before the put, 1000 times a second at 1 kHz: the mode is read
+        # off the supervisor (sup.mode, not the property), and nothing is built that is not used.
         out: list[Decision] = []
-        running = self.modes.mode is Mode.RUNNING
+        modes = self.modes
+        sup = modes.sup
+        running = sup.mode is Mode.RUNNING
         a = self.gate.admit(payload, rx_ns, running)
-        if a.msg is None:
+        m = a.msg
+        if m is None:
             self._reject(a.reject, out)                      # type: ignore[arg-type]
             if a.out_of_order_fault:
                 self._fault(rx_ns, Fault.OUT_OF_ORDER_SAMPLES, out)   # two publishers, or a link replaying
             return Outcome(None, safety.ZERO, None, None, None, out)
-        m = a.msg
         self.samples_handled += 1
-        self._timing(self.timing.on_sample(m, rx_ns, a.gap, a.interval_ns, running, self.modes.running_cycles > 0),
+        self._timing(self.timing.on_sample(m, rx_ns, a.gap, a.interval_ns, running, modes.running_cycles > 0),
                      rx_ns, out)
-        if m.faults and self.modes.mode in (Mode.ARMED, Mode.RUNNING):
+        if m.faults and sup.mode in (Mode.ARMED, Mode.RUNNING):
             self._fault(rx_ns, DeviceFault(m.faults), out)
 
-        if self.modes.mode is Mode.ARMED:
+        if sup.mode is Mode.ARMED:
             if a.gap:
-                self.modes.still.clear()    # samples lost: the arm was not watched, stillness counts anew
-            started, e = self.modes.armed_sample(m.counts, rx_ns)
+                modes.still.clear()    # samples lost: the arm was not watched, stillness counts anew
+            started, e = modes.armed_sample(m.counts, rx_ns)
             if started:
                 self._start_run(rx_ns, out)
             elif e is not None:
                 out.append(Decision.moved(e))
 
-        if self.modes.mode is not Mode.RUNNING:
+        if sup.mode is not Mode.RUNNING:
             return Outcome(m, safety.ZERO, None, None, None, out)
-        ctrl, command, diag = self.control.step(self.modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts,
-                                                                        bool(m.flags & wire.FLAG_WATCHDOG)))
-        self.modes.ran(ctrl)
-        run = self.modes.run_index
+        ctrl, command, diag = self.control.step(modes.ctrl, Sample(m.seq, m.device_time_ns, m.counts,
+                                                                   bool(m.flags & wire.FLAG_WATCHDOG)))
+        modes.ran(ctrl)
+        run = modes.run_index
         if diag.new_fault is not None:
             self._fault(rx_ns, diag.new_fault, out)
             command = safety.ZERO
