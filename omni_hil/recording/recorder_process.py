@@ -21,7 +21,7 @@ killed daemon still leaves a complete log up to its last cycle. Only a kill of b
 loses the last chunk (``recording.chunk_interval_s``).
 
 Frames on the pipe: a 4-byte little-endian length, then the pickled record tuple (the
-same tuples ``RecordIntake`` builds), or a list of them (``recording.batch_records``: at
+tuples ``RecordIntake`` builds, a cycle record's NamedTuples as plain tuples: ``flat``), or a list of them (``recording.batch_records``: at
 1 kHz one pickle and one write per batch halve the pickling and wake the child a tenth as
 often; a kill -9 of the daemon then loses its unfinished batch too); the first frame is
 the child's setup.
@@ -37,24 +37,61 @@ import select
 import signal
 import subprocess
 import sys
-import termios
 import threading
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from omni_hil.config import OmniConfig
-from omni_hil.recording.recorder import RecordIntake
+from omni_hil.control.cycle import CycleState, Diagnostics
+from omni_hil.control.estimator import EstimatorState
+from omni_hil.control.safety import SafetyState
+from omni_hil.recording.recorder import _CYCLE, RecordIntake
 
 REPORT_PERIOD_S = 0.2
 CHILD_TIMEOUT_S = 60.0        # the child's start, and its drain and finish at close
 PIPE_BYTES = 1 << 20          # the pipe's capacity (Linux F_SETPIPE_SZ; the default 64 KiB is 70 ms at 1 kHz)
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
-_F_GETPIPE_SZ = getattr(fcntl, "F_GETPIPE_SZ", 1032)
 
 
 def _frame(obj: Any) -> bytes:
     data = pickle.dumps(obj, protocol=5)
     return len(data).to_bytes(4, "little") + data
+
+
+# ---------------------------------------------------------------- cycle records on the pipe
+# Pickling a NamedTuple calls its Python __getnewargs__ for each one. A cycle record holds
+# six (the Diagnostics, the CycleState and the estimator's, the law's and safety's states
+# in it): a batch of 10 took 80 µs to pickle on the loop's thread (warm). So a cycle record
+# crosses the pipe with those as plain tuples (flattening and pickling 10: 18 µs), and the
+# child builds the same NamedTuples again before its Recorder sees the record.
+
+def _is_named(x: Any) -> bool:
+    return isinstance(x, tuple) and hasattr(type(x), "_fields")
+
+
+def flat(item: tuple) -> tuple:
+    """A record as it crosses the pipe: a cycle record's NamedTuples as plain tuples."""
+    if item[0] != _CYCLE:
+        return item
+    d, c = item[6], item[7]
+    if c is not None:
+        law = c.law
+        named = _is_named(law)            # a law's state may be any object, or None
+        c = (c.cycle, c.t0_ns, c.t_prev_ns, c.seq_prev, c.x_start_m, tuple(c.est),
+             type(law) if named else None, tuple(law) if named else law, tuple(c.safety))
+    return (*item[:6], None if d is None else tuple(d), c, *item[8:])
+
+
+def rebuilt(item: tuple) -> tuple:
+    """``flat``'s inverse: the record as the loop made it."""
+    if item[0] != _CYCLE:
+        return item
+    d, c = item[6], item[7]
+    if c is not None:
+        cycle, t0, t_prev, seq_prev, x_start, est, law_type, law, safe = c
+        c = CycleState(cycle, t0, t_prev, seq_prev, x_start, EstimatorState._make(est),
+                       law if law_type is None else law_type._make(law), SafetyState._make(safe))
+    return (*item[:6], None if d is None else Diagnostics._make(d), c, *item[8:])
 
 
 class RecorderProcess(RecordIntake):
@@ -72,6 +109,7 @@ class RecorderProcess(RecordIntake):
         self._lock = threading.Lock()     # the loop's thread and the main thread both put
         self._batch_size = cfg.recording.batch_records
         self._batch: list[tuple] = []     # records not yet written (batch_records > 1)
+        self._rest = memoryview(b"")      # the part of a frame the pipe has not taken yet
         self._proc = subprocess.Popen([sys.executable, "-m", "omni_hil.recording.recorder_process"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         assert self._proc.stdin is not None and self._proc.stdout is not None
@@ -97,10 +135,6 @@ class RecorderProcess(RecordIntake):
             fcntl.fcntl(self._fd, _F_SETPIPE_SZ, PIPE_BYTES)
         except OSError:
             pass                          # a smaller pipe drops sooner; the counters say so
-        try:
-            self._capacity = fcntl.fcntl(self._fd, _F_GETPIPE_SZ)
-        except OSError:
-            self._capacity = 1 << 16      # Linux's default
         self._reader = threading.Thread(target=self._read_reports, name="recorder-reports", daemon=True)
         self._reader.start()
 
@@ -109,6 +143,7 @@ class RecorderProcess(RecordIntake):
         if self.error is not None:
             self._dropped_here += 1
             return
+        item = flat(item)
         if self._batch_size == 1:
             frame = _frame(item)
             with self._lock:
@@ -127,10 +162,13 @@ class RecorderProcess(RecordIntake):
 
     def _write(self, frame: bytes, records: int) -> None:
         """One frame of `records` records into the pipe, or all of them dropped. Holds the lock.
-        A frame over PIPE_BUF could be written in part and leave the loop waiting for the
-        rest: one that would not fit whole in the pipe now is dropped instead."""
-        if len(frame) > select.PIPE_BUF and self._unread() + len(frame) > self._capacity:
-            self._dropped_here += records
+
+        A frame over PIPE_BUF may go in part (the pipe counts its room in pages, so no byte
+        count says beforehand whether it fits). Its rest waits here, and goes first, before
+        any new frame, at the next write; until it has gone whole, new records are dropped
+        and counted. So the stream stays whole and the loop never waits for the child."""
+        if self._rest and not self._send_rest():
+            self._dropped_here += records       # the child is behind: the rest still waits
             return
         try:
             n = os.write(self._fd, frame)
@@ -141,29 +179,22 @@ class RecorderProcess(RecordIntake):
             self._dropped_here += records
             self._error_here = self._error_here or self._gone()
             return
-        if n < len(frame):            # only a frame over PIPE_BUF can be split: finish it
-            self._write_rest(memoryview(frame)[n:])
+        if n < len(frame):
+            self._rest = memoryview(frame)[n:]
         self.enqueued += records
 
-    def _unread(self) -> int:
-        """Bytes in the pipe the child has not read yet (Linux FIONREAD; 0 where refused)."""
-        try:
-            buf = bytearray(4)
-            fcntl.ioctl(self._fd, termios.FIONREAD, buf)
-            return int.from_bytes(buf, sys.byteorder)
-        except OSError:
-            return 0
-
-    def _write_rest(self, rest: memoryview) -> None:
-        while rest:
-            select.select([], [self._fd], [], 1.0)
+    def _send_rest(self) -> bool:
+        """More of a frame the pipe took in part; True once all of it is in."""
+        while self._rest:
             try:
-                rest = rest[os.write(self._fd, rest):]
+                self._rest = self._rest[os.write(self._fd, self._rest):]
             except BlockingIOError:
-                continue
-            except OSError:
+                return False
+            except (OSError, ValueError):
+                self._rest = memoryview(b"")
                 self._error_here = self._error_here or self._gone()
-                return
+                return False
+        return True
 
     # ------------------------------------------------------------ what the child says
     def _read_report(self, timeout_s: float) -> dict[str, Any] | None:
@@ -216,6 +247,7 @@ class RecorderProcess(RecordIntake):
             if self._proc.stdin is not None and not self._proc.stdin.closed:
                 if self.error is None:
                     os.set_blocking(self._fd, True)    # the last batch, however full the pipe
+                    self._send_rest()
                     self._flush()
                 try:
                     self._proc.stdin.close()
@@ -299,9 +331,9 @@ def child_main() -> int:
     while (item := _read_frame(inp)) is not None:
         if type(item) is list:            # a batch (recording.batch_records)
             for one in item:
-                rec.put(one)
+                rec.put(rebuilt(one))
         else:
-            rec.put(item)
+            rec.put(rebuilt(item))
     stop.set()
     t.join()
     report({"final": rec.close()})

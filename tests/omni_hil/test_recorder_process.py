@@ -50,9 +50,11 @@ def test_every_record_reaches_the_file_and_the_counters_say_so(cfg, tmp_path, ba
     assert rec.close() == c                       # twice is fine
 
 
-@pytest.mark.parametrize("batch", [1, 10])    # 10: frames over PIPE_BUF, dropped whole, never half-written
+@pytest.mark.parametrize("batch", [1, 10])    # 10: frames over PIPE_BUF, dropped whole; one taken in part finishes later
 def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop(cfg, tmp_path, batch):
-    """The child stopped (SIGSTOP): the pipe fills, the loop's puts drop and count."""
+    """The child stopped (SIGSTOP): the pipe fills, the loop's puts drop and count, and go on
+    dropping without ever waiting; a frame the pipe took in part is finished later, so the
+    file still reads back whole, every record that was not dropped in it."""
     items = _records(cfg, 2.0)
     cfg = with_overrides(cfg, {"recording.batch_records": batch})
     rec = RecorderProcess(cfg, tmp_path, "s", "daemon")
@@ -63,6 +65,9 @@ def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop
             rec.cycle(*items[n % len(items)])
             n += 1
         assert rec.dropped > 0, "the pipe never filled"
+        for _ in range(1000):                     # a full pipe: these return at once, dropped
+            rec.cycle(*items[n % len(items)])
+            n += 1
     finally:
         os.kill(rec._proc.pid, signal.SIGCONT)
     c = rec.close()
@@ -70,6 +75,36 @@ def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop
     assert c["records_dropped"] % batch == 0 or batch == 1     # a batch goes whole or not at all
     assert c["messages_written"] >= c["records_enqueued"]     # each cycle record is at least one message
     assert c["error"] is None
+    info = logs.read_info(tmp_path / "s.mcap")
+    assert not info.truncated
+    assert sum(1 for _ in logs.iter_messages(info, [schemas.TOPIC_IO])) == c["records_enqueued"]
+
+
+def test_a_frame_the_pipe_takes_in_part_is_finished_later_and_the_loop_never_waits(cfg, tmp_path, monkeypatch):
+    """A one-page pipe and frames of two or more pages: every frame goes in part. Its rest
+    waits in the loop's process and goes first at a later write (new records dropped until
+    then); the file reads back whole."""
+    from omni_hil.recording import recorder_process
+
+    monkeypatch.setattr(recorder_process, "PIPE_BYTES", 4096)
+    items = _records(cfg, 1.0)
+    cfg = with_overrides(cfg, {"recording.batch_records": 10})
+    rec = RecorderProcess(cfg, tmp_path, "p", "daemon")
+    os.kill(rec._proc.pid, signal.SIGSTOP)
+    try:
+        for args in items[:50]:
+            rec.cycle(*args)
+        assert len(rec._rest) > 0, "no frame went in part"
+        assert rec.dropped == 40 and rec.enqueued == 10      # the first batch in part, the rest dropped
+    finally:
+        os.kill(rec._proc.pid, signal.SIGCONT)
+    for args in items[50:]:
+        rec.cycle(*args)
+    c = rec.close()
+    assert c["error"] is None and c["records_enqueued"] + c["records_dropped"] == len(items)
+    info = logs.read_info(tmp_path / "p.mcap")
+    assert not info.truncated
+    assert sum(1 for _ in logs.iter_messages(info, [schemas.TOPIC_IO])) == c["records_enqueued"] >= 10
 
 
 def test_an_unwritable_place_fails_at_start_with_the_os_reason(cfg, tmp_path):
