@@ -21,7 +21,7 @@ killed daemon still leaves a complete log up to its last cycle. Only a kill of b
 loses the last chunk (``recording.chunk_interval_s``).
 
 Frames on the pipe: a 4-byte little-endian length, then the pickled record tuple (the
-tuples ``RecordIntake`` builds, a cycle record's NamedTuples as plain tuples: ``flat``), or a list of them (``recording.batch_records``: at
+same tuples ``RecordIntake`` builds), or a list of them (``recording.batch_records``: at
 1 kHz one pickle and one write per batch halve the pickling and wake the child a tenth as
 often; a kill -9 of the daemon then loses its unfinished batch too); the first frame is
 the child's setup.
@@ -42,10 +42,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from omni_hil.config import OmniConfig
-from omni_hil.control.cycle import CycleState, Diagnostics
-from omni_hil.control.estimator import EstimatorState
-from omni_hil.control.safety import SafetyState
-from omni_hil.recording.recorder import _CYCLE, RecordIntake
+from omni_hil.recording.recorder import RecordIntake
 
 REPORT_PERIOD_S = 0.2
 CHILD_TIMEOUT_S = 60.0        # the child's start, and its drain and finish at close
@@ -56,42 +53,6 @@ _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 def _frame(obj: Any) -> bytes:
     data = pickle.dumps(obj, protocol=5)
     return len(data).to_bytes(4, "little") + data
-
-
-# ---------------------------------------------------------------- cycle records on the pipe
-# Pickling a NamedTuple calls its Python __getnewargs__ for each one. A cycle record holds
-# six (the Diagnostics, the CycleState and the estimator's, the law's and safety's states
-# in it): a batch of 10 took 80 µs to pickle on the loop's thread (warm). So a cycle record
-# crosses the pipe with those as plain tuples (flattening and pickling 10: 18 µs), and the
-# child builds the same NamedTuples again before its Recorder sees the record.
-
-def _is_named(x: Any) -> bool:
-    return isinstance(x, tuple) and hasattr(type(x), "_fields")
-
-
-def flat(item: tuple) -> tuple:
-    """A record as it crosses the pipe: a cycle record's NamedTuples as plain tuples."""
-    if item[0] != _CYCLE:
-        return item
-    d, c = item[6], item[7]
-    if c is not None:
-        law = c.law
-        named = _is_named(law)            # a law's state may be any object, or None
-        c = (c.cycle, c.t0_ns, c.t_prev_ns, c.seq_prev, c.x_start_m, tuple(c.est),
-             type(law) if named else None, tuple(law) if named else law, tuple(c.safety))
-    return (*item[:6], None if d is None else tuple(d), c, *item[8:])
-
-
-def rebuilt(item: tuple) -> tuple:
-    """``flat``'s inverse: the record as the loop made it."""
-    if item[0] != _CYCLE:
-        return item
-    d, c = item[6], item[7]
-    if c is not None:
-        cycle, t0, t_prev, seq_prev, x_start, est, law_type, law, safe = c
-        c = CycleState(cycle, t0, t_prev, seq_prev, x_start, EstimatorState._make(est),
-                       law if law_type is None else law_type._make(law), SafetyState._make(safe))
-    return (*item[:6], None if d is None else Diagnostics._make(d), c, *item[8:])
 
 
 class RecorderProcess(RecordIntake):
@@ -143,7 +104,6 @@ class RecorderProcess(RecordIntake):
         if self.error is not None:
             self._dropped_here += 1
             return
-        item = flat(item)
         if self._batch_size == 1:
             frame = _frame(item)
             with self._lock:
@@ -331,9 +291,9 @@ def child_main() -> int:
     while (item := _read_frame(inp)) is not None:
         if type(item) is list:            # a batch (recording.batch_records)
             for one in item:
-                rec.put(rebuilt(one))
+                rec.put(one)
         else:
-            rec.put(rebuilt(item))
+            rec.put(item)
     stop.set()
     t.join()
     report({"final": rec.close()})

@@ -410,38 +410,3 @@ def test_foxglove_live_view_advertises_the_recorded_channels(loop):
     assert set(schemas.CHANNELS) <= set(topics)
     assert topics[schemas.TOPIC_TF]["schemaName"] == "foxglove.FrameTransforms"
     assert topics[schemas.TOPIC_CYCLE]["encoding"] == "json"
-
-
-def _shape(x):
-    """x's types, nested: a NamedTuple and the plain tuple of its fields differ here."""
-    return (type(x), tuple(_shape(v) for v in x)) if isinstance(x, tuple) else type(x)
-
-
-@pytest.mark.parametrize("config", ["default.yaml", "baseline_pd.yaml"])   # a law with a state, one without
-def test_a_cycle_record_crosses_the_recorder_pipe_flat_and_comes_back_the_same(config):
-    """recorder_process.flat sends a cycle record's NamedTuples as plain tuples (cheaper to
-    pickle on the loop's thread); rebuilt makes the same record again, types and all."""
-    import pickle
-
-    from omni_hil.config import load_config
-    from omni_hil.recording.recorder import _CYCLE
-    from omni_hil.recording.recorder_process import flat, rebuilt
-    from tests.support import CONFIGS
-
-    cfg = load_config(CONFIGS / config)
-    items: list[tuple] = []
-
-    class Capture:
-        def cycle(self, *args):
-            items.append((_CYCLE, *args))
-
-    sim.run(cfg, 0.5, recorder=Capture())
-    assert items
-    for item in items:
-        f = flat(item)
-        diag, ctrl = f[6], f[7]
-        assert type(diag) is tuple and type(ctrl) is tuple and all(type(v) is tuple for v in (ctrl[5], ctrl[8]))
-        back = rebuilt(pickle.loads(pickle.dumps(f, protocol=5)))
-        assert repr(back) == repr(item) and _shape(back) == _shape(item)   # repr: NaN equal to NaN, -0.0 kept
-    other = (item[0] + 1, *item[1:])          # not a cycle record: as it is
-    assert flat(other) is other and rebuilt(other) is other
