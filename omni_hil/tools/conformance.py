@@ -257,7 +257,10 @@ def _rejects(t: Tester, clause) -> bool | None:
     bad = malformed_commands(t, seq0)
     t.policy = lambda rx: None
     for _, data in bad:
+        # one a period, as a daemon puts: a burst on a congestion-control-DROP publisher
+        # lost some on a loaded host, and the count came out short
         t.put(data)
+        time.sleep(period_s)
     ms = _states(t.collect(max(0.3, 10 * period_s)))
     got = (ms[-1].rejected_commands - rej0) if ms else 0
     clause("malformed commands and one answering an unsent state are rejected and counted",
