@@ -25,20 +25,26 @@ from tests.support.notify import NotifyListener
 pytestmark = pytest.mark.process
 
 
-def test_lockstep_over_zenoh_gives_the_sims_torques_bit_for_bit(loop, tmp_path):
-    # Lock-step has no real-time deadline: a stall of the shared test machine must not fault it.
-    h = loop(daemon__stale_after_periods=1000.0)
+def _lockstep_matches_the_sim(h, tmp_path, seconds: float, daemon_env=None, emulator_config=None) -> None:
+    """The daemon, then the lock-step emulator for `seconds`, enabled: every torque it was
+    sent is the sim's, bit for bit."""
     trace = tmp_path / "trace.txt"
-    h.start_daemon()
-    emu = h.start_emulator("--mode", "lockstep", "--duration", "10", "--trace", str(trace))
+    h.start_daemon(env=daemon_env)
+    emu = h.start_emulator("--mode", "lockstep", "--duration", f"{seconds:g}", "--trace", str(trace),
+                           config=emulator_config)
     h.wait_status(lambda s: s["link_up"], what="link up")
     assert h.ctl("enable")["ok"]
     assert emu.wait(timeout=120) == 0
     got = [line.split() for line in trace.read_text().splitlines()]
     expected = []
-    sim.run(h.cfg, 10.0, on_cycle=lambda s, d: expected.append([str(s.seq)] + [t.hex() for t in d.torque_nm]))
-    assert len(got) == 1000
+    sim.run(h.cfg, seconds, on_cycle=lambda s, d: expected.append([str(s.seq)] + [t.hex() for t in d.torque_nm]))
+    assert len(got) == round(seconds * h.cfg.loop.rate_hz)
     assert got == expected
+
+
+def test_lockstep_over_zenoh_gives_the_sims_torques_bit_for_bit(loop, tmp_path):
+    # Lock-step has no real-time deadline: a stall of the shared test machine must not fault it.
+    _lockstep_matches_the_sim(loop(daemon__stale_after_periods=1000.0), tmp_path, 10.0)
 
 
 @pytest.mark.parametrize("emulator_low_latency", [True, False], ids=["both", "daemon-only"])
@@ -50,16 +56,8 @@ def test_low_latency_on_one_end_or_both_runs_the_loop_bit_for_bit(loop, tmp_path
 
     h = loop(daemon__stale_after_periods=1000.0, transport__low_latency=True)
     emu_cfg = write_config(with_overrides(h.cfg, {"transport.low_latency": emulator_low_latency}), tmp_path / "emu.yaml")
-    trace = tmp_path / "trace.txt"
-    h.start_daemon(env={"RUST_LOG": "error,zenoh_transport::unicast::manager=debug"})   # it logs the transport it opened
-    emu = h.start_emulator("--mode", "lockstep", "--duration", "3", "--trace", str(trace), config=emu_cfg)
-    h.wait_status(lambda s: s["link_up"], what="link up")
-    assert h.ctl("enable")["ok"]
-    assert emu.wait(timeout=120) == 0
-    got = [line.split() for line in trace.read_text().splitlines()]
-    expected = []
-    sim.run(h.cfg, 3.0, on_cycle=lambda s, d: expected.append([str(s.seq)] + [t.hex() for t in d.torque_nm]))
-    assert len(got) == 300 and got == expected
+    _lockstep_matches_the_sim(h, tmp_path, 3.0, emulator_config=emu_cfg,
+                              daemon_env={"RUST_LOG": "error,zenoh_transport::unicast::manager=debug"})  # it logs the transport it opened
     # the daemon's transport to its peer, the emulator (the others are the test's ctl clients)
     opened = [line for line in (tmp_path / "daemon.log").read_text().splitlines()
               if "New transport opened" in line and "whatami: peer" in line]
