@@ -150,8 +150,8 @@ class RecorderProcess(RecordIntake):
                 self._rest = self._rest[os.write(self._fd, self._rest):]
             except BlockingIOError:
                 return False
-            except (OSError, ValueError):
-                self._rest = memoryview(b"")
+            except (OSError, ValueError):     # the child is gone: its records (counted as
+                self._rest = memoryview(b"")  # enqueued) are lost with it, as the error says
                 self._error_here = self._error_here or self._gone()
                 return False
         return True
@@ -205,10 +205,11 @@ class RecorderProcess(RecordIntake):
         """Close the pipe; the child drains, finishes the file and reports. Safe to call twice."""
         with self._lock:
             if self._proc.stdin is not None and not self._proc.stdin.closed:
-                if self.error is None:
-                    os.set_blocking(self._fd, True)    # the last batch, however full the pipe
-                    self._send_rest()
-                    self._flush()
+                if self._error_here is None:           # the child reads: the rest of a frame goes
+                    os.set_blocking(self._fd, True)    # whole (and, without an error, the last batch),
+                    self._send_rest()                  # however full the pipe
+                    if self.error is None:
+                        self._flush()
                 try:
                     self._proc.stdin.close()
                 except OSError:
@@ -229,11 +230,15 @@ class RecorderProcess(RecordIntake):
 
 # ---------------------------------------------------------------- the child
 def _read_frame(inp: BinaryIO) -> Any:
+    """The next frame, or None at the end of the stream. A frame cut short is its end too:
+    the daemon was killed (or closed on an error) with the rest of a frame still waiting on
+    its side (RecorderProcess._write), and the file is finished with what came whole."""
     head = inp.read(4)
     if len(head) < 4:
         return None
-    data = inp.read(int.from_bytes(head, "little"))
-    return pickle.loads(data) if data else None
+    size = int.from_bytes(head, "little")
+    data = inp.read(size)
+    return pickle.loads(data) if data and len(data) == size else None
 
 
 def _yield_to_the_loop(sched: str, nice: int) -> None:

@@ -183,8 +183,11 @@ class DaemonPort:
 def _as_operator(tcfg: TransportConfig) -> tuple[TransportConfig, EndpointsConfig]:
     """How an operator's session reaches the daemon: a client of the one endpoint where the
     daemon listens (or, without a listener, where it connects: the router). A peer would
-    also connect to every peer it hears of (gossip), and hang on a frozen device process."""
-    return (tcfg.model_copy(update={"mode": "client"}),
+    also connect to every peer it hears of (gossip), and hang on a frozen device process.
+    Never on the low-latency transport: there a put writes the socket and waits when it is
+    full, so a suspended watcher would hold up the daemon's status; on the default one the
+    daemon's puts to it are dropped instead (congestion control DROP)."""
+    return (tcfg.model_copy(update={"mode": "client", "low_latency": False}),
             EndpointsConfig(connect=list(tcfg.daemon.listen or tcfg.daemon.connect), listen=[]))
 
 

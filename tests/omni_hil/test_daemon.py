@@ -58,10 +58,13 @@ def test_low_latency_on_one_end_or_both_runs_the_loop_bit_for_bit(loop, tmp_path
     emu_cfg = write_config(with_overrides(h.cfg, {"transport.low_latency": emulator_low_latency}), tmp_path / "emu.yaml")
     _lockstep_matches_the_sim(h, tmp_path, 3.0, emulator_config=emu_cfg,
                               daemon_env={"RUST_LOG": "error,zenoh_transport::unicast::manager=debug"})  # it logs the transport it opened
-    # the daemon's transport to its peer, the emulator (the others are the test's ctl clients)
-    opened = [line for line in (tmp_path / "daemon.log").read_text().splitlines()
-              if "New transport opened" in line and "whatami: peer" in line]
-    assert opened and all(f"lowlatency: {str(emulator_low_latency).lower()}" in line for line in opened), opened
+    # the daemon's transport to its peer, the emulator; the test's ctl clients are operator
+    # sessions, never low-latency (a suspended one must not hold up the daemon's puts)
+    lines = [line for line in (tmp_path / "daemon.log").read_text().splitlines() if "New transport opened" in line]
+    peers = [line for line in lines if "whatami: peer" in line]
+    clients = [line for line in lines if "whatami: client" in line]
+    assert peers and all(f"lowlatency: {str(emulator_low_latency).lower()}" in line for line in peers), peers
+    assert clients and all("lowlatency: false" in line for line in clients), clients
 
 
 def test_an_idle_lockstep_device_repeats_its_state_at_the_loop_rate_not_faster(loop):

@@ -107,6 +107,29 @@ def test_a_frame_the_pipe_takes_in_part_is_finished_later_and_the_loop_never_wai
     assert sum(1 for _ in logs.iter_messages(info, [schemas.TOPIC_IO])) == c["records_enqueued"] >= 10
 
 
+def test_a_daemon_gone_with_a_frame_half_sent_leaves_a_finished_file(cfg, tmp_path, monkeypatch):
+    """The daemon's end of the pipe closes (a kill -9) while the rest of a frame waits on
+    its side: the child reads a frame cut short as the end, and finishes the file."""
+    from omni_hil.recording import recorder_process
+
+    monkeypatch.setattr(recorder_process, "PIPE_BYTES", 4096)
+    items = _records(cfg, 1.0)
+    cfg = with_overrides(cfg, {"recording.batch_records": 10})
+    rec = RecorderProcess(cfg, tmp_path, "k", "daemon")
+    os.kill(rec._proc.pid, signal.SIGSTOP)
+    try:
+        for args in items[:10]:
+            rec.cycle(*args)
+        assert len(rec._rest) > 0, "no frame went in part"
+        rec._proc.stdin.close()                   # as a kill -9 of the daemon would: the rest never goes
+    finally:
+        os.kill(rec._proc.pid, signal.SIGCONT)
+    c = rec.close()
+    assert c["error"] is None, c
+    info = logs.read_info(tmp_path / "k.mcap")
+    assert not info.truncated
+
+
 def test_an_unwritable_place_fails_at_start_with_the_os_reason(cfg, tmp_path):
     """In the daemon's process, before the link opens (cmd_run prints 'cannot record to')."""
     blocker = tmp_path / "a-file"
