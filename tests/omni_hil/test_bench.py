@@ -45,7 +45,8 @@ def test_bench_quick_reports_every_section(tmp_path):
             assert sum(f["deadline_misses_by_kind"].values()) == f["deadline_misses"]
     for name in ("100 Hz", "1 kHz"):
         x = r["derived"][f"floor_ratios_{name}"]
-        assert x["misses"] >= 0                     # 0: the floor missed and the daemon did not
+        # 0: the floor missed and the daemon did not; None (inf in JSON): the floor missed none, the daemon some
+        assert x["misses"] is None or x["misses"] >= 0
         assert 0 < x["p50"] < math.inf and 0 < x["p99"] < math.inf
     assert len(r["bridge"]["1000"]["pairs"]) == 2
     assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr
