@@ -250,7 +250,9 @@ def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
     r: dict[str, Any] = {"pairs": len(ps)}
     for side in ("standin", "daemon"):
         r[side] = {"misses_per_10k": pooled(side), "p50_us": median(side, "p50"), "p99_us": median(side, "p99"),
-                   "faults": sum(len(p[side]["faults"]) for p in ps)}
+                   "faults": sum(len(p[side]["faults"]) for p in ps),
+                   # which (the pairs' directories are gone when the bench ends)
+                   "fault_reasons": sorted({str(f["reason"]) for p in ps for f in p[side]["faults"]})}
     f, d = r["standin"], r["daemon"]
     # no miss on either side: the ratio is 1 (nothing to tell them apart); none on the floor's only: inf
     r["ratio"] = {"misses": (d["misses_per_10k"] / f["misses_per_10k"] if f["misses_per_10k"]
@@ -485,7 +487,8 @@ def _pair_rows(name: str, pr: dict[str, Any], derived: dict[str, Any], section: 
              f"{f['misses_per_10k']:.1f}, {_f(f['p50_us'])}, {_f(f['p99_us'])} | "
              f"{d['misses_per_10k']:.1f}, {_f(d['p50_us'])}, {_f(d['p99_us'])}", f"{pr['pairs']} pairs: {each} per 10k"),
             (f"{section}. {name} daemon ÷ floor: misses, p50, p99; faults",
-             f"{x['misses']:.2f}×, {x['p50']:.2f}×, {x['p99']:.2f}×; {d['faults']}", target)]
+             f"{x['misses']:.2f}×, {x['p50']:.2f}×, {x['p99']:.2f}×; {d['faults']}"
+             + (f" ({', '.join(d['fault_reasons'])})" if d["fault_reasons"] else ""), target)]
 
 
 def _loop_rows(name: str, l: dict, e: dict, derived: dict[str, Any]) -> list[Row]:
