@@ -80,24 +80,34 @@ def test_a_recorder_that_falls_behind_drops_and_counts_and_never_blocks_the_loop
     assert sum(1 for _ in logs.iter_messages(info, [schemas.TOPIC_IO])) == c["records_enqueued"]
 
 
-def test_a_frame_the_pipe_takes_in_part_is_finished_later_and_the_loop_never_waits(cfg, tmp_path, monkeypatch):
-    """A one-page pipe and frames of two or more pages: every frame goes in part. Its rest
-    waits in the loop's process and goes first at a later write (new records dropped until
-    then); the file reads back whole."""
+def _half_sent(cfg, tmp_path, monkeypatch, stem: str, n: int, then=lambda rec: None):
+    """A recorder on a one-page pipe (frames of 10 records take two or more pages), its
+    child stopped while the loop hands it the first n records: the first frame goes in
+    part, and its rest waits in the loop's process. ``then(rec)`` runs before the child
+    goes on. Returns the recorder and the records."""
     from omni_hil.recording import recorder_process
 
     monkeypatch.setattr(recorder_process, "PIPE_BYTES", 4096)
     items = _records(cfg, 1.0)
-    cfg = with_overrides(cfg, {"recording.batch_records": 10})
-    rec = RecorderProcess(cfg, tmp_path, "p", "daemon")
+    rec = RecorderProcess(with_overrides(cfg, {"recording.batch_records": 10}), tmp_path, stem, "daemon")
     os.kill(rec._proc.pid, signal.SIGSTOP)
     try:
-        for args in items[:50]:
+        for args in items[:n]:
             rec.cycle(*args)
         assert len(rec._rest) > 0, "no frame went in part"
-        assert rec.dropped == 40 and rec.enqueued == 10      # the first batch in part, the rest dropped
+        then(rec)
     finally:
         os.kill(rec._proc.pid, signal.SIGCONT)
+    return rec, items
+
+
+def test_a_frame_the_pipe_takes_in_part_is_finished_later_and_the_loop_never_waits(cfg, tmp_path, monkeypatch):
+    """Every frame goes in part. Its rest goes first at a later write (new records dropped
+    until then); the file reads back whole."""
+    def dropped_meanwhile(rec):
+        assert rec.dropped == 40 and rec.enqueued == 10      # the first batch in part, the rest dropped
+
+    rec, items = _half_sent(cfg, tmp_path, monkeypatch, "p", 50, dropped_meanwhile)
     for args in items[50:]:
         rec.cycle(*args)
     c = rec.close()
@@ -110,24 +120,11 @@ def test_a_frame_the_pipe_takes_in_part_is_finished_later_and_the_loop_never_wai
 def test_a_daemon_gone_with_a_frame_half_sent_leaves_a_finished_file(cfg, tmp_path, monkeypatch):
     """The daemon's end of the pipe closes (a kill -9) while the rest of a frame waits on
     its side: the child reads a frame cut short as the end, and finishes the file."""
-    from omni_hil.recording import recorder_process
-
-    monkeypatch.setattr(recorder_process, "PIPE_BYTES", 4096)
-    items = _records(cfg, 1.0)
-    cfg = with_overrides(cfg, {"recording.batch_records": 10})
-    rec = RecorderProcess(cfg, tmp_path, "k", "daemon")
-    os.kill(rec._proc.pid, signal.SIGSTOP)
-    try:
-        for args in items[:10]:
-            rec.cycle(*args)
-        assert len(rec._rest) > 0, "no frame went in part"
-        rec._proc.stdin.close()                   # as a kill -9 of the daemon would: the rest never goes
-    finally:
-        os.kill(rec._proc.pid, signal.SIGCONT)
+    rec, _ = _half_sent(cfg, tmp_path, monkeypatch, "k", 10,
+                        lambda rec: rec._proc.stdin.close())   # as a kill -9 of the daemon would: the rest never goes
     c = rec.close()
     assert c["error"] is None, c
-    info = logs.read_info(tmp_path / "k.mcap")
-    assert not info.truncated
+    assert not logs.read_info(tmp_path / "k.mcap").truncated
 
 
 def test_an_unwritable_place_fails_at_start_with_the_os_reason(cfg, tmp_path):
