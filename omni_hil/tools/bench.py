@@ -244,13 +244,20 @@ def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
     def pooled(side: str) -> float:
         return sum(p[side]["deadline_misses"] for p in ps) / max(1, sum(p[side]["cycles"] for p in ps)) * 10_000
 
+    def measured(side: str, pct: str) -> list[float]:
+        """The runs' percentiles; a run whose device side applied none of its commands has
+        none (NaN in process, null once through JSON), and is left out."""
+        return [v for p in ps if (v := p[side]["latency_us"][pct]) is not None and v == v]
+
     def median(side: str, pct: str) -> float:
-        return statistics.median(p[side]["latency_us"][pct] for p in ps)
+        v = measured(side, pct)
+        return statistics.median(v) if v else math.nan
 
     r: dict[str, Any] = {"pairs": len(ps)}
     for side in ("standin", "daemon"):
         r[side] = {"misses_per_10k": pooled(side), "p50_us": median(side, "p50"), "p99_us": median(side, "p99"),
                    "faults": sum(len(p[side]["faults"]) for p in ps),
+                   "runs_without_latency": len(ps) - len(measured(side, "p50")),
                    # which (the pairs' directories are gone when the bench ends)
                    "fault_reasons": sorted({str(f["reason"]) for p in ps for f in p[side]["faults"]})}
     f, d = r["standin"], r["daemon"]
@@ -259,9 +266,14 @@ def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
                              else 1.0 if not d["misses_per_10k"] else math.inf),
                   "p50": d["p50_us"] / f["p50_us"], "p99": d["p99_us"] / f["p99_us"]}
     r["each"] = [{"standin_per_10k": _per10k(p["standin"]), "daemon_per_10k": _per10k(p["daemon"]),
-                  "p50": p["daemon"]["latency_us"]["p50"] / p["standin"]["latency_us"]["p50"],
-                  "p99": p["daemon"]["latency_us"]["p99"] / p["standin"]["latency_us"]["p99"]} for p in ps]
+                  "p50": _over(p["daemon"]["latency_us"]["p50"], p["standin"]["latency_us"]["p50"]),
+                  "p99": _over(p["daemon"]["latency_us"]["p99"], p["standin"]["latency_us"]["p99"])} for p in ps]
     return r
+
+
+def _over(a: float | None, b: float | None) -> float:
+    """a / b, NaN where either run has no figure (None once through JSON) or b is 0."""
+    return a / b if a is not None and b else math.nan
 
 
 # ------------------------------------------------------------ h. the real device side

@@ -87,3 +87,8 @@ def test_the_pairs_ratios_pool_the_misses_and_name_the_faults():
     assert r["standin"]["fault_reasons"] == [] and [round(e["p50"], 3) for e in r["each"]] == [1.2, 1.188]
     only_daemon = bench.pair_ratios([{"standin": run(1000, 0, 300, 600), "daemon": run(1000, 1, 330, 620)}])
     assert only_daemon["ratio"]["misses"] == math.inf
+    # a run whose device applied no command has no latency (null in JSON): left out, and counted
+    ps[1]["daemon"]["latency_us"] = {"p50": None, "p99": math.nan}
+    r = bench.pair_ratios(ps)
+    assert r["daemon"]["p50_us"] == 360 and r["daemon"]["p99_us"] == 700 and r["daemon"]["runs_without_latency"] == 1
+    assert math.isnan(r["each"][1]["p50"]) and math.isnan(r["each"][1]["p99"])
