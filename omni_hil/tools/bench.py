@@ -272,8 +272,8 @@ def pair_ratios(ps: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _over(a: float | None, b: float | None) -> float:
-    """a / b, NaN where either run has no figure (None once through JSON) or b is 0."""
-    return a / b if a is not None and b else math.nan
+    """a / b, NaN where either has no figure (None once through JSON, or 0)."""
+    return a / b if a and b else math.nan
 
 
 # ------------------------------------------------------------ h. the real device side
@@ -509,8 +509,8 @@ def _loop_rows(name: str, l: dict, e: dict, derived: dict[str, Any]) -> list[Row
     per10k = l["deadline_misses"] / max(1, l["cycles"]) * 10_000
     derived[f"misses_per_10k_{name}"] = per10k
     by_kind = l.get("deadline_misses_by_kind") or {}
-    ratio = (l["latency_us"]["p50"] or math.nan) / (e["p50"] or math.nan)
-    ratio99 = (l["latency_us"]["p99"] or math.nan) / (e["p99"] or math.nan)
+    ratio = _over(l["latency_us"]["p50"], e["p50"])
+    ratio99 = _over(l["latency_us"]["p99"], e["p99"])
     derived[f"latency_ratio_p50_{name}"] = ratio
     return [(f"b. loop {name}: reply latency p50/p99/max µs", _lat(l["latency_us"]), "p99 ≤ 1000" if target else ""),
             (f"b. loop {name}: period p50/p99/max µs", _lat(l.get("period_us", {})), ""),
