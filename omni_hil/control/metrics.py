@@ -128,15 +128,20 @@ def format_table(s: dict[str, Any]) -> str:
     def vec(v: Any, scale: float = 1.0, fmt: str = "{:.4g}") -> str:
         return "—" if v is None else "[" + ", ".join(fmt.format(x * scale) for x in v) + "]"
 
+    def num(v: Any, scale: float, fmt: str) -> str:
+        """A scalar, or a dash where the run has none (null in summary.json: no cycle ran,
+        e.g. a fault at the first one)."""
+        return "—" if v is None or v != v else fmt.format(v * scale)
+
     faults = ", ".join(f"{f['reason']} at {f['t_s']:.2f} s" for f in s["faults"]) or "none"
     unit, scale = estimate_display(s)
     rows = [
         ("law", s["law"]),
         ("duration", f"{s['duration_s']:g} s, {s['cycles']} cycles at {s['rate_hz']:g} Hz"),
-        (f"rms error (last {s['error_window_s']:g} s)", f"{s['rms_error_m'] * 1e3:.4f} mm"),
-        (f"max error (last {s['error_window_s']:g} s)", f"{s['max_abs_error_m'] * 1e3:.4f} mm"),
+        (f"rms error (last {s['error_window_s']:g} s)", num(s["rms_error_m"], 1e3, "{:.4f} mm")),
+        (f"max error (last {s['error_window_s']:g} s)", num(s["max_abs_error_m"], 1e3, "{:.4f} mm")),
         ("max |torque|", vec(s["max_abs_torque_nm"], 1e3, "{:.1f}") + " mN·m"),
-        ("saturated after blend", f"{s['saturated_fraction'] * 100:.2f} %"),
+        ("saturated after blend", num(s["saturated_fraction"], 100, "{:.2f} %")),
         ("phi_hat final", vec(s["phi_hat_final"], scale, "{:.3f}") + (f" {unit}" if unit else "")),
         ("phi_hat within bounds", str(s["phi_hat_within_bounds"])),
         ("faults", faults),

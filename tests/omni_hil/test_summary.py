@@ -34,3 +34,16 @@ def test_saturated_fraction_counts_cycles_after_the_blend(cfg_with):
     s = sim.run(c, 6.0, on_cycle=count)
     assert s["saturated_fraction"] == sat_after / total_after > 0.5
     assert acc.result()["cycles"] == 0
+
+
+def test_the_table_of_a_run_with_no_cycle_has_dashes_not_a_crash(cfg):
+    """A daemon that faults at its first cycle writes a summary whose figures are null
+    (`omni-hil demo` printed a traceback for it instead of the table)."""
+    import json
+
+    from omni_hil.control.metrics import json_safe
+
+    s = {**sim.run(cfg, 0.1), **json.loads(json.dumps(json_safe(SummaryAccumulator(cfg).result())))}
+    assert s["rms_error_m"] is None
+    table = format_table(s)
+    assert "rms error" in table and "—" in table.split("rms error")[1].splitlines()[0]
