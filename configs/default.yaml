@@ -14,6 +14,7 @@
 
 loop:
   rate_hz: 100.0
+  error_window_s: 20.0                  # the summary's error metrics: the last 20 s of the run
 
 device:
   counts_per_rev: 15000                 # public raw driver: ≈ 4.19e-4 rad per count
@@ -206,8 +207,7 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
         hd_elbow: absolute              # OpenHaptics reports θ3 absolute, like the paper (ROS: j2 − j1 is relative)
         frame_offset_mm: [0.0, 0.0, 0.0]  # HD_CURRENT_POSITION − 1000 f(θ): measure it with --fit-joint-map
 
-sim:
-  error_window_s: 20.0
+sim:                                    # the lock-step sim only (omni-hil sim, robustness, twin)
   plant: emulator                       # an omni_hil.plants entry point: this one is device_emulator's
   plant_config: null                    # a plugin plant's own section (its Config validates it)
   command_delay_periods: 0.0            # the command takes effect this long after its state (1: the next tick)

@@ -119,7 +119,7 @@ def _robustness_parser(sub) -> None:
     p.add_argument("--duration", type=positive_seconds, default=40.0, metavar="S", help="simulated seconds per run (default 40)")
     p.add_argument("--jobs", type=positive_int, metavar="N", help="parallel processes (default: every core this process may use)")
     p.add_argument("--max-rms-mm", type=positive_mm, default=0.1, metavar="MM",
-                   help="a plant passes with an rms error of the arm's true pose at most this, over sim.error_window_s (default 0.1)")
+                   help="a plant passes with an rms error of the arm's true pose at most this, over loop.error_window_s (default 0.1)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/robustness-<time>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

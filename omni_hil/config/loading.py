@@ -193,6 +193,7 @@ def _fill(base: dict[str, Any], data: dict[str, Any], prefix: str = "") -> tuple
 # are read in today's shape (a file or a --set with an old name says so on stderr).
 MOVED_FIELDS = {
     "emulator.watchdog_periods": "device.watchdog_periods",
+    "sim.error_window_s": "loop.error_window_s",     # the daemon's summary reads it too, not only the sim
     "transport.emulator": "transport.device",     # the device side's endpoints, emulator or bridge
     "security.bridge": "security.device",         # the device side's identity, emulator or bridge
 }

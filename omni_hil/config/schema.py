@@ -64,6 +64,8 @@ class DeviceConfig(_Cfg):
 # ----------------------------------------------------------------------- controller
 class LoopConfig(_Cfg):
     rate_hz: Annotated[float, Field(gt=0.0, le=10_000.0, description="control rate, one step per device sample [Hz]")]
+    error_window_s: Pos = Field(description=(
+        "the summary's error metrics (sim, daemon, replay, analyze) cover the last this many seconds of the loop [s]"))
 
     @property
     def period_ns(self) -> int:
@@ -554,11 +556,14 @@ class RecordingConfig(_Cfg):
 
 # ---------------------------------------------------------------------- sim / root
 class SimConfig(_Cfg):
-    error_window_s: Pos = Field(description="the summary's error metrics cover the last this many seconds [s]")
+    """The lock-step sim's own choices (omni-hil sim, and what runs it: robustness, twin). The
+    daemon and the bridge never read it, so a config may leave the section out: each field
+    then takes the default below, the emulator's plant with no command delay."""
+
     plant: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$", description=(
         "the plant omni-hil sim runs, by its name in the omni_hil.plants entry points: emulator (the "
-        "emulator's, configured by the emulator section), or one an installed package registers"))]
-    plant_config: dict[str, Any] | None = Field(description=(
+        "emulator's, configured by the emulator section), or one an installed package registers"))] = "emulator"
+    plant_config: dict[str, Any] | None = Field(default=None, description=(
         "the section of a plant that brings its own config class (its Config), validated by that class; "
         "null for the emulator"))
     command_delay_periods: Annotated[float, Field(ge=0.0, le=1.0, description=(
@@ -570,9 +575,10 @@ class SimConfig(_Cfg):
 
 class OmniConfig(_Cfg):
     """The root of the tree: one file configures the controller, the device facts, and the
-    device side it runs with. ``emulator`` and ``bridge`` belong to their consumers
-    (omni-emulator and sim; omni-bridge): a config for a real device needs no emulator
-    section (configs/real-omni.yaml), and one for the emulator no bridge section. A
+    device side it runs with. ``emulator``, ``bridge`` and ``sim`` belong to their consumers
+    (omni-emulator and sim; omni-bridge; the lock-step sim): a config for a real device needs
+    no emulator and no sim section (configs/real-omni.yaml), and one for the emulator no
+    bridge section. A
     consumer asks for its section with ``require``."""
 
     loop: LoopConfig
@@ -589,7 +595,8 @@ class OmniConfig(_Cfg):
     recording: RecordingConfig
     emulator: EmulatorConfig | None = Field(default=None, description="the emulated device (omni-emulator, omni-hil sim, demo)")
     bridge: BridgeConfig | None = Field(default=None, description="the real device's bridge (omni-bridge)")
-    sim: SimConfig
+    sim: SimConfig = Field(default_factory=SimConfig, description=(
+        "the lock-step sim (omni-hil sim, robustness, twin); optional: the daemon and the bridge never read it"))
 
     def require(self, section: str):
         """The section a consumer needs (emulator, bridge); a ConfigError naming it if absent."""

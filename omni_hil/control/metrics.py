@@ -17,10 +17,10 @@ from omni_hil.types import Vec3
 
 
 class ErrorWindow:
-    """‖e‖² of the last ``sim.error_window_s`` of cycles, and the rms and largest ‖e‖ over it."""
+    """‖e‖² of the last ``loop.error_window_s`` of cycles, and the rms and largest ‖e‖ over it."""
 
     def __init__(self, cfg: OmniConfig):
-        self._w: deque[float] = deque(maxlen=max(1, round(cfg.sim.error_window_s * cfg.loop.rate_hz)))
+        self._w: deque[float] = deque(maxlen=max(1, round(cfg.loop.error_window_s * cfg.loop.rate_hz)))
 
     def add(self, e: Vec3) -> None:
         self._w.append(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])

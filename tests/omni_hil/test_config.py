@@ -445,3 +445,29 @@ def test_a_recorded_config_older_than_a_field_inside_a_list_of_sections_still_lo
     assert c.bridge.devices[1].device_id == "omni1" and c.emulator is None
     assert set(filled) == {"bridge.rated_force_lever_m", "bridge.peak_time_s", "bridge.devices.0.joint_map.frame_offset_mm",
                            "bridge.devices.1.joint_map.frame_offset_mm"}
+
+
+def test_a_config_without_sim_and_emulator_sections_serves_the_daemon_and_the_bridge(tmp_path, capsys):
+    """Sections by consumer: the daemon and the bridge never read ``sim`` or ``emulator``, so
+    a real unit's config written without them (no extends) is valid, and the daemon's core
+    runs on it; the sim's fields then take their defaults."""
+    import yaml
+
+    from omni_hil import cli
+    from omni_hil.daemon.core import DaemonCore
+
+    data = yaml.safe_load((CONFIGS / "default.yaml").read_text())
+    del data["sim"], data["emulator"]
+    p = write(tmp_path, yaml.safe_dump(data))
+    c = load_config(p)
+    assert c.emulator is None and c.bridge is not None and c.loop.error_window_s == 20.0
+    assert c.sim.plant == "emulator" and c.sim.command_delay_periods == 0.0
+    DaemonCore(c)
+    assert cli.main(["check-config", "--config", str(p)]) == 0
+    assert "emulator: null" in capsys.readouterr().out
+
+
+def test_the_error_window_moved_from_sim_to_loop_and_an_old_file_says_so(tmp_path, capsys):
+    p = write(tmp_path, f"extends: {CONFIGS / 'default.yaml'}\nsim:\n  error_window_s: 5.0\n")
+    assert load_config(p).loop.error_window_s == 5.0
+    assert "sim.error_window_s is now loop.error_window_s" in capsys.readouterr().err

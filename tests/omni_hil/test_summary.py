@@ -7,7 +7,7 @@ from omni_hil.control.metrics import SummaryAccumulator, format_table
 
 
 def test_error_window_covers_the_last_seconds(cfg_with):
-    c = cfg_with(sim__error_window_s=2.0)
+    c = cfg_with(loop__error_window_s=2.0)
     diags = []
     summary = sim.run(c, 6.0, on_cycle=lambda s, d: diags.append(d))
     tail = np.array([d.e_m for d in diags[-200:]])
