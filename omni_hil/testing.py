@@ -18,6 +18,10 @@ too): ``check_law(LawClass, config)``.
    estimates as its estimate_spec names, within its bounds where it has them.
 
 A failure raises LawCheckError (an AssertionError) saying which clause and where.
+
+Without a config, ``check_law`` builds one that runs the law (``default_config``):
+configs/default.yaml with ``controller.law`` the law's name and its section, the default's
+own or its ``Config`` built from its defaults. The law need not be installed.
 """
 
 from __future__ import annotations
@@ -28,12 +32,14 @@ import math
 import random
 import struct
 import time
+from importlib.metadata import entry_points
 from typing import Any, Iterator, NamedTuple
 
 import orjson
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
-from omni_hil.config import OmniConfig, load_config
+from omni_hil import plugins
+from omni_hil.config import ConfigError, OmniConfig, config_from_dict, load_config
 from omni_hil.control.laws.base import LawInput, LawOutput, NominalModel
 
 
@@ -80,8 +86,7 @@ def no_clock(refused: list[str]) -> Iterator[None]:
         datetime.datetime = real_datetime  # type: ignore[misc]
 
 
-def _resolve(law_class: type, config: Any, model: NominalModel | None) -> tuple[Any, NominalModel, OmniConfig]:
-    """(the law's config, the nominal model, the tree giving the device limits and the rate)."""
+def _config_class(law_class: type) -> type[BaseModel]:
     cfg_class = getattr(law_class, "Config", None)
     if not (isinstance(cfg_class, type) and issubclass(cfg_class, BaseModel)):
         raise LawCheckError(f"{law_class.__name__}.Config must be a pydantic model (omni_hil.config.schema.LawConfig)")
@@ -89,11 +94,95 @@ def _resolve(law_class: type, config: Any, model: NominalModel | None) -> tuple[
     if mc.get("extra") != "forbid" or not mc.get("frozen"):
         raise LawCheckError(f"{law_class.__name__}.Config must be frozen and forbid unknown keys "
                             f"(subclass omni_hil.config.schema.LawConfig)")
+    return cfg_class
+
+
+def law_name(law_class: type) -> str | None:
+    """The name controller.law gives the law: that of its entry point in omni_hil.laws
+    (the one naming this class, not loaded to find it), else its ``name``; None if neither."""
+    target = f"{law_class.__module__}:{law_class.__qualname__}"
+    for ep in entry_points(group=plugins.LAWS):
+        if ep.value.replace(" ", "") == target:
+            return ep.name
+    name = getattr(law_class, "name", None)
+    return name if isinstance(name, str) and name else None
+
+
+@contextlib.contextmanager
+def _registered(name: str, law_class: type) -> Iterator[None]:
+    """While inside, controller.law ``name`` is law_class, installed or not (the config
+    schema's cache of law classes holds it); as it was afterwards."""
+    from omni_hil.config import schema
+
+    cache = schema._LAW_CLASSES
+    had, before = name in cache, cache.get(name)
+    cache[name] = law_class
+    try:
+        yield
+    finally:
+        if had:
+            cache[name] = before
+        else:
+            cache.pop(name, None)
+
+
+def _needs(cfg_class: type[BaseModel], err: ValidationError) -> str:
+    """What a Config needs that its defaults do not give: a value for each field without a
+    default (with its type), and the defaults it refuses."""
+    def typed(field: str) -> str:
+        ann = cfg_class.model_fields[field].annotation if field in cfg_class.model_fields else None
+        return field if ann is None else f"{field} ({ann.__name__ if isinstance(ann, type) else ann})"
+
+    missing = [typed(".".join(map(str, e["loc"]))) for e in err.errors() if e["type"] == "missing"]
+    bad = [f"{'.'.join(map(str, e['loc'])) or 'the model'}: {e['msg']}" for e in err.errors() if e["type"] != "missing"]
+    return "; ".join(([f"a value for {', '.join(missing)}"] if missing else [])
+                     + ([f"other defaults than these: {'; '.join(bad)}"] if bad else []))
+
+
+def default_config(law_class: type) -> OmniConfig:
+    """The config ``check_law`` uses when given none: configs/default.yaml with
+    ``controller.law`` set to the law (``law_name``) and its section ``controller.NAME``: the
+    default's own if it has one of this law's Config, else ``law_class.Config()`` built from
+    its defaults. The law need not be installed: it is registered while the tree is
+    validated, so the tree is for checking the law, not for a run (a run finds its law by
+    its entry point). LawCheckError when the law has no name, or its Config cannot be built
+    from its defaults (it says what the Config needs)."""
+    cfg_class = _config_class(law_class)
+    name = law_name(law_class)
+    if name is None:
+        raise LawCheckError(f"{law_class.__name__} has no name (the class attribute name, what controller.law "
+                            f"gives it) and no entry point in {plugins.LAWS}")
+    base = load_config()
+    section = base.controller.section(name)
+    if not isinstance(section, cfg_class):
+        try:
+            section = cfg_class()
+        except ValidationError as err:
+            raise LawCheckError(
+                f"check_law({law_class.__name__}) without a config: {cfg_class.__name__} needs "
+                f"{_needs(cfg_class, err)}; pass config= a {cfg_class.__name__}, a dict of it, or an OmniConfig "
+                f"with the section controller.{name}") from None
+    data = base.model_dump(mode="python")
+    data["controller"] = {**data["controller"], "law": name, "step": "python", name: section.model_dump(mode="python")}
+    with _registered(name, law_class):
+        try:
+            return config_from_dict(data, source=f"check_law({law_class.__name__})")
+        except ConfigError as exc:
+            raise LawCheckError(f"check_law({law_class.__name__}) without a config: {exc}") from None
+
+
+def _resolve(law_class: type, config: Any, model: NominalModel | None) -> tuple[Any, NominalModel, OmniConfig]:
+    """(the law's config, the nominal model, the tree giving the device limits and the rate)."""
+    cfg_class = _config_class(law_class)
+    if config is None:
+        config = default_config(law_class)
     tree = config if isinstance(config, OmniConfig) else load_config()
     if isinstance(config, OmniConfig):
-        config = config.controller.section(getattr(law_class, "name", None))
+        name = law_name(law_class)
+        config = config.controller.section(name)
         if config is None:
-            raise LawCheckError(f"the config has no section controller.{getattr(law_class, 'name', '?')}")
+            raise LawCheckError(f"the config has no section controller.{name or '?'} (config=None: check_law builds "
+                                f"one from the defaults, omni_hil.testing.default_config)")
     if isinstance(config, dict):
         config = cfg_class.model_validate(config)
     if not isinstance(config, cfg_class):
@@ -196,10 +285,11 @@ def check_law(law_class: type, config: Any = None, model: NominalModel | None = 
               cycles: int = 300, seed: int = 0) -> LawCheckReport:
     """Check the rules every law must keep (this module's docstring) on ``cycles`` random
     plausible cycles. ``config``: the law's config (an instance of law_class.Config or a
-    dict of it), or an OmniConfig carrying its section (None: configs/default.yaml's);
-    ``model``: the nominal model (default: the tree's). Raises LawCheckError."""
+    dict of it), or an OmniConfig carrying its section (None: ``default_config``, the
+    default tree running this law with its Config's defaults); ``model``: the nominal model
+    (default: the tree's). Raises LawCheckError."""
     name = getattr(law_class, "name", law_class.__name__)
-    config, model, tree = _resolve(law_class, load_config() if config is None else config, model)
+    config, model, tree = _resolve(law_class, config, model)
     inputs = random_inputs(tree, model, cycles, seed)
     refused: list[str] = []
 

@@ -177,3 +177,100 @@ def test_stepping_a_state_again_catches_a_law_that_changes_what_it_was_given(cfg
     what exposes it is that a state, stepped again, no longer gives what it gave."""
     with pytest.raises(LawCheckError, match="cycle 0: the step changed the state it was given"):
         check_law(MutatesItsState, {"gain": 2.0}, cycles=60)
+
+
+# --------------------------------------------------------------------- without a config
+class DefaultedConfig(LawConfig):
+    gain: float = 2.0
+
+
+class Defaulted(Integrator):
+    """Not installed: check_law registers it for the tree it builds, and only then."""
+
+    Config = DefaultedConfig
+    name = "defaulted_integrator"
+
+
+def test_without_a_config_it_runs_the_law_on_its_configs_defaults():
+    from omni_hil.config import schema
+    from omni_hil.testing import default_config
+
+    assert check_law(Defaulted, cycles=40) == ("defaulted_integrator", 40, 0, 3)
+    tree = default_config(Defaulted)
+    assert tree.controller.law == "defaulted_integrator" and tree.controller.section() == DefaultedConfig()
+    assert tree.controller.section("robust_adaptive") is not None      # the rest is the default's
+    with pytest.raises(ValueError, match="no control law named 'defaulted_integrator' is installed"):
+        schema.law_class("defaulted_integrator")                        # registered for the build only
+
+
+def test_without_a_config_the_built_in_laws_run_on_the_defaults_own_sections(cfg):
+    from omni_hil.control.laws.pd_gravity import PdGravity
+    from omni_hil.testing import default_config
+
+    tree = default_config(PdGravity)
+    assert tree.controller.law == "pd_gravity" and tree.controller.pd_gravity == cfg.controller.pd_gravity
+    assert check_law(PdGravity, cycles=20).cycles == 20
+
+
+def test_without_a_config_a_config_without_defaults_says_what_it_needs():
+    with pytest.raises(LawCheckError, match=r"check_law\(Integrator\) without a config: GoodConfig needs a value "
+                                            r"for gain \(float\); pass config= a GoodConfig, a dict of it, or an "
+                                            r"OmniConfig with the section controller\.integrator"):
+        check_law(Integrator)
+
+
+def test_without_a_config_the_example_plugin_says_what_its_config_needs(tmp_path, monkeypatch):
+    """examples/law_plugin's JointPdConfig has no defaults: the error names its four gains.
+    A subclass giving them defaults runs on them, in the installed law's place for the
+    check only."""
+    from omni_hil.config import schema
+    from tests.support.laws import install_plugin, plugin_module
+
+    install_plugin(tmp_path, monkeypatch)
+    jp = plugin_module()
+    with pytest.raises(LawCheckError, match=r"JointPdConfig needs a value for kp_nm_per_rad \(tuple\[float, float, "
+                                            r"float\]\), kd_nm_s_per_rad .*, ki_nm_per_rad_s .*, max_disturbance_nm "
+                                            r".*controller\.joint_pd"):
+        check_law(jp.JointPd)
+
+    class WithDefaults(jp.JointPdConfig):
+        kp_nm_per_rad: tuple[float, float, float] = (1.0, 1.0, 1.0)
+        kd_nm_s_per_rad: tuple[float, float, float] = (0.02, 0.02, 0.02)
+        ki_nm_per_rad_s: tuple[float, float, float] = (1.0, 1.0, 1.0)
+        max_disturbance_nm: tuple[float, float, float] = (0.05, 0.05, 0.05)
+
+    class JointPdWithDefaults(jp.JointPd):
+        Config = WithDefaults
+
+    report = check_law(JointPdWithDefaults)
+    assert report == ("joint_pd", 300, 0, 3)
+    assert schema.law_class("joint_pd") is jp.JointPd           # the installed one again
+
+
+LAW_UNDER_ANOTHER_NAME = """
+    from omni_hil.control.laws import Law, LawConfig, LawOutput
+
+    class Cfg(LawConfig):
+        torque_nm: float = 0.01
+
+    class Constant(Law):
+        Config = Cfg
+        name = "constant_by_its_class"
+
+        def step(self, state, inp):
+            return state, LawOutput((self.config.torque_nm,) * 3, (0.0, 0.0, 0.0), float("nan"), None)
+"""
+
+
+def test_without_a_config_an_installed_law_runs_under_its_entry_point_name(tmp_path, monkeypatch):
+    import importlib
+
+    from omni_hil.testing import default_config, law_name
+    from tests.support.laws import install_law
+
+    install_law(tmp_path, monkeypatch, "constant", "omni_hil_constant_law", LAW_UNDER_ANOTHER_NAME, "Constant")
+    law = importlib.import_module("omni_hil_constant_law").Constant
+    assert law_name(law) == "constant" and law_name(Integrator) == "integrator"
+    tree = default_config(law)
+    assert tree.controller.law == "constant" and tree.controller.constant.torque_nm == 0.01
+    assert check_law(law, cycles=20).estimates == 0
