@@ -1,16 +1,36 @@
-/* A fake OpenHaptics HD library for the tests: ABI-compatible with the subset omni-bridge
- * uses (the real signatures and constant values of HD/hdDefines.h, hdDevice.h,
- * hdScheduler.h), with a scheduler thread that calls the scheduled callbacks at the set
- * rate, a simple arm per device, and test hooks in a shared control file.
+/* A fake OpenHaptics HD library: ABI-compatible with the subset omni-bridge uses (the real
+ * signatures and constant values of HD/hdDefines.h, hdDevice.h, hdScheduler.h), with a
+ * scheduler thread that calls the scheduled callbacks at the set rate, a simple arm per
+ * device, a scripted hand, and hooks in a shared control file. For the tests, and for a lab
+ * to rehearse omni-bridge before its unit arrives (docs/real-omni.md, "Rehearse without a
+ * unit"). Built with the system C compiler by omni_bridge/fakelib.py
+ * (python -m omni_bridge.fakelib build --out DIR): cc -shared -fPIC -pthread.
  *
  * The control file (path in $FAKEHD_CONTROL) holds struct fake_control; the test process
  * maps the same file (tests/support/fakehd.py mirrors the layout) to set joint
  * angles, calibration states and injected errors, and to read back every joint torque the
- * bridge set. Built by a fixture with the system C compiler: cc -shared -fPIC -pthread.
+ * bridge set. Without $FAKEHD_CONTROL the state lives in this process only, with the same
+ * defaults as a fresh file.
+ *
+ * Settings from the environment, read when the library first attaches (its first
+ * hdInitDevice or scheduler call), for every device, over what the control file holds (a
+ * bad value: one line on stderr, exit 2):
+ *   FAKEHD_HAND=sweep|off           the scripted hand (fake_dev.hand)
+ *   FAKEHD_HAND_CENTER_RAD=a,b,c    its sweep, in the paper's frame: θ = centre + amplitude
+ *   FAKEHD_HAND_AMPLITUDE_RAD=a,b,c    · sin(2π t / period), per joint
+ *   FAKEHD_HAND_PERIOD_S=a,b,c
+ *   FAKEHD_TRUE_SIGN=s1,s2,s3       the true joint map θ = S A q + o (each +1 or -1)
+ *   FAKEHD_TRUE_OFFSET_RAD=a,b,c    its o
+ *   FAKEHD_TRUE_ELBOW=absolute|relative  its A
+ *   FAKEHD_FRAME_OFFSET_MM=x,y,z    added to HD_CURRENT_POSITION
+ *   FAKEHD_SCHED_FIFO=N             the scheduler thread at SCHED_FIFO N (hdStartScheduler)
  *
  * The arm: per HD joint, an inertia with viscous damping driven by the joint torque that
  * was set in the last frame (when force output is enabled), no gravity, soft stops at
- * +-2 rad; or, with hold set, the angles the test wrote.
+ * +-2 rad; or, with hold set, the angles the test wrote. The hand: while it is on and force
+ * output is off, it holds the stylus and moves it through a slow sweep, θ_i(t) = c_i +
+ * a_i sin(2π t / T_i) in the paper's frame, turned into HD angles through the true joint
+ * map (t: hand_t_s, the seconds it has moved); when force output goes on it lets go.
  *
  * What a real unit also shows, each from its device's fields: HD_CURRENT_POSITION, the
  * device's own forward kinematics of its angles through a "true" joint map (θ = S A q + o,
@@ -95,6 +115,10 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     double nominal_max_force_n; /* HD_NOMINAL_MAX_FORCE [N] */
     double nominal_max_continuous_force_n; /* HD_NOMINAL_MAX_CONTINUOUS_FORCE [N] */
     double temperature[FAKE_NTEMP]; /* HD_MOTOR_TEMPERATURE, normalised 0..1 per motor */
+    double hand_center_rad[3];  /* the hand's sweep in the paper's frame: θ = c + a sin(2π t / T) */
+    double hand_amplitude_rad[3];
+    double hand_period_s[3];
+    double hand_t_s;            /* t: the seconds the hand has moved the stylus */
     uint64_t torque_sets;       /* frames that set HD_CURRENT_JOINT_TORQUE */
     uint64_t nonzero_while_disabled; /* nonzero torque set after hdDisableDevice or with force off */
     int32_t hold;               /* 1: the test sets angles_rad, the arm does not move */
@@ -109,6 +133,8 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     int32_t true_elbow_relative; /* 1: A adds the shoulder to the elbow (θ3 = s3 (q2 + q3) + o3) */
     int32_t force_off_next;     /* at the next hdBeginFrame of this device force output goes off, then cleared */
     int32_t calibration_error;  /* an HD error hdUpdateCalibration pushes (and fails) once, then cleared */
+    int32_t hand;               /* 1: while force output is off the hand moves the stylus through its sweep */
+    int32_t spare;              /* keeps the layout free of padding */
     char name[32];
     char model[32];             /* hdGetString(HD_DEVICE_MODEL_TYPE); NUL-terminated unless all 32 are used */
 };
@@ -156,39 +182,108 @@ static void push_error(HDerror code, HHD h) {
     pthread_mutex_unlock(&lock);
 }
 
+/* what a fresh control file holds (tests/support/fakehd.py's Control writes the same) */
+static void defaults(struct fake_control *c) {
+    memset(c, 0, sizeof *c);
+    c->magic = FAKE_MAGIC;
+    c->ndev = 2;
+    c->rate_hz = 1000.0;
+    for (int i = 0; i < FAKE_MAX_DEV; i++) {
+        struct fake_dev *d = &c->dev[i];
+        d->calibration = HD_CALIBRATION_OK;
+        /* the bridge's default joint map and the kinematics' geometry: a default bridge
+         * sees a position consistent with its angles */
+        d->true_sign[0] = -1; d->true_sign[1] = 1; d->true_sign[2] = 1;
+        d->l1_m = 0.133; d->l2_m = 0.133; d->ly_m = 0.023; d->lz_m = 0.168;
+        d->nominal_max_force_n = 3.3;            /* the Omni's rating */
+        d->nominal_max_continuous_force_n = 0.88;
+        for (int k = 0; k < FAKE_NTEMP; k++) d->temperature[k] = 0.2;
+        strcpy(d->model, "PHANTOM Omni (fake)");
+        /* the hand's sweep: inside configs/default.yaml's joint and elbow limits, slow */
+        const double centre[3] = {0.0, 0.45, 0.15}, amplitude[3] = {0.7, 0.4, 0.35}, period[3] = {17.0, 11.0, 7.0};
+        memcpy(d->hand_center_rad, centre, sizeof centre);
+        memcpy(d->hand_amplitude_rad, amplitude, sizeof amplitude);
+        memcpy(d->hand_period_s, period, sizeof period);
+    }
+    strcpy(c->dev[0].name, "Default Device");
+    strcpy(c->dev[1].name, "Omni2");
+}
+
+static void refuse(const char *var, const char *value, const char *expected) {
+    fprintf(stderr, "fakehd: %s=%s: expected %s\n", var, value, expected);
+    exit(2);
+}
+
+/* $var as three numbers separated by commas into out; 0 if it is not set */
+static int env3(const char *var, double out[3]) {
+    const char *s = getenv(var), *p = s;
+    if (!s) return 0;
+    for (int i = 0; i < 3; i++) {
+        char *end;
+        double v = strtod(p, &end);
+        if (end == p || !isfinite(v)) refuse(var, s, "three numbers separated by commas");
+        out[i] = v;
+        p = end;
+        while (*p == ' ') p++;
+        if (i < 2 && *p++ != ',') refuse(var, s, "three numbers separated by commas");
+    }
+    if (*p) refuse(var, s, "three numbers separated by commas");
+    return 1;
+}
+
+/* the FAKEHD_* settings (the header comment), for every device */
+static void settings(struct fake_control *c) {
+    double v[3];
+    const char *s;
+    for (int i = 0; i < FAKE_MAX_DEV; i++) {
+        struct fake_dev *d = &c->dev[i];
+        if ((s = getenv("FAKEHD_HAND"))) {
+            if (strcmp(s, "sweep") == 0) d->hand = 1;
+            else if (strcmp(s, "off") == 0) d->hand = 0;
+            else refuse("FAKEHD_HAND", s, "sweep or off");
+        }
+        if (env3("FAKEHD_HAND_CENTER_RAD", v)) memcpy(d->hand_center_rad, v, sizeof v);
+        if (env3("FAKEHD_HAND_AMPLITUDE_RAD", v)) memcpy(d->hand_amplitude_rad, v, sizeof v);
+        if (env3("FAKEHD_HAND_PERIOD_S", v)) {
+            if (!(v[0] > 0 && v[1] > 0 && v[2] > 0))
+                refuse("FAKEHD_HAND_PERIOD_S", getenv("FAKEHD_HAND_PERIOD_S"), "three periods above 0 [s]");
+            memcpy(d->hand_period_s, v, sizeof v);
+        }
+        if (env3("FAKEHD_TRUE_SIGN", v)) {
+            for (int k = 0; k < 3; k++)
+                if (v[k] != 1.0 && v[k] != -1.0) refuse("FAKEHD_TRUE_SIGN", getenv("FAKEHD_TRUE_SIGN"), "three of 1 and -1");
+            for (int k = 0; k < 3; k++) d->true_sign[k] = (int32_t)v[k];
+        }
+        if (env3("FAKEHD_TRUE_OFFSET_RAD", v)) memcpy(d->true_offset_rad, v, sizeof v);
+        if ((s = getenv("FAKEHD_TRUE_ELBOW"))) {
+            if (strcmp(s, "absolute") == 0) d->true_elbow_relative = 0;
+            else if (strcmp(s, "relative") == 0) d->true_elbow_relative = 1;
+            else refuse("FAKEHD_TRUE_ELBOW", s, "absolute or relative");
+        }
+        if (env3("FAKEHD_FRAME_OFFSET_MM", v)) memcpy(d->frame_offset_mm, v, sizeof v);
+    }
+}
+
 static void attach(void) {
     if (C) return;
     const char *path = getenv("FAKEHD_CONTROL");
-    if (!path) { fprintf(stderr, "fakehd: FAKEHD_CONTROL is not set\n"); abort(); }
-    int fd = open(path, O_RDWR | O_CREAT, 0600);
-    if (fd < 0) { perror("fakehd: open control"); abort(); }
-    struct stat st;
-    fstat(fd, &st);
-    int fresh = st.st_size < (off_t)sizeof(struct fake_control);
-    if (fresh && ftruncate(fd, sizeof(struct fake_control)) != 0) { perror("fakehd: ftruncate"); abort(); }
-    C = mmap(NULL, sizeof(struct fake_control), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
-    close(fd);
-    if (C == MAP_FAILED) { perror("fakehd: mmap"); abort(); }
-    if (fresh || C->magic != FAKE_MAGIC) {
-        memset(C, 0, sizeof *C);
-        C->magic = FAKE_MAGIC;
-        C->ndev = 2;
-        C->rate_hz = 1000.0;
-        for (int i = 0; i < FAKE_MAX_DEV; i++) {
-            struct fake_dev *d = &C->dev[i];
-            d->calibration = HD_CALIBRATION_OK;
-            /* the bridge's default joint map and the kinematics' geometry: a default bridge
-             * sees a position consistent with its angles */
-            d->true_sign[0] = -1; d->true_sign[1] = 1; d->true_sign[2] = 1;
-            d->l1_m = 0.133; d->l2_m = 0.133; d->ly_m = 0.023; d->lz_m = 0.168;
-            d->nominal_max_force_n = 3.3;            /* the Omni's rating */
-            d->nominal_max_continuous_force_n = 0.88;
-            for (int k = 0; k < FAKE_NTEMP; k++) d->temperature[k] = 0.2;
-            strcpy(d->model, "PHANTOM Omni (fake)");
-        }
-        strcpy(C->dev[0].name, "Default Device");
-        strcpy(C->dev[1].name, "Omni2");
+    if (!path || !*path) {            /* no control file: the state in this process only */
+        C = mmap(NULL, sizeof(struct fake_control), PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+        if (C == MAP_FAILED) { perror("fakehd: mmap"); abort(); }
+        defaults(C);
+    } else {
+        int fd = open(path, O_RDWR | O_CREAT, 0600);
+        if (fd < 0) { fprintf(stderr, "fakehd: FAKEHD_CONTROL=%s: %s\n", path, strerror(errno)); exit(2); }
+        struct stat st;
+        fstat(fd, &st);
+        int fresh = st.st_size < (off_t)sizeof(struct fake_control);
+        if (fresh && ftruncate(fd, sizeof(struct fake_control)) != 0) { perror("fakehd: ftruncate"); abort(); }
+        C = mmap(NULL, sizeof(struct fake_control), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+        close(fd);
+        if (C == MAP_FAILED) { perror("fakehd: mmap"); abort(); }
+        if (fresh || C->magic != FAKE_MAGIC) defaults(C);
     }
+    settings(C);
 }
 
 static int valid(HHD h) { return C && h < (HHD)C->ndev && C->dev[h].initialized; }
@@ -354,10 +449,31 @@ static HDSchedulerHandle next_handle = 1;
 static pthread_t thread;
 static volatile int running;
 
+/* the hand: θ(t) on its sweep, into HD angles through the true map (q = (S A)⁻¹ (θ − o)) */
+static void step_hand(struct fake_dev *d, double dt) {
+    double th[3], thd[3];
+    d->hand_t_s += dt;
+    for (int i = 0; i < 3; i++) {
+        double w = 2.0 * M_PI / d->hand_period_s[i];
+        th[i] = d->hand_center_rad[i] + d->hand_amplitude_rad[i] * sin(w * d->hand_t_s);
+        thd[i] = d->hand_amplitude_rad[i] * w * cos(w * d->hand_t_s);
+    }
+    const int32_t *s = d->true_sign;
+    const double *o = d->true_offset_rad;
+    d->angles_rad[0] = s[0] * (th[0] - o[0]);
+    d->angles_rad[1] = s[1] * (th[1] - o[1]);
+    d->angles_rad[2] = s[2] * (th[2] - o[2]) - (d->true_elbow_relative ? d->angles_rad[1] : 0.0);
+    d->velocity_rad_s[0] = s[0] * thd[0];
+    d->velocity_rad_s[1] = s[1] * thd[1];
+    d->velocity_rad_s[2] = s[2] * thd[2] - (d->true_elbow_relative ? d->velocity_rad_s[1] : 0.0);
+}
+
 static void step_arm(double dt) {
     for (int k = 0; k < C->ndev; k++) {
         struct fake_dev *d = &C->dev[k];
-        if (!d->initialized || d->hold) continue;
+        if (!d->initialized) continue;
+        if (d->hand && !d->force_enabled) { step_hand(d, dt); continue; }
+        if (d->hold) continue;
         for (int i = 0; i < 3; i++) {
             const double inertia = 1e-3, damping = 5e-3, stop_k = 5.0, stop_b = 0.05;
             double tau = d->force_enabled ? d->torque_mnm[i] * 1e-3 : 0.0;
@@ -468,3 +584,6 @@ HDdouble hdGetSchedulerTimeStamp(void) {
 
 /* test hook: the size of the control structure, to check the Python mirror's layout */
 size_t fakehd_control_size(void) { return sizeof(struct fake_control); }
+
+/* test hook: the arm's and the hand's step of one tick, without the scheduler */
+void fakehd_step(double dt) { attach(); step_arm(dt); }

@@ -178,3 +178,65 @@ def test_a_frozen_scheduler_calls_nothing_and_its_next_tick_is_a_missed_slot(fak
     assert ctl.c.missed_slots >= missed + 1 and ctl.c.ticks > ticks
     lib.hdStopScheduler()
     assert ctl.c.stopped == 1
+
+
+def test_the_hand_moves_the_stylus_on_its_sweep_while_force_is_off_and_lets_go(fake):
+    """θ(t) = centre + amplitude sin(2π t / period) in the paper's frame, through the true map
+    into HD angles (t: the hand's own clock); force output on, the hand lets go and the arm
+    is the fake's dynamics again. Stepped by the test hook, as a tick steps it."""
+    lib, ctl = fake
+    lib.fakehd_step.argtypes, lib.fakehd_step.restype = [ctypes.c_double], None
+    jm = JointMap((1, -1, -1), (0.1, -0.2, 0.3), True)
+    assert lib.hdInitDevice(hd.HD_DEFAULT_DEVICE) == 0
+    ctl.set_true_map(jm.sign, jm.offset_rad, jm.elbow_relative)
+    d = ctl.dev(0)
+    assert tuple(d.hand_period_s) == fakehd.DEFAULT_HAND_PERIOD_S and d.hand == 0
+    lib.fakehd_step(0.01)
+    assert tuple(d.angles_rad) == (0.0, 0.0, 0.0) and d.hand_t_s == 0.0      # off: the arm rests
+    d.hand_period_s[:] = (0.5, 0.3, 0.2)
+    d.hand = 1
+    seen = set()
+    for k in range(1, 40):
+        lib.fakehd_step(0.01)
+        t, q = d.hand_t_s, tuple(d.angles_rad)
+        assert t == pytest.approx(0.01 * k, abs=1e-12)
+        want = tuple(c + a * math.sin(2 * math.pi * t / p) for c, a, p in
+                     zip(fakehd.DEFAULT_HAND_CENTER_RAD, fakehd.DEFAULT_HAND_AMPLITUDE_RAD, d.hand_period_s))
+        assert jm.to_paper(q) == pytest.approx(want, abs=1e-12)
+        # its velocity, the derivative of the same sweep through the same map
+        v = tuple(a * 2 * math.pi / p * math.cos(2 * math.pi * t / p) for a, p in
+                  zip(fakehd.DEFAULT_HAND_AMPLITUDE_RAD, d.hand_period_s))
+        qd = d.velocity_rad_s
+        assert (qd[0], -qd[1], -(qd[2] + qd[1])) == pytest.approx(v, abs=1e-12)
+        seen.add(q)
+    assert len(seen) == 39
+    lib.hdEnable(hd.HD_FORCE_OUTPUT)                    # the bridge's first torque: the hand lets go
+    t, q, qd = d.hand_t_s, tuple(d.angles_rad), tuple(d.velocity_rad_s)
+    lib.fakehd_step(0.001)
+    assert d.hand_t_s == t
+    decay = 1.0 - 0.001 * 5e-3 / 1e-3                  # the fake's damping over its inertia, no torque
+    assert tuple(d.velocity_rad_s) == pytest.approx([v * decay for v in qd], abs=1e-12)
+    assert tuple(d.angles_rad) == pytest.approx([a + 0.001 * v * decay for a, v in zip(q, qd)], abs=1e-12)
+    assert hd.drain_errors(lib) == []
+
+
+def test_the_environment_sets_the_hand_and_the_true_map_over_the_control_file(fake_hd_lib, tmp_path, monkeypatch):
+    settings = {"FAKEHD_HAND": "sweep", "FAKEHD_HAND_CENTER_RAD": "0.1, 0.2,0.3", "FAKEHD_HAND_AMPLITUDE_RAD": "0.4,0.5,0.6",
+                "FAKEHD_HAND_PERIOD_S": "7,8,9", "FAKEHD_TRUE_SIGN": "1,-1,-1", "FAKEHD_TRUE_OFFSET_RAD": "0.01,-0.02,0.03",
+                "FAKEHD_TRUE_ELBOW": "relative", "FAKEHD_FRAME_OFFSET_MM": "1.5,-2,3e1"}
+    for k, v in {"FAKEHD_CONTROL": str(tmp_path / "c"), **settings}.items():
+        monkeypatch.setenv(k, v)
+    ctl = Control(tmp_path / "c")
+    lib = hd.load(str(shutil.copy(fake_hd_lib, tmp_path / "libHD.so")))
+    try:
+        assert lib.hdInitDevice(hd.HD_DEFAULT_DEVICE) == 0
+        for i in (0, 1):                                # every device
+            d = ctl.dev(i)
+            assert d.hand == 1 and tuple(d.hand_center_rad) == (0.1, 0.2, 0.3)
+            assert tuple(d.hand_amplitude_rad) == (0.4, 0.5, 0.6) and tuple(d.hand_period_s) == (7.0, 8.0, 9.0)
+            assert tuple(d.true_sign) == (1, -1, -1) and tuple(d.true_offset_rad) == (0.01, -0.02, 0.03)
+            assert d.true_elbow_relative == 1 and tuple(d.frame_offset_mm) == (1.5, -2.0, 30.0)
+        assert ctl.dev(0).name == b"Default Device"      # the rest as the file had it
+    finally:
+        lib.hdStopScheduler()
+        ctl.close()

@@ -27,6 +27,10 @@ DEFAULT_GEOMETRY_M = (0.133, 0.133, 0.023, 0.168)          # l1, l2, ly, lz
 DEFAULT_NOMINAL_MAX_FORCE_N, DEFAULT_NOMINAL_MAX_CONTINUOUS_FORCE_N = 3.3, 0.88
 DEFAULT_TEMPERATURE = 0.2
 DEFAULT_MODEL = b"PHANTOM Omni (fake)"
+# the hand's sweep in the paper's frame, θ = centre + amplitude sin(2π t / period)
+DEFAULT_HAND_CENTER_RAD = (0.0, 0.45, 0.15)
+DEFAULT_HAND_AMPLITUDE_RAD = (0.7, 0.4, 0.35)
+DEFAULT_HAND_PERIOD_S = (17.0, 11.0, 7.0)
 
 
 class FakeDev(ctypes.Structure):
@@ -36,12 +40,15 @@ class FakeDev(ctypes.Structure):
                 ("l1_m", ctypes.c_double), ("l2_m", ctypes.c_double), ("ly_m", ctypes.c_double),
                 ("lz_m", ctypes.c_double), ("nominal_max_force_n", ctypes.c_double),
                 ("nominal_max_continuous_force_n", ctypes.c_double), ("temperature", ctypes.c_double * NTEMP),
+                ("hand_center_rad", ctypes.c_double * 3), ("hand_amplitude_rad", ctypes.c_double * 3),
+                ("hand_period_s", ctypes.c_double * 3), ("hand_t_s", ctypes.c_double),
                 ("torque_sets", ctypes.c_uint64), ("nonzero_while_disabled", ctypes.c_uint64),
                 ("hold", ctypes.c_int32), ("calibration", ctypes.c_int32), ("inject_error", ctypes.c_int32),
                 ("buttons", ctypes.c_int32), ("initialized", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
                 ("disabled", ctypes.c_int32), ("calibration_updates", ctypes.c_int32),
                 ("true_sign", ctypes.c_int32 * 3), ("true_elbow_relative", ctypes.c_int32),
                 ("force_off_next", ctypes.c_int32), ("calibration_error", ctypes.c_int32),
+                ("hand", ctypes.c_int32), ("spare", ctypes.c_int32),
                 ("name", ctypes.c_char * 32), ("model", ctypes.c_char * 32)]
 
 
@@ -62,7 +69,8 @@ class FakeControl(ctypes.Structure):
 class Control:
     """The control file, created with the library's defaults (two devices, calibrated,
     'Default Device' and 'Omni2', each with the true map and geometry, ratings,
-    temperatures and model above), mapped for reading and writing."""
+    temperatures, model and the hand's sweep above, the hand off), mapped for reading and
+    writing."""
 
     def __init__(self, path: Path):
         self.path = path
@@ -83,6 +91,9 @@ class Control:
             d.nominal_max_force_n = DEFAULT_NOMINAL_MAX_FORCE_N
             d.nominal_max_continuous_force_n = DEFAULT_NOMINAL_MAX_CONTINUOUS_FORCE_N
             d.temperature[:] = (DEFAULT_TEMPERATURE,) * NTEMP
+            d.hand_center_rad[:] = DEFAULT_HAND_CENTER_RAD
+            d.hand_amplitude_rad[:] = DEFAULT_HAND_AMPLITUDE_RAD
+            d.hand_period_s[:] = DEFAULT_HAND_PERIOD_S
 
     def dev(self, i: int = 0) -> FakeDev:
         return self.c.dev[i]
