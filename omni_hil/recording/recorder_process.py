@@ -241,16 +241,46 @@ def _read_frame(inp: BinaryIO) -> Any:
     return pickle.loads(data) if data and len(data) == size else None
 
 
+def _threads() -> list[int]:
+    """This process's thread ids (a scheduling policy and a nice value are per thread on
+    Linux); [0], the calling thread, where /proc is not there."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
 def _yield_to_the_loop(sched: str, nice: int) -> None:
     """SCHED_IDLE: the writer runs on CPU time nothing else wants, and any loop thread that
-    wakes preempts it at once; "normal": niced by ``nice``. Refused (not Linux): niced."""
+    wakes preempts it at once; "normal": niced by ``nice``. Refused (not Linux): niced.
+    Applied to every thread the process has by then (the writer's among them); threads
+    started later inherit it."""
     if sched == "idle" and hasattr(os, "SCHED_IDLE"):
         try:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            for tid in _threads():
+                os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
             return
         except OSError:
             pass
-    os.nice(nice)
+    for tid in _threads():
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+        except OSError:
+            pass                          # a thread that ended meanwhile
+
+
+def _finish_at_normal_priority() -> None:
+    """The loop is over (the daemon closed the pipe, or died): the rest of the file is
+    written at normal priority where the OS lets this process back (root, or RLIMIT_NICE),
+    so that on a busy host it takes seconds, not what idle CPU time is left. Refused
+    elsewhere, and then it is written as before."""
+    if not hasattr(os, "SCHED_OTHER"):
+        return
+    for tid in _threads():
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
 
 
 def child_main() -> int:
@@ -277,7 +307,10 @@ def child_main() -> int:
     if setup is None:
         return 1
     cfg = config_from_dict(setup["config"], source="the daemon's config")
-    _yield_to_the_loop(cfg.recording.writer_sched, cfg.recording.writer_nice)
+    # The file is opened at normal priority and only then does the process yield: the
+    # daemon waits for this first report before it opens its link, and under SCHED_IDLE on
+    # a busy host the start took 22 s where it takes 0.7 s (issue 26: links that took over
+    # 20 s to come up).
     try:
         rec = Recorder(cfg, Path(setup["out_dir"]), setup["stem"], setup["kind"],
                        log_time_offset_ns=setup["offset_ns"], live=setup["live"])
@@ -291,6 +324,7 @@ def child_main() -> int:
             report(rec.counters())
 
     report(rec.counters())
+    _yield_to_the_loop(cfg.recording.writer_sched, cfg.recording.writer_nice)
     t = threading.Thread(target=reporter, name="reports", daemon=True)
     t.start()
     while (item := _read_frame(inp)) is not None:
@@ -299,6 +333,7 @@ def child_main() -> int:
                 rec.put(one)
         else:
             rec.put(item)
+    _finish_at_normal_priority()
     stop.set()
     t.join()
     report({"final": rec.close()})

@@ -147,3 +147,39 @@ def test_a_recorder_process_that_dies_is_an_error_the_loop_sees(cfg, tmp_path):
     assert rec.error is not None and "recorder process" in rec.error
     c = rec.close()
     assert c["error"] is not None and c["records_dropped"] >= 1
+
+
+def _thread_policies(pid: int) -> dict[int, tuple[int, int]]:
+    """(scheduling policy, nice) of each thread of process pid."""
+    out = {}
+    for t in os.listdir(f"/proc/{pid}/task"):
+        try:
+            out[int(t)] = (os.sched_getscheduler(int(t)), os.getpriority(os.PRIO_PROCESS, int(t)))
+        except OSError:
+            pass                                  # a thread that ended meanwhile
+    return out
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+@pytest.mark.parametrize("sched", ["idle", "normal"])
+def test_the_recorder_starts_at_normal_priority_then_every_thread_yields(cfg, tmp_path, sched):
+    """The child opens its file at the daemon's priority (the daemon waits for it before its
+    link opens: under SCHED_IDLE on a busy host that took 22 s), then every thread it has,
+    the writer's among them, takes recording.writer_sched (idle) or the nice of
+    writer_nice (normal)."""
+    import time
+
+    cfg = with_overrides(cfg, {"recording.writer_sched": sched, "recording.writer_nice": 7})
+    rec = RecorderProcess(cfg, tmp_path, "p", "daemon")
+    try:
+        want = (os.SCHED_IDLE, os.getpriority(os.PRIO_PROCESS, 0)) if sched == "idle" else \
+            (os.SCHED_OTHER, min(19, os.getpriority(os.PRIO_PROCESS, 0) + 7))
+        for _ in range(100):                      # the child yields right after its first report
+            got = _thread_policies(rec._proc.pid)
+            if len(got) > 1 and all(v == want for v in got.values()):
+                break
+            time.sleep(0.05)
+        assert len(got) > 1 and all(v == want for v in got.values()), (want, got)
+    finally:
+        c = rec.close()
+    assert c["error"] is None

@@ -10,12 +10,27 @@ fails at once."""
 
 from __future__ import annotations
 
+import atexit
+import os
 import platform
+import shutil
 import subprocess
+import sys
+import tempfile
 
-import zenoh
+# A new machine, every run: matplotlib's config and font cache go in a directory of this
+# run's own, so no test leans on a cache an earlier run (or the user) left behind. The
+# processes the tests start inherit it. matplotlib builds its font cache the first time it
+# draws, with `fc-list`: build it now, before any guard refuses that process (on a machine
+# that had no cache, 4 in-process tests failed so the first time; issue 26).
+assert "matplotlib" not in sys.modules, "tests/support/guard.py must set MPLCONFIGDIR before matplotlib is imported"
+os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="omni-hil-tests-mpl-")
+atexit.register(shutil.rmtree, os.environ["MPLCONFIGDIR"], True)
+import matplotlib.font_manager  # noqa: E402  (after MPLCONFIGDIR, on purpose)
 
-from omni_hil import provenance
+import zenoh  # noqa: E402
+
+from omni_hil import provenance  # noqa: E402
 
 # The standard library's own: platform.platform() (the recorder's metadata) reads the
 # processor with `uname -p` once per interpreter and keeps it. Read it now, before any
