@@ -180,3 +180,54 @@ def test_robustness_command_on_a_small_family(tmp_path, capsys):
     assert body["tally"]["plants"] == len(body["rows"]) >= 3
     assert "nominal" in text and (out / "robustness_map.png").stat().st_size > 0
     assert (out / "robustness_plants.png").stat().st_size > 0
+
+
+# --------------------------------------------------------------------------- the report's labels and figures
+def _rows_of(plants, rms=lambda i: 4e-5 * (1 + i % 7)) -> list[dict]:
+    """Rows as the sweep makes them, without running: every seventh plant faulted."""
+    return [{"name": p.name, "deviation": p.deviation, "rms_error_m": rms(i), "max_abs_error_m": 2 * rms(i),
+             "saturated_fraction": 0.0, "faults": ["joint_velocity"] if i % 7 == 6 else [],
+             "passed": i % 7 < 2, "failed_on": [] if i % 7 < 2 else ["rms"]} for i, p in enumerate(plants)]
+
+
+def test_a_plants_label_reads_axis_by_axis_with_units():
+    """Not "payload kg0 noise counts1 delay×deadline 0": each axis its name, value and unit."""
+    from omni_hil.tools.robustness.report import format_table, plant_label
+
+    cfg = make_config()
+    rows = _rows_of(family.expand(cfg, family.FAMILIES["small"]))
+    labels = [plant_label(r) for r in rows]
+    assert labels[0] == "nominal" and "Coulomb 0×" in labels
+    corner = next(lb for lb in labels if "payload" in lb)
+    parts = corner.split(", ")
+    assert parts[0].startswith("Coulomb ") and parts[0].endswith("×"), corner
+    assert any(p in ("payload 0 g", "payload 50 g") for p in parts), corner
+    assert any(p in ("noise σ 0 counts", "noise σ 1 count") for p in parts), corner
+    assert any(p in ("reply late 0× deadline", "reply late 1× deadline") for p in parts), corner
+    assert plant_label({"name": "our-unit", "deviation": {"emulator.mismatch.payload_kg": 0.02}}) == "our-unit"
+    table = format_table(rows, Bounds())
+    assert corner in table and "kg0" not in table
+
+
+@pytest.mark.parametrize("name", ["small", "default"])
+def test_the_figures_fit_their_canvas_with_no_empty_margin(name):
+    """Nothing drawn past the figure's edge (the small map's title was cut at both ends),
+    and no wide empty margin (the full map's right quarter was blank)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from omni_hil.tools.robustness.report import map_figure, plants_figure
+
+    rows = _rows_of(family.expand(make_config(), family.FAMILIES[name]))
+    for fig in (map_figure(plt, rows, Bounds(), f"default on family {name}"),
+                plants_figure(plt, rows, Bounds(), f"default on family {name}")):
+        fig.canvas.draw()
+        w, h = fig.get_size_inches()
+        box = fig.get_tightbbox(fig.canvas.get_renderer())
+        try:
+            assert box.x0 >= -0.01 and box.y0 >= -0.01 and box.x1 <= w + 0.01 and box.y1 <= h + 0.01, (box, w, h)
+            assert max(box.x0, w - box.x1) < 0.06 * w and max(box.y0, h - box.y1) < 0.08 * h, (box, w, h)
+        finally:
+            plt.close(fig)
