@@ -15,7 +15,7 @@ from omni_hil.runtime.cli_args import (
     add_config_args, positive_hz, positive_int, positive_mm, positive_rad_s, positive_seconds,
 )
 from omni_hil.control.faults import Fault
-from omni_hil.control.metrics import format_table
+from omni_hil.control.metrics import format_table, format_timing
 from omni_hil.config import ConfigError, parse_overrides, with_overrides
 from omni_hil.runtime.security import SecurityError
 
@@ -540,20 +540,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     except RuntimeError as exc:   # a loop that could not run: say why, in one line
         print(f"omni-hil bench: {exc}", file=sys.stderr)
         return EXIT_FAIL
-
-
-def format_timing(s: dict) -> str:
-    def pct(d: dict) -> str:
-        if d.get("p50") is None:
-            return "—"
-        return f"p50 {d['p50']:.0f}  p99 {d['p99']:.0f}  max {d['max']:.0f} µs"
-
-    rows = [("deadline misses", str(s["deadline_misses"])), ("sequence gaps", str(s["seq_gaps"])),
-            ("largest sample gap", f"{s['max_sample_gap_ms']:.1f} ms" if "max_sample_gap_ms" in s else "—"),
-            ("stalls ridden through", (f"{s['stalls']['count']} (longest {s['stalls']['max_ms']:.1f} ms, "
-                                       f"{s['stalls']['watchdog_zeroed']} zeroed by the device)") if "stalls" in s else "—"),
-            ("reply latency", pct(s["latency_us"])), ("compute", pct(s["compute_us"]))]
-    return "\n".join(f"  {k:<24}  {v}" for k, v in rows)
 
 
 COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,

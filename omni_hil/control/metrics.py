@@ -48,7 +48,9 @@ class SummaryAccumulator:
         self.saturated_after_blend = 0
         from omni_hil.control import laws
 
-        self.estimate_spec = laws.make(cfg).estimate_spec()     # None: a law without estimates
+        law = laws.make(cfg)
+        self.tracks_reference = law.tracks_reference            # the law declares what the table shows
+        self.estimate_spec = law.estimate_spec()                # None: a law without estimates
         n = 0 if self.estimate_spec is None else len(self.estimate_spec.names)
         self.phi_min = [math.inf] * n
         self.phi_max = [-math.inf] * n
@@ -83,6 +85,7 @@ class SummaryAccumulator:
         bounded = adaptive and spec.lower is not None and spec.upper is not None
         return {
             "law": self.cfg.controller.law,
+            "tracks_reference": self.tracks_reference,
             "duration_s": self.cycles / self.rate_hz,
             "rate_hz": self.rate_hz,
             "cycles": self.cycles,
@@ -97,7 +100,7 @@ class SummaryAccumulator:
             "phi_hat_within_bounds": (all(lo <= mn and mx <= hi for lo, hi, mn, mx in zip(
                 spec.lower, spec.upper, self.phi_min, self.phi_max)) if bounded else None),
             "estimates": None if spec is None else {
-                "names": list(spec.names), "unit": spec.unit,
+                "names": list(spec.names), "unit": spec.unit, "label": spec.label,
                 "display_unit": spec.display_unit or spec.unit, "display_scale": spec.display_scale},
             "faults": list(self.faults),
         }
@@ -122,29 +125,67 @@ def estimate_display(s: dict[str, Any]) -> tuple[str, float]:
     return e["display_unit"] or "", e["display_scale"]
 
 
+def no_negative_zero(v: float, fmt: str) -> str:
+    """fmt of v, where a negative value that rounds to zero shows as zero: 0.000, not -0.000."""
+    return fmt.format(0.0 if fmt.format(abs(v)) == fmt.format(0.0) else v)
+
+
 def format_table(s: dict[str, Any]) -> str:
-    """A short human-readable table of a summary."""
+    """A short human-readable table of a summary, with the rows the run's law declared
+    (``Law.tracks_reference``, ``Law.estimate_spec``; recorded in the summary): the error
+    against x_ref only for a law that tracks it, the estimates under the law's own label
+    and unit, their bounds only where it has them."""
 
     def vec(v: Any, scale: float = 1.0, fmt: str = "{:.4g}") -> str:
-        return "—" if v is None else "[" + ", ".join(fmt.format(x * scale) for x in v) + "]"
+        return "—" if v is None else "[" + ", ".join(no_negative_zero(x * scale, fmt) for x in v) + "]"
 
     def num(v: Any, scale: float, fmt: str) -> str:
         """A scalar, or a dash where the run has none (null in summary.json: no cycle ran,
         e.g. a fault at the first one)."""
-        return "—" if v is None or v != v else fmt.format(v * scale)
+        return "—" if v is None or v != v else no_negative_zero(v * scale, fmt)
 
     faults = ", ".join(f"{f['reason']} at {f['t_s']:.2f} s" for f in s["faults"]) or "none"
-    unit, scale = estimate_display(s)
-    rows = [
-        ("law", s["law"]),
-        ("duration", f"{s['duration_s']:g} s, {s['cycles']} cycles at {s['rate_hz']:g} Hz"),
-        (f"rms error (last {s['error_window_s']:g} s)", num(s["rms_error_m"], 1e3, "{:.4f} mm")),
-        (f"max error (last {s['error_window_s']:g} s)", num(s["max_abs_error_m"], 1e3, "{:.4f} mm")),
-        ("max |torque|", vec(s["max_abs_torque_nm"], 1e3, "{:.1f}") + " mN·m"),
-        ("saturated after blend", num(s["saturated_fraction"], 100, "{:.2f} %")),
-        ("phi_hat final", vec(s["phi_hat_final"], scale, "{:.3f}") + (f" {unit}" if unit else "")),
-        ("phi_hat within bounds", str(s["phi_hat_within_bounds"])),
-        ("faults", faults),
-    ]
+    rows = [("law", s["law"]),
+            ("duration", f"{s['duration_s']:g} s, {s['cycles']} cycles at {s['rate_hz']:g} Hz")]
+    if s.get("tracks_reference", True):
+        rows += [(f"rms error (last {s['error_window_s']:g} s)", num(s["rms_error_m"], 1e3, "{:.4f} mm")),
+                 (f"max error (last {s['error_window_s']:g} s)", num(s["max_abs_error_m"], 1e3, "{:.4f} mm"))]
+    else:
+        rows.append(("error against x_ref", f"— ({s['law']} tracks a reference of its own)"))
+    rows += [("max |torque|", vec(s["max_abs_torque_nm"], 1e3, "{:.1f}") + " mN·m"),
+             ("saturated after blend", num(s["saturated_fraction"], 100, "{:.2f} %"))]
+    est = s.get("estimates")
+    if est is None and s.get("phi_hat_final") is not None:     # a summary before `estimates`: the paper's law
+        est = {"label": "phi_hat", "names": []}
+    if est is not None:
+        unit, scale = estimate_display(s)
+        label = est.get("label", "estimates")
+        names = f" ({', '.join(est['names'])})" if est.get("names") else ""
+        rows.append((f"{label}{names} final", vec(s["phi_hat_final"], scale, "{:.3f}") + (f" {unit}" if unit else "")))
+        if s.get("phi_hat_within_bounds") is not None:
+            rows.append((f"{label} within bounds", str(s["phi_hat_within_bounds"])))
+    rows.append(("faults", faults))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def format_timing(s: dict[str, Any]) -> str:
+    """The timing rows of a daemon's summary (or of analyze's metrics of its log); a dash
+    for a figure the run or the log has not got (a replay has no deadline; a log without
+    the daemon's status, no stalls)."""
+
+    def pct(d: dict | None) -> str:
+        if not d or d.get("p50") is None:
+            return "—"
+        return f"p50 {d['p50']:.0f}  p99 {d['p99']:.0f}  max {d['max']:.0f} µs"
+
+    def count(v: Any) -> str:
+        return "—" if v is None else str(v)
+
+    gap, st = s.get("max_sample_gap_ms"), s.get("stalls")
+    rows = [("deadline misses", count(s.get("deadline_misses"))), ("sequence gaps", count(s.get("seq_gaps"))),
+            ("largest sample gap", "—" if gap is None else f"{gap:.1f} ms"),
+            ("stalls ridden through", "—" if st is None else (f"{st['count']} (longest {st['max_ms']:.1f} ms, "
+                                                              f"{st['watchdog_zeroed']} zeroed by the device)")),
+            ("reply latency", pct(s.get("latency_us"))), ("compute", pct(s.get("compute_us")))]
+    return "\n".join(f"  {k:<24}  {v}" for k, v in rows)

@@ -85,6 +85,7 @@ class EstimateSpec(NamedTuple):
     plant_fields: tuple[str | None, ...] | None = None   # emulator.plant fields they estimate (the figure's true values)
     display_unit: str | None = None           # shown in this unit (default: unit) ...
     display_scale: float = 1.0                # ... = display_scale × the value
+    label: str = "estimates"                  # what the summary's table calls them, e.g. "phi_hat"
 
 
 class Law:
@@ -96,10 +97,17 @@ class Law:
     ``state_from_dict``; one with estimates ``estimates`` and ``estimate_spec``; one with
     integrators ``hold_integrals``. It is registered under its name in the entry-point
     group ``omni_hil.laws``; ``controller.law: NAME`` selects it and ``controller.NAME``
-    is its ``Config``."""
+    is its ``Config``.
+
+    What the summary shows of a run of it (metrics.format_table, compare) the law declares:
+    ``tracks_reference`` says whether it tracks the operational-space reference x_ref, so
+    that the error e = x_ref − x is its tracking error (not so for a law with a reference of
+    its own, as excitation's joint trajectory: the error rows are left out); its
+    ``estimate_spec`` what its estimates are called and in which unit they are shown."""
 
     Config: ClassVar[type[BaseModel]]
     name: ClassVar[str]
+    tracks_reference: ClassVar[bool] = True
 
     def __init__(self, config: Any, model: NominalModel):
         self.config = config

@@ -113,6 +113,7 @@ class ExcitationState(NamedTuple):
 class Excitation(Law):
     Config = ExcitationConfig
     name = NAME
+    tracks_reference = False     # it tracks θ_ref(t), not x_ref: the summary's error rows would measure nothing it aims at
     config: ExcitationConfig
 
     def init(self) -> ExcitationState | None:

@@ -119,7 +119,7 @@ class RobustAdaptive(Law):
 
     def estimate_spec(self) -> EstimateSpec:
         c = self.config
-        return EstimateSpec(("l1", "l2"), "m", c.phi_min_m, c.phi_max_m, ("l1_m", "l2_m"), "mm", 1e3)
+        return EstimateSpec(("l1", "l2"), "m", c.phi_min_m, c.phi_max_m, ("l1_m", "l2_m"), "mm", 1e3, "phi_hat")
 
     def state_to_dict(self, s: RobustAdaptiveState) -> dict:
         return {"started": s.started, "r0": list(s.r0), "int_r": list(s.int_r), "int_sgn_r": list(s.int_sgn_r),
