@@ -2,10 +2,12 @@
 
 metrics.json holds the summary fields, computed with the same accumulator the run used
 (omni_hil.control.metrics) over the recorded cycles, plus timing from the recorded receive times,
-compute times and device-reported latencies. The figures follow the paper: Fig. 3
-operational-space error, Fig. 4 desired against actual trajectory, Fig. 5 torque, Fig. 6
-parameter estimates; and one of cycle timing. A truncated log (kill -9) is read up to its
-last complete chunk, and the metrics say where it ends.
+compute times and device-reported latencies, and the daemon's own timing counters (the
+largest sample gap, the stalls) from its last recorded status. The figures follow the
+paper: Fig. 3 operational-space error, Fig. 4 desired against actual trajectory, Fig. 5
+torque, Fig. 6 parameter estimates; and, for a daemon's log, one of cycle timing (a sim or
+an open-loop replay has no wall-clock timing to draw: metrics.json says so). A truncated log
+(kill -9) is read up to its last complete chunk, and the metrics say where it ends.
 """
 
 from __future__ import annotations
@@ -22,6 +24,13 @@ from omni_hil.tools import progress
 from omni_hil.recording.logs import LogInfo, iter_messages, read_info
 from omni_hil.runtime.stats import LatencyStats
 from omni_hil.control.metrics import SummaryAccumulator, json_safe
+
+# What a scan reads: the cycles, the log lines (misses, faults) and the daemon's status.
+SCAN_TOPICS = [schemas.TOPIC_CYCLE, schemas.TOPIC_LOG, schemas.TOPIC_STATUS]
+# The kind of log whose timing is the wall clock's: the daemon's (run, demo). A sim runs in
+# simulated time and a what-if replay open loop, neither against a deadline.
+REAL_TIME_KIND = "daemon"
+NO_TIMING = "no wall-clock timing in a {kind} log (simulated time or an open-loop replay): nothing to draw"
 
 
 class Series:
@@ -69,8 +78,14 @@ class LogScan:
         self.seq_gaps = 0
         self._last_seq_by_run: dict[int, int] = {}
         self.t0_log: int | None = None
+        self.status: dict[str, Any] | None = None     # the daemon's last recorded status
+        self.status_t_s: float | None = None
 
     def add(self, topic: str, log_ns: int, data: bytes) -> None:
+        if topic == schemas.TOPIC_STATUS:     # before the first cycle too, so it sets no t0
+            self.status = orjson.loads(data)
+            self.status_t_s = None if self.t0_log is None else (log_ns - self.t0_log) * 1e-9
+            return
         if self.t0_log is None:
             self.t0_log = log_ns
         t_s = (log_ns - self.t0_log) * 1e-9
@@ -112,15 +127,21 @@ class LogScan:
         info = self.info
         metrics = self.acc.result()
         metrics["faults"] = self.faults
+        real_time = info.kind == REAL_TIME_KIND
+        st = self.status or {}
         metrics.update({
             "source": str(path), "kind": info.kind, "software": info.software,
             "truncated": info.truncated, "end_note": info.end_note or None,
             "config_defaults_filled": info.defaults_filled,
             "log_ends_at_s": None if info.last_log_time_ns is None or self.t0_log is None
             else (info.last_log_time_ns - self.t0_log) * 1e-9,
-            "deadline_misses": len(self.misses) if info.kind != "sim" else 0,
+            "deadline_misses": len(self.misses) if real_time else None,    # a replay or a sim has no deadline
             "seq_gaps": self.seq_gaps,
             "latency_us": self.latency.summary(), "compute_us": self.compute.summary(),
+            # the daemon's own counters, as of its last status (every 1/daemon.status_rate_hz):
+            # what the summary has, unless something happened after that status
+            "max_sample_gap_ms": st.get("max_sample_gap_ms"), "stalls": st.get("stalls"),
+            "timing_status_at_s": self.status_t_s if self.status is not None else None,
         })
         return metrics
 
@@ -129,11 +150,12 @@ def analyze(path: Path, out_dir: Path, show_progress: bool = True) -> dict[str, 
     info = read_info(path)
     scan = LogScan(info)
     with progress.bar(show_progress, _total_messages(info) if show_progress else None, "analyzing") as update:
-        for n, (topic, log_ns, data) in enumerate(iter_messages(info, [schemas.TOPIC_CYCLE, schemas.TOPIC_LOG])):
+        for n, (topic, log_ns, data) in enumerate(iter_messages(info, SCAN_TOPICS)):
             if n % 2000 == 0:
                 update(n)
             scan.add(topic, log_ns, data)
     metrics = scan.metrics(path)
+    metrics["figures_not_drawn"] = {} if info.kind == REAL_TIME_KIND else {"timing.png": NO_TIMING.format(kind=info.kind)}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, sort_keys=True) + "\n")
     figures = plot_all(info.config, scan.series.arrays(), scan.misses, scan.latency, out_dir, info)
@@ -147,7 +169,8 @@ AXES = ("x", "y", "z")
 
 def plot_all(cfg, a: dict[str, np.ndarray], misses: list[float], latency: LatencyStats, out: Path,
              info: LogInfo) -> list[Path]:
-    """The five figures, each drawn and saved in turn: their paths."""
+    """The figures, each drawn and saved in turn: their paths. timing.png only for a log
+    with wall-clock timing (a daemon's): a sim's or a replay's would be two empty plots."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,8 +180,9 @@ def plot_all(cfg, a: dict[str, np.ndarray], misses: list[float], latency: Latenc
     figures = [("fig3_error.png", lambda: error_figure(plt, a, note)),
                ("fig4_trajectory.png", lambda: trajectory_figure(plt, a, note)),
                ("fig5_torque.png", lambda: torque_figure(plt, cfg, a, note)),
-               ("fig6_phi_hat.png", lambda: phi_hat_figure(plt, cfg, a, note)),
-               ("timing.png", lambda: timing_figure(plt, cfg, a, misses, latency, info.kind, note))]
+               ("fig6_phi_hat.png", lambda: phi_hat_figure(plt, cfg, a, note))]
+    if info.kind == REAL_TIME_KIND:
+        figures.append(("timing.png", lambda: timing_figure(plt, cfg, a, misses, latency, note)))
     paths = []
     for name, draw in figures:
         fig = draw()
@@ -248,17 +272,16 @@ def phi_hat_figure(plt, cfg, a: dict[str, np.ndarray], note: str):
     return fig
 
 
-def timing_figure(plt, cfg, a: dict[str, np.ndarray], misses: list[float], latency: LatencyStats,
-                  kind: str, note: str):
-    """Cycle timing: the periods between samples, and the reply latency against the
-    deadline (a simulated run has none)."""
+def timing_figure(plt, cfg, a: dict[str, np.ndarray], misses: list[float], latency: LatencyStats, note: str):
+    """Cycle timing of a daemon's log: the periods between samples, and the reply latency
+    against the deadline."""
     fig, axs = plt.subplots(2, 1, figsize=(8, 6))
     fig.suptitle("Cycle timing" + note)
     period_ms = 1e3 / cfg.loop.rate_hz
     rx = a["rx_ns"]
-    if kind == "sim" or len(rx) < 2:
+    if len(rx) < 2:
         for ax in axs:
-            ax.text(0.5, 0.5, "no timing: simulated time", ha="center", va="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, "no timing: fewer than two cycles", ha="center", va="center", transform=ax.transAxes)
         return fig
     periods = np.diff(rx) * 1e-6
     periods = periods[(periods > 0) & (periods < 20 * period_ms)]

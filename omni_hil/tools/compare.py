@@ -24,10 +24,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from omni_hil.control.metrics import json_safe
-from omni_hil.recording import schemas
+from omni_hil.control.metrics import json_safe, no_negative_zero
 from omni_hil.recording.logs import LogError, LogInfo, iter_messages, read_info
-from omni_hil.tools.analyze import LogScan
+from omni_hil.tools.analyze import REAL_TIME_KIND, SCAN_TOPICS, LogScan
 
 
 class CompareError(Exception):
@@ -107,7 +106,7 @@ def load(path: Path, name: str) -> Run:
     damaged = []
     for i, f in enumerate(files):
         part = info if i == 0 else _info(f)
-        for topic, log_ns, data in iter_messages(part, [schemas.TOPIC_CYCLE, schemas.TOPIC_LOG]):
+        for topic, log_ns, data in iter_messages(part, SCAN_TOPICS):
             scan.add(topic, log_ns, data)
         if part.truncated:
             damaged.append(f"{f.name}: {part.end_note}")
@@ -177,12 +176,17 @@ def _not_sim(key: str) -> Callable[[dict[str, Any]], Any]:
     return lambda m: None if m["kind"] == "sim" else m[key]
 
 
+def _error(key: str) -> Callable[[dict[str, Any]], Any]:
+    """The error against x_ref, for a law that tracks it (Law.tracks_reference, in the metrics)."""
+    return lambda m: _num(m[key]) if m.get("tracks_reference", True) else None
+
+
 def _fixed(digits: int, scale: float = 1.0) -> Callable[[Any], str]:
-    return lambda v: f"{v * scale:.{digits}f}"
+    return lambda v: no_negative_zero(v * scale, f"{{:.{digits}f}}")
 
 
 def _signed(digits: int, scale: float = 1.0) -> Callable[[float], str]:
-    return lambda d: f"{d * scale:+.{digits}f}"
+    return lambda d: no_negative_zero(d * scale, f"{{:+.{digits}f}}")
 
 
 ROWS = [
@@ -190,15 +194,15 @@ ROWS = [
     Row("kind", "kind", "", lambda m: m["kind"], str),
     Row("duration_s", "duration [s]", "s", lambda m: m["duration_s"], lambda v: f"{v:g}", lambda d: f"{d:+g}"),
     Row("error_window_s", "error window, last [s]", "s", lambda m: m["error_window_s"], lambda v: f"{v:g}"),
-    Row("rms_error_m", "rms error [mm]", "m", lambda m: _num(m["rms_error_m"]), _fixed(4, 1e3), _signed(4, 1e3)),
-    Row("max_abs_error_m", "max error [mm]", "m", lambda m: _num(m["max_abs_error_m"]), _fixed(4, 1e3), _signed(4, 1e3)),
+    Row("rms_error_m", "rms error [mm]", "m", _error("rms_error_m"), _fixed(4, 1e3), _signed(4, 1e3)),
+    Row("max_abs_error_m", "max error [mm]", "m", _error("max_abs_error_m"), _fixed(4, 1e3), _signed(4, 1e3)),
     Row("max_abs_torque_nm", "max |torque| [mN·m]", "N·m", lambda m: m["max_abs_torque_nm"],
         lambda v: "[" + ", ".join(f"{x * 1e3:.1f}" for x in v) + "]"),
     Row("saturated_fraction", "saturated after blend [%]", "fraction", lambda m: m["saturated_fraction"],
         _fixed(2, 100), _signed(2, 100)),
     Row("faults", "faults", "count", lambda m: len(m["faults"]), str, lambda d: f"{d:+d}"),
     Row("first_fault", "first fault", "", _first_fault, str),
-    Row("deadline_misses", "deadline misses", "count", _not_sim("deadline_misses"), str, lambda d: f"{d:+d}"),
+    Row("deadline_misses", "deadline misses", "count", lambda m: m["deadline_misses"], str, lambda d: f"{d:+d}"),
     Row("seq_gaps", "sequence gaps", "count", _not_sim("seq_gaps"), str, lambda d: f"{d:+d}"),
     Row("latency_p50_us", "reply latency p50 [µs]", "µs", _timing("latency_us", "p50"), _fixed(0), _signed(0)),
     Row("latency_p99_us", "reply latency p99 [µs]", "µs", _timing("latency_us", "p99"), _fixed(0), _signed(0)),
@@ -301,11 +305,11 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(f"  {r['name']:<{w}}  {r['files'][0]}{more} ({r['kind']}, "
                      f"omni-hil {r['software'].get('omni_hil', '?')})")
     lines.append("")
-    all_sim = all(r["kind"] == "sim" for r in runs)
-    shown = [row for row in result["rows"] if not (all_sim and row["key"] in TIMING_ROWS)]
+    none_real_time = all(r["kind"] != REAL_TIME_KIND for r in runs)
+    shown = [row for row in result["rows"] if not (none_real_time and row["key"] in TIMING_ROWS)]
     lines += _grid([""] + names, [[row["label"]] + row["cells"] for row in shown])
-    if all_sim:
-        lines.append("  (no deadline misses, gaps, latency or compute times: simulated time)")
+    if none_real_time:
+        lines.append("  (no deadline misses, gaps, latency or compute times: simulated time or an open-loop replay)")
     for r in runs:
         lines += [f"  note: {r['name']}: {n}" for n in r["notes"]]
     for title, diffs in (("config", result["config_differences"]), ("software", result["software_differences"])):

@@ -190,3 +190,47 @@ def test_a_demo_log_compares_with_its_timing(three_runs, tmp_path):
     assert table["deadline misses"] == ["—", str(s["deadline_misses"])]
     assert table["reply latency p99 [µs]"][1] == f"{s['latency_us']['p99']:.0f}"
     assert "daemon.stale_after_periods" in res.stdout                    # the demo's --set, from its log
+    # its what-if replay beside it: no deadline, no latency (the daemon's column keeps its own)
+    log = next((tmp_path / "d").glob("run-*.mcap"))
+    res = run_cli("omni_hil.cli", "replay", str(log), "--set", "controller.robust_adaptive.torque_unit_nm=0.02",
+                  "--out", str(tmp_path / "w"))
+    assert res.returncode == 0, res.stderr
+    res = run_cli("omni_hil.cli", "compare", str(tmp_path / "d"), str(tmp_path / "w"), "--json", str(tmp_path / "w.json"))
+    assert res.returncode == 0, res.stderr
+    rows = {r["key"]: r["values"] for r in json.loads((tmp_path / "w.json").read_text())["rows"]}
+    assert rows["kind"] == ["daemon", "replay"] and rows["deadline_misses"] == [s["deadline_misses"], None]
+    assert _table(res.stdout, ["d", "w"])["deadline misses"] == [str(s["deadline_misses"]), "—"]
+
+
+def test_a_sims_what_if_replay_has_no_deadline_misses(three_runs, capsys, tmp_path):
+    """An open-loop replay ran against no deadline: '—' (it printed 0), and with no run a
+    daemon's, no timing rows at all."""
+    log = three_runs["default"][0] / "sim.mcap"
+    assert cli.main(["replay", str(log), "--set", "controller.robust_adaptive.torque_unit_nm=0.02",
+                     "--out", str(tmp_path / "w")]) == 0
+    whatif = tmp_path / "w" / "sim-whatif.mcap"
+    rc, out, err = _compare(capsys, str(log), str(whatif), "--json", str(tmp_path / "c.json"))
+    assert rc == 0, err
+    rows = {r["key"]: r for r in json.loads((tmp_path / "c.json").read_text())["rows"]}
+    assert rows["kind"]["values"] == ["sim", "replay"] and rows["deadline_misses"]["values"] == [None, None]
+    assert rows["latency_p99_us"]["values"] == [None, None]
+    table = _table(out, ["sim", "sim-whatif"])
+    assert "deadline misses" not in table and "rms error [mm]" in table
+    assert "(no deadline misses, gaps, latency or compute times: simulated time or an open-loop replay)" in out
+
+
+def _metrics(**over) -> dict:
+    m = {"law": "robust_adaptive", "kind": "sim", "duration_s": 1.0, "error_window_s": 1.0, "rms_error_m": 1e-4,
+         "max_abs_error_m": 2e-4, "max_abs_torque_nm": [0.01, 0.02, 0.03], "saturated_fraction": 0.0, "faults": [],
+         "deadline_misses": None, "seq_gaps": 0, "latency_us": {}, "compute_us": {}, "tracks_reference": True}
+    return {**m, **over}
+
+
+def test_the_error_of_a_law_that_tracks_no_reference_is_a_dash_and_no_delta_is_negative_zero():
+    from types import SimpleNamespace
+
+    runs = [SimpleNamespace(metrics=_metrics()), SimpleNamespace(metrics=_metrics(rms_error_m=1e-4 - 1e-12)),
+            SimpleNamespace(metrics=_metrics(law="excitation", tracks_reference=False, rms_error_m=0.117))]
+    rows = {r["key"]: r for r in compare.table_rows(runs)}
+    assert rows["rms_error_m"]["values"][2] is None and rows["max_abs_error_m"]["cells"][2] == "—"
+    assert rows["rms_error_m"]["cells"][:2] == ["0.1000", "0.1000 (+0.0000)"]     # not (-0.0000)

@@ -220,7 +220,8 @@ def test_analyze_matches_the_run_and_draws_the_figures(sim_log, tmp_path):
     assert m["truncated"] is False
     import matplotlib.image as mpimg
 
-    for name in ("fig3_error.png", "fig4_trajectory.png", "fig5_torque.png", "fig6_phi_hat.png", "timing.png"):
+    assert not (tmp_path / "a" / "timing.png").exists()      # a sim has no wall-clock timing (test_analyze.py)
+    for name in ("fig3_error.png", "fig4_trajectory.png", "fig5_torque.png", "fig6_phi_hat.png"):
         p = tmp_path / "a" / name
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         img = mpimg.imread(p)
