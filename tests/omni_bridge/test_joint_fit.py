@@ -137,3 +137,12 @@ def test_the_yaml_block_reads_back_as_the_fit_and_as_a_joint_map_config():
     assert np.allclose(block["frame_offset_mm"], fit.frame_offset_mm, atol=1e-3)
     known = {k: v for k, v in block.items() if k in JointMapConfig.model_fields}
     JointMapConfig.model_validate(known)
+
+
+def test_the_yaml_block_prints_no_negative_zero():
+    """A fitted offset of -1e-9 rad or -0.0001 mm rounds to zero: 0.000, not -0.000."""
+    fit = Fit(sign=(-1, 1, 1), offset_rad=(-1e-9, 0.25, -0.0), hd_elbow="absolute",
+              frame_offset_mm=(-0.0001, 12.5, -3.25), rms_mm=0.05, max_mm=0.1, n=100, runner_up_rms_mm=30.0)
+    block = fit_to_yaml(fit)
+    assert "-0.0" not in block, block
+    assert "offset_rad: [0.000000, 0.250000, 0.000000]" in block and "frame_offset_mm: [0.000, 12.500, -3.250]" in block
