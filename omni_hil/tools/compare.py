@@ -330,7 +330,9 @@ def format_report(result: dict[str, Any]) -> str:
 # --------------------------------------------------------------------------- figures
 def plot(runs: list[Run], out: Path) -> list[Path]:
     """compare_error.png (‖e‖ over time, log scale) and compare_torque.png (τ per joint,
-    with the torque limits), one line per run labelled by its name."""
+    with the torque limits), one line per run labelled by its name. The error's axis starts
+    at half the 0.5th percentile of every run's ‖e‖: the first cycles, at the start pose
+    (‖e‖ ~ 1e-5 mm), would otherwise take half the plot."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -347,6 +349,9 @@ def plot(runs: list[Run], out: Path) -> list[Path]:
         keep = e > 0
         ax.plot(t[keep], e[keep], lw=0.8, color=c, label=r.name)
     ax.set_yscale("log")
+    shown = np.concatenate([r.series["e_norm"] * 1e3 for r in runs] + [np.zeros(0)])
+    if (shown > 0).any():
+        ax.set_ylim(bottom=0.5 * float(np.percentile(shown[shown > 0], 0.5)))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("‖e‖ [mm]")
     ax.grid(alpha=0.3, which="both")
