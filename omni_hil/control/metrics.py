@@ -125,6 +125,11 @@ def estimate_display(s: dict[str, Any]) -> tuple[str, float]:
     return e["display_unit"] or "", e["display_scale"]
 
 
+# The labels' column of the tables sim, demo and analyze print (format_table, format_timing,
+# and the lines cli.py adds under them: `speed`, `stall`), so that their values line up.
+LABEL_WIDTH = 24
+
+
 def no_negative_zero(v: float, fmt: str) -> str:
     """fmt of v, where a negative value that rounds to zero shows as zero: 0.000, not -0.000."""
     return fmt.format(0.0 if fmt.format(abs(v)) == fmt.format(0.0) else v)
@@ -165,7 +170,7 @@ def format_table(s: dict[str, Any]) -> str:
         if s.get("phi_hat_within_bounds") is not None:
             rows.append((f"{label} within bounds", str(s["phi_hat_within_bounds"])))
     rows.append(("faults", faults))
-    width = max(len(k) for k, _ in rows)
+    width = max([LABEL_WIDTH] + [len(k) for k, _ in rows])
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
@@ -188,4 +193,4 @@ def format_timing(s: dict[str, Any]) -> str:
             ("stalls ridden through", "—" if st is None else (f"{st['count']} (longest {st['max_ms']:.1f} ms, "
                                                               f"{st['watchdog_zeroed']} zeroed by the device)")),
             ("reply latency", pct(s.get("latency_us"))), ("compute", pct(s.get("compute_us")))]
-    return "\n".join(f"  {k:<24}  {v}" for k, v in rows)
+    return "\n".join(f"  {k:<{LABEL_WIDTH}}  {v}" for k, v in rows)
