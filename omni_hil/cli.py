@@ -16,7 +16,7 @@ from omni_hil.runtime.cli_args import (
 )
 from omni_hil.control.faults import Fault
 from omni_hil.control.metrics import format_table
-from omni_hil.config import ConfigError, parse_overrides, with_overrides
+from omni_hil.config import ConfigError, override_labels, parse_overrides, with_overrides
 from omni_hil.runtime.security import SecurityError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
@@ -338,7 +338,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         what_if = None
         if args.config or args.overrides:
             what_if = (cli_args.config(args) if args.config
-                       else with_overrides(info.config, parse_overrides(args.overrides)))
+                       else with_overrides(info.config, parse_overrides(args.overrides), override_labels(args.overrides)))
     except LogError as exc:
         print(f"omni-hil replay: {exc}", file=sys.stderr)
         return EXIT_USAGE

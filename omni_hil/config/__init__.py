@@ -11,7 +11,7 @@ from omni_hil.config.schema import (  # noqa: F401
 )
 from omni_hil.config.loading import (  # noqa: F401
     format_validation_error, default_config_dir, default_config_path, config_names, config_path,
-    parse_overrides,
+    parse_overrides, override_labels, field_paths, did_you_mean,
     config_from_dict, load_config, MOVED_FIELDS, moved_path, config_from_recorded, with_overrides,
     emulator_or_default,
 )

@@ -4,22 +4,100 @@ configs recorded in logs (with fields that moved since), and one-line errors."""
 from __future__ import annotations
 
 import copy
+import difflib
+import functools
 import sys
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
-from omni_hil.config.schema import ConfigError, EmulatorConfig, OmniConfig
+from omni_hil.config.schema import ConfigError, EmulatorConfig, OmniConfig, installed_laws, law_class
 from omni_hil.provenance import source_root
+
+
+def _models_in(annotation: Any) -> list[tuple[type[BaseModel], bool]]:
+    """The config classes a field's annotation holds, each with whether it is a list's item
+    (``X | None``, ``Annotated[X, ...]``, ``list[X]``)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [(annotation, False)]
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is list and args:
+        return [(m, True) for m, _ in _models_in(args[0])]
+    if origin in (typing.Union, types.UnionType, typing.Annotated):
+        return [m for a in (args[:1] if origin is typing.Annotated else args) for m in _models_in(a)]
+    return []
+
+
+def _paths(model: type[BaseModel], prefix: str = "") -> list[str]:
+    out = []
+    for name, field in model.model_fields.items():
+        path = prefix + name
+        out.append(path)
+        for sub, listed in _models_in(field.annotation):
+            out += ([f"{path}.0"] if listed else []) + _paths(sub, f"{path}.0." if listed else f"{path}.")
+    return out
+
+
+@functools.cache
+def field_paths() -> tuple[str, ...]:
+    """Every dotted path of the schema (a list's items as index 0: bridge.devices.0.joint_map),
+    with the sections of the installed laws (controller.robust_adaptive.gamma)."""
+    out = _paths(OmniConfig)
+    for name in installed_laws():
+        try:
+            out += [f"controller.{name}"] + _paths(law_class(name).Config, f"controller.{name}.")
+        except ValueError:      # a law that does not load: no paths of its own to suggest
+            pass
+    return tuple(dict.fromkeys(out))
+
+
+def did_you_mean(dotted: str) -> str:
+    """' (did you mean loop.rate_hz?)' for a path the schema lacks: each segment the
+    schema does not know at its place replaced by the closest one there (difflib over
+    field_paths), else a field of that name elsewhere (rate_hz: loop.rate_hz); '' for a
+    known path or when nothing is close."""
+    keys = dotted.split(".")
+    paths = field_paths()
+    known = set(paths)
+    got: list[str] = []
+    changed = False
+    for i, k in enumerate(keys):
+        norm = ".".join(["0" if g.isdigit() else g for g in got] + ["0" if k.isdigit() else k])
+        if norm in known:
+            got.append(k)
+            continue
+        here = ".".join("0" if g.isdigit() else g for g in got)
+        children = {p.split(".")[i] for p in paths if p.count(".") >= i and p.startswith(here + "." if here else "")}
+        close = difflib.get_close_matches(k, sorted(children), n=1, cutoff=0.6)
+        if not close:
+            break
+        got.append(close[0])
+        changed = True
+    else:
+        return f" (did you mean {'.'.join(got)}?)" if changed else ""
+    if changed:
+        return f" (did you mean {'.'.join(got + keys[len(got):])}?)"
+    named = [p for p in paths if p.endswith("." + keys[-1]) and "." not in keys[-1]]
+    return f" (did you mean {named[0]}?)" if len(keys) == 1 and len(named) == 1 else ""
+
+
+def _error_text(e: dict[str, Any]) -> tuple[str, str]:
+    loc = ".".join(str(p) for p in e["loc"])
+    msg = e["msg"].removeprefix("Value error, ")
+    if e["type"] == "extra_forbidden" and loc:
+        msg += did_you_mean(loc)
+    return loc, msg
+
 
 def format_validation_error(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "<root>"
-        msg = e["msg"].removeprefix("Value error, ")
-        parts.append(f"{loc}: {msg}")
+        loc, msg = _error_text(e)
+        parts.append(f"{loc or '<root>'}: {msg}")
     return "; ".join(parts)
 
 
@@ -73,8 +151,9 @@ def _extended(p: Path, parent: str) -> Path:
     return shipped if shipped.is_file() else near
 
 
-def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
-    """Set a dotted path; a number indexes a list (bridge.devices.0.hd_device_name)."""
+def _set_path(data: dict[str, Any], dotted: str, value: Any, label: str) -> None:
+    """Set a dotted path; a number indexes a list (bridge.devices.0.hd_device_name). label:
+    how the override was given, for the error (--set a.b=1)."""
     keys = dotted.split(".")
     node: Any = data
     for k in keys[:-1]:
@@ -83,11 +162,11 @@ def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
         elif isinstance(node, dict) and isinstance(node.get(k), (dict, list)):
             node = node[k]
         else:
-            raise ConfigError(f"override {dotted}: {k} is not a section")
+            raise ConfigError(f"{label}: {k} is not a section{did_you_mean(dotted)}")
     last = keys[-1]
     if isinstance(node, list):
         if not (last.isdigit() and int(last) < len(node)):
-            raise ConfigError(f"override {dotted}: {last} is not an index of that list")
+            raise ConfigError(f"{label}: {last} is not an index of that list")
         node[int(last)] = value
     else:
         node[last] = value
@@ -107,18 +186,74 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source: str = "<dict>") -> OmniConfig:
+def override_labels(items: list[str] | None, option: str = "--set") -> dict[str, str]:
+    """Each override's key -> the option as given ('--set loop.rate_hz=-100'), for errors."""
+    out = {}
+    for item in items or []:
+        key, _, _ = item.partition("=")
+        out[key.strip()] = f"{option} {item}"
+    return out
+
+
+def _covers(key: str, loc: str) -> bool:
+    """An override of key set what an error at loc is about (the field, or inside it)."""
+    return bool(loc) and (loc == key or loc.startswith(key + "."))
+
+
+def _blamed(err: ValidationError, base: dict[str, Any], overrides: dict[str, Any], labels: dict[str, str],
+            source: str) -> str:
+    """The errors, each after what made it: the override that set its field (--set
+    loop.rate_hz=-100), else the file when the file alone has it too, else the overrides
+    that reach into its section (all of them if none does: the combination is at fault)."""
+    keys = {k: moved_path(k) for k in overrides}
+    try:
+        OmniConfig.model_validate(base)
+        base_errors: set[tuple[str, str]] = set()
+    except ValidationError as base_err:
+        base_errors = {_error_text(e) for e in base_err.errors()}
+    groups: dict[str, list[str]] = {}
+    for e in err.errors():
+        loc, msg = _error_text(e)
+        by = [k for k, path in keys.items() if _covers(path, loc)]
+        if not by:
+            if (loc, msg) in base_errors:
+                by = [source]
+            else:
+                by = [k for k, path in keys.items() if not loc or path.startswith(loc + ".")] or list(keys)
+        who = ", ".join(b if b == source else labels[b] for b in by)
+        groups.setdefault(who, []).append(f"{loc or '<root>'}: {msg}")
+    return "; ".join(f"{who}: {'; '.join(errs)}" for who, errs in groups.items())
+
+
+def config_from_dict(data: Any, overrides: dict[str, Any] | None = None, source: str = "<dict>",
+                     labels: dict[str, str] | None = None) -> OmniConfig:
+    """The validated config of data with the dotted-path overrides applied. labels: how
+    each override was given (--set loop.rate_hz=-100); with them, an error an override
+    made is put on it, not on source (the file); without, every error is source's."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of sections")
+    base = copy.deepcopy(data)
     data = copy.deepcopy(data)
-    for dotted, value in (overrides or {}).items():
+    overrides = overrides or {}
+    if labels is not None:
+        labels = {k: labels.get(k) or f"--set {k}={_shown(v)}" for k, v in overrides.items()}
+    for dotted, value in overrides.items():
         if moved_path(dotted) != dotted:
             print(f"--set {dotted}: now {moved_path(dotted)}; set there", file=sys.stderr)
-        _set_path(data, moved_path(dotted), value)
+        _set_path(data, moved_path(dotted), value, labels[dotted] if labels else f"override {dotted}")
     try:
         return OmniConfig.model_validate(data)
     except ValidationError as err:
+        if labels and overrides:
+            raise ConfigError(_blamed(err, base, overrides, labels, source)) from None
         raise ConfigError(f"{source}: {format_validation_error(err)}") from None
+
+
+def _shown(value: Any) -> str:
+    """An override's value as one would type it after --set KEY=."""
+    if isinstance(value, str):
+        return value
+    return yaml.safe_dump(value, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
 
 
 def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
@@ -159,11 +294,13 @@ def _read_yaml(p: Path, chain: tuple[Path, ...] = ()) -> Any:
     return data
 
 
-def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> OmniConfig:
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None,
+                labels: dict[str, str] | None = None) -> OmniConfig:
     """Read and validate a YAML config: a path, or the name of a shipped config
-    (``config_path``); None means the default. Raises ConfigError."""
+    (``config_path``); None means the default. The overrides are --set's: an error one of
+    them made names it (``labels``, else --set KEY=VALUE), not the file. Raises ConfigError."""
     p = config_path(path) if path is not None else default_config_path()
-    return config_from_dict(_read_yaml(p), overrides, source=str(p))
+    return config_from_dict(_read_yaml(p), overrides, source=str(p), labels=labels or {})
 
 
 def _fill(base: dict[str, Any], data: dict[str, Any], prefix: str = "") -> tuple[dict[str, Any], list[str]]:
@@ -243,9 +380,10 @@ def config_from_recorded(data: Any, source: str) -> tuple[OmniConfig, list[str]]
     return config_from_dict(data, source=source), filled
 
 
-def with_overrides(cfg: OmniConfig, overrides: dict[str, Any]) -> OmniConfig:
-    """A validated copy of cfg with dotted-path overrides applied."""
-    return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>")
+def with_overrides(cfg: OmniConfig, overrides: dict[str, Any], labels: dict[str, str] | None = None) -> OmniConfig:
+    """A validated copy of cfg with dotted-path overrides applied; with labels (how the
+    user gave them, --set ...), an error names the override that made it."""
+    return config_from_dict(cfg.model_dump(mode="python"), overrides, source="<overrides>", labels=labels)
 
 
 def emulator_or_default(cfg: OmniConfig) -> EmulatorConfig:

@@ -68,12 +68,16 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
                    help="override one config field, e.g. --set loop.rate_hz=1000 (repeatable)")
 
 
-def config(args: argparse.Namespace, section: str | None = None, extra: dict[str, Any] | None = None):
+def config(args: argparse.Namespace, section: str | None = None, extra: dict[str, Any] | None = None,
+           extra_labels: dict[str, str] | None = None):
     """The config of --config and --set, then ``extra`` (a command's own options, e.g. demo's
-    --rate), with the section a command needs. Raises ConfigError."""
-    from omni_hil.config import load_config, parse_overrides
+    --rate), with the section a command needs. Raises ConfigError; an error a --set made
+    names that --set, not the file (``extra_labels``: how each extra key was given, e.g.
+    {"loop.rate_hz": "--rate 333"})."""
+    from omni_hil.config import load_config, override_labels, parse_overrides
 
-    cfg = load_config(args.config, {**parse_overrides(args.overrides), **(extra or {})})
+    labels = {**override_labels(args.overrides), **(extra_labels or {})}
+    cfg = load_config(args.config, {**parse_overrides(args.overrides), **(extra or {})}, labels)
     if section is not None:
         cfg.require(section)
     return cfg
