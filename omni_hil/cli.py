@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -34,7 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _sim_parser(sub) -> None:
-    p = sub.add_parser("sim", help="lock-step simulation of the paper's experiment in simulated time")
+    p = sub.add_parser("sim", help="lock-step simulation of the paper's experiment in simulated time", description=(
+        "The controller and the emulated Omni in one process, in lock-step simulated time: the paper's "
+        "experiment, deterministic. Prints the run's table and writes DIR/summary.json and, with "
+        "recording.enabled, the log DIR/sim.mcap. The paper's 130 s take a few seconds (about 80x real "
+        "time at 100 Hz on a 2-core VM)."))
     add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=130.0, metavar="S",
                    help="simulated seconds (default 130, the paper's run)")
@@ -46,9 +51,16 @@ def _sim_parser(sub) -> None:
 
 
 def _run_parser(sub) -> None:
-    p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM")
+    p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM", description=(
+        "The controller daemon: serves the device side (omni-emulator or omni-bridge) over Zenoh until "
+        "SIGTERM or Ctrl-C (or --duration). It starts IDLE: nothing moves before `omni-hil ctl enable`. "
+        "One line on stderr at start (config, device, rate, endpoints, recording) and one at exit "
+        "(states, cycles, faults, what it wrote); exit 1 if no device answered during the whole run. "
+        "With --out DIR it records DIR/run-<time>.mcap and writes DIR/summary.json at exit."))
     add_config_args(p)
-    p.add_argument("--out", metavar="DIR", help="write DIR/summary.json at exit")
+    p.add_argument("--out", metavar="DIR", help=(
+        "record: the log DIR/run-<time>.mcap (with recording.enabled, the default) and DIR/summary.json at exit; "
+        "without --out the daemon records nothing and writes no summary"))
     p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
     p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
     p.add_argument("--profile", action="store_true",
@@ -56,14 +68,22 @@ def _run_parser(sub) -> None:
 
 
 def _ctl_parser(sub) -> None:
-    p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset")
+    p = sub.add_parser("ctl", help="ask a running daemon: status, enable, disable, reset", description=(
+        "Ask a running daemon (omni-hil run) over Zenoh: status, enable (arm: it runs once the arm is "
+        "still), disable, reset (after a fault). Prints the daemon's JSON answer; writes nothing. Exit 1 "
+        "if refused or if no daemon answered within --timeout (default daemon.ctl_timeout_s)."))
     p.add_argument("request", choices=["status", "enable", "disable", "reset"])
     add_config_args(p)
     p.add_argument("--timeout", type=positive_seconds, metavar="S", help="wait at most S seconds for the answer")
 
 
 def _demo_parser(sub) -> None:
-    p = sub.add_parser("demo", help="emulator and daemon as two real processes on loopback, in real time")
+    p = sub.add_parser("demo", help="emulator and daemon as two real processes on loopback, in real time", description=(
+        "omni-emulator and omni-hil run as two processes over Zenoh on loopback, in real time: the "
+        "link, enable, --duration seconds running (a bar on a terminal), then the table of the "
+        "daemon's summary with its timing. Writes DIR/summary.json, the daemon's log DIR/run-<time>.mcap, "
+        "DIR/config.yaml and the two processes' output (emulator.log, daemon.log). Takes --duration "
+        "(30 s) plus a few seconds to start; a run that faults ends there, exit 1."))
     add_config_args(p)
     p.add_argument("--duration", type=positive_seconds, default=30.0, metavar="S", help="seconds enabled (default 30)")
     p.add_argument("--rate", type=positive_hz, metavar="HZ", help="loop rate (default: loop.rate_hz)")
@@ -74,7 +94,13 @@ def _demo_parser(sub) -> None:
 
 
 def _replay_parser(sub) -> None:
-    p = sub.add_parser("replay", help="run a log's recorded inputs through the controller again, compare bit for bit")
+    p = sub.add_parser("replay", help="run a log's recorded inputs through the controller again, compare bit for bit",
+                       description=(
+        "Re-run a log's recorded inputs through the controller and the daemon's decisions and compare "
+        "them with the recorded ones, bit for bit (exit 1 on a divergence); writes nothing. With --config "
+        "or --set: what-if, the recorded inputs re-run open loop with another config, written to a new "
+        "MCAP, <log>-whatif.mcap beside the log (or in --out). Faster than real time: seconds for a run "
+        "of minutes."))
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--check", action="store_true", help="only compare (the default); exit 1 on a divergence")
     p.add_argument("--config", metavar="OTHER", help="what-if: re-run the recorded inputs with this config and write a new MCAP")
@@ -83,7 +109,10 @@ def _replay_parser(sub) -> None:
 
 
 def _analyze_parser(sub) -> None:
-    p = sub.add_parser("analyze", help="metrics.json and the paper's figures from a log")
+    p = sub.add_parser("analyze", help="metrics.json and the paper's figures from a log", description=(
+        "A log's metrics (those of the run's summary, computed from the log alone) and the paper's "
+        "figures (Fig. 3-6) and timing.png: prints the table, writes DIR/metrics.json and the figures in DIR. "
+        "Seconds for a run of minutes; a bar on a terminal."))
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--out", metavar="DIR", help="output directory (default: <log>-analysis beside the log)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -106,7 +135,12 @@ def _compare_parser(sub) -> None:
 def _robustness_parser(sub) -> None:
     p = sub.add_parser("robustness", help=(
         "the lock-step sim over a family of plants, in parallel: a table, robustness.json and the map; "
-        "--margin: how far the plant can move before the loop fails"))
+        "--margin: how far the plant can move before the loop fails"), description=(
+        "The lock-step sim of the config over a family of plausible plants, in parallel: which hold "
+        "within the bounds. Prints a table, writes DIR/robustness.json and the map (robustness_map.png). The default "
+        "family (123 plants of 40 s) takes about 25 s on 2 cores at 100 Hz, 97 s at 1 kHz. --margin "
+        "instead bisects the config's own plant (torque unit, Coulomb and viscous friction, command "
+        "delay) to where the loop fails: up to nine sims of --duration per search, about 10 s at 100 Hz."))
     add_config_args(p)
     which = p.add_mutually_exclusive_group()
     which.add_argument("--family", choices=["default", "small"], help=(
@@ -125,16 +159,28 @@ def _robustness_parser(sub) -> None:
 
 
 def _excite_parser(sub) -> None:
-    p = sub.add_parser("excite", help="design an excitation trajectory for identify: a config that runs it")
+    p = sub.add_parser("excite", help="design an excitation trajectory for identify: a config that runs it",
+                       description=(
+        "Design an excitation motion for omni-hil identify: Fourier coefficients that make the "
+        "regressor well conditioned within the joint, speed and torque limits, searched from 4 random "
+        "starts (--seed). Writes --out, a config fragment that extends --config and runs the motion "
+        "(omni-hil run --config FILE). The search takes 1 to 3 minutes for the default --duration 60 "
+        "(72 s and 153 s measured on a shared 2-core VM), longer in proportion to --duration; its "
+        "progress is on stderr (a bar on a terminal, else a line per start)."))
     add_config_args(p)
-    p.add_argument("--duration", type=positive_seconds, default=60.0, metavar="S", help="the trajectory's length (default 60)")
+    p.add_argument("--duration", type=positive_seconds, default=60.0, metavar="S", help="the trajectory's length (default 60); the search takes longer in proportion")
     p.add_argument("--seed", type=int, default=1, metavar="N",
                    help="the search's seed (default 1); another seed gives another motion, to validate on")
     p.add_argument("--out", metavar="FILE", required=True, help="the config fragment to write (e.g. exc.yaml)")
 
 
 def _identify_parser(sub) -> None:
-    p = sub.add_parser("identify", help="the unit's dynamics from its logs: twin.yaml, identification.json, figures")
+    p = sub.add_parser("identify", help="the unit's dynamics from its logs: twin.yaml, identification.json, figures",
+                       description=(
+        "The unit's dynamics (the base parameters of the model linear in them) fitted by least squares "
+        "to its logs, validated on --validate's. Prints the parameters with their standard errors and "
+        "the residuals; writes DIR/identification.json, DIR/twin.yaml (the plant for the emulator) and "
+        "DIR/identify_*.png. Seconds. Exit 1 when no twin could be made or its mass matrix is not positive definite."))
     p.add_argument("logs", nargs="+", metavar="LOG", help="logs to fit (.mcap)")
     p.add_argument("--validate", action="extend", nargs="+", default=[], metavar="LOG",
                    help="logs to validate on (not fitted)")
@@ -147,7 +193,11 @@ def _identify_parser(sub) -> None:
 
 
 def _twin_parser(sub) -> None:
-    p = sub.add_parser("twin", help="re-run a log's controller on the identified plant and on the nominal one: the gap")
+    p = sub.add_parser("twin", help="re-run a log's controller on the identified plant and on the nominal one: the gap",
+                       description=(
+        "The sim-to-real gap: re-run the log's controller on the identified plant (--plant) and on the "
+        "nominal emulator, and compare each with the log. Prints the report, writes DIR/twin.json and "
+        "DIR/twin.png. Two sims of the log's length: seconds for a run of a minute; a bar on a terminal."))
     p.add_argument("log", metavar="LOG", help="the run to compare (.mcap)")
     p.add_argument("--plant", metavar="FILE", required=True, help="the identified plant (DIR/twin.yaml of identify)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: beside the log, LOG-twin)")
@@ -155,7 +205,11 @@ def _twin_parser(sub) -> None:
 
 
 def _bench_parser(sub) -> None:
-    p = sub.add_parser("bench", help="measure the loop against the transport's floor on this machine")
+    p = sub.add_parser("bench", help="measure the loop against the transport's floor on this machine", description=(
+        "Measure the loop on this machine against its floor (a stand-in in the daemon's place), in "
+        "interleaved pairs at 100 Hz and 1 kHz, with the bridge on a fake HD library, and print every "
+        "figure beside its target (--json FILE: all of them). A benchmark: reports, asserts nothing. "
+        "About 7 minutes; --quick about a minute."))
     p.add_argument("--quick", action="store_true", help="short runs (about a minute in all)")
     p.add_argument("--soak", type=positive_seconds, metavar="MINUTES", help="also run the 100 Hz loop this long; adds memory growth")
     p.add_argument("--json", metavar="FILE", help="write every figure to FILE")
@@ -165,7 +219,11 @@ def _bench_parser(sub) -> None:
 
 
 def _router_parser(sub) -> None:
-    p = sub.add_parser("router", help="the Zenoh router with users, passwords and access control (security.enabled)")
+    p = sub.add_parser("router", help="the Zenoh router with users, passwords and access control (security.enabled)",
+                       description=(
+        "The Zenoh router the daemon, the device side and ctl meet at when security.enabled: logins, "
+        "access control by role (deny by default), optional TLS. Runs until SIGTERM; writes nothing. "
+        "--print-config prints its Zenoh config (for zenohd -c) instead."))
     add_config_args(p)
     p.add_argument("--print-config", action="store_true", help="print the router's Zenoh config (JSON, for zenohd -c) and exit")
     p.add_argument("--audit", action="store_true",
@@ -173,12 +231,18 @@ def _router_parser(sub) -> None:
 
 
 def _check_config_parser(sub) -> None:
-    add_config_args(sub.add_parser("check-config", help="validate a config file and print it as resolved"))
+    add_config_args(sub.add_parser("check-config", help="validate a config file and print it as resolved", description=(
+        "Validate a config (the file, its extends and the --set overrides) and print the resolved tree as "
+        "YAML; a bad one prints one line naming where the error came from and exits 2. Writes nothing.")))
 
 
 def _conformance_parser(sub) -> None:
     add_config_args(sub.add_parser("conformance", help=(
-        "play the controller against a running device side (emulator or bridge, no daemon): one row per clause of the contract")))
+        "play the controller against a running device side (emulator or bridge, no daemon): one row per clause of the contract"),
+        description=(
+        "Play the controller against a running device side (omni-emulator or omni-bridge; no daemon may "
+        "serve it meanwhile), with zero torques only, and check it against the wire contract: one PASS or "
+        "FAIL line per clause; exit 1 if any fails. Writes nothing. About 8 s at 100 Hz.")))
 
 
 def _stall_arg(text: str):
@@ -255,7 +319,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             from omni_hil.daemon.profile import instrument
 
             d.profile = instrument(d)
-        return run(d, args.duration)
+        return run(d, args.duration, args.config or "default")
     except TransportError as exc:
         print(f"omni-hil run: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -307,16 +371,22 @@ def cmd_ctl(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from omni_hil.tools import demo
 
-    cfg = cli_args.config(args, "emulator", None if args.rate is None else {"loop.rate_hz": args.rate})
+    rate = None if args.rate is None else {"loop.rate_hz": args.rate}
+    cfg = cli_args.config(args, "emulator", rate, {"loop.rate_hz": f"--rate {args.rate:g}"} if rate else None)
     out = Path(args.out) if args.out else Path("out") / datetime.now().strftime("demo-%Y%m%d-%H%M%S")
+    print(f"omni-hil demo: starting omni-emulator and omni-hil run on loopback (their output: {out}/emulator.log, "
+          f"daemon.log)", flush=True)
     try:
         s = demo.run(cfg, args.duration, out, foxglove=args.foxglove,
-                     plant_overrides=parse_overrides(args.plant_overrides))
+                     plant_overrides=parse_overrides(args.plant_overrides),
+                     plant_labels=override_labels(args.plant_overrides, "--plant-set"),
+                     stop_on_fault=True, show_progress=True)
     except RuntimeError as exc:
         print(f"omni-hil demo: {exc} (logs in {out})", file=sys.stderr)
         return EXIT_FAIL
-    print(f"omni-hil demo: emulator and daemon over Zenoh, {s['duration_s']:g} s running")
-    print(format_table(s))
+    print(f"omni-hil demo: emulator and daemon over Zenoh, {s['duration_s']:g} s running"
+          + (" (fault times from the start of the run)" if s["faults"] else ""))
+    print(format_table(demo.since_running(s)))
     print(format_timing(s))
     if any(f["reason"] == Fault.STALE_INPUT for f in s["faults"]):
         print(f"note: the largest gap between device samples was {s['max_sample_gap_ms']:.1f} ms, longer than "
@@ -446,7 +516,10 @@ def cmd_excite(args: argparse.Namespace) -> int:
 
     cfg = cli_args.config(args)
     design = excite.Design(duration_s=args.duration, seed=args.seed)
-    ec, ev = excite.design(cfg, design)
+    t0 = time.monotonic()
+    with _search_progress(design) as update:
+        ec, ev = excite.design(cfg, design, update)
+    print(f"omni-hil excite: searched in {time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)
     print(f"omni-hil excite: {design.harmonics} harmonics of {design.base_frequency_hz:g} Hz over {ec.duration_s:g} s")
     print(f"  cond(Y)                 {ev['cond']:.1f}")
     print(f"  peak speeds             {', '.join(f'{v:.2f}' for v in ev['peak_speed_rad_s'])} rad/s")
@@ -465,6 +538,32 @@ def cmd_excite(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     print(f"wrote {out} (omni-hil run --config {out}, or sim --config {out} --duration {ec.duration_s:g})")
     return EXIT_OK
+
+
+@contextlib.contextmanager
+def _search_progress(design):
+    """excite's search on stderr: a line at its start, then a bar on a terminal, else a
+    line as each of its starts ends (a log shows it is alive, a few lines in all)."""
+    from omni_hil.tools import progress
+
+    print(f"omni-hil excite: searching for a {design.duration_s:g} s motion from {design.starts} random starts "
+          f"(1 to 3 minutes for 60 s, in proportion to --duration)", file=sys.stderr, flush=True)
+    t0 = time.monotonic()
+    per = design.evaluations_per_start
+    if progress.on_terminal():
+        with progress.bar(True, design.starts * per, "searching") as update:
+            yield lambda done, total: update(done)
+        return
+
+    said = [0]
+
+    def line(done: int, total: int) -> None:
+        starts_done = done // per
+        if starts_done > said[0]:
+            said[0] = starts_done
+            print(f"omni-hil excite: start {starts_done} of {design.starts} done "
+                  f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
+    yield line
 
 
 def cmd_identify(args: argparse.Namespace) -> int:

@@ -218,8 +218,54 @@ def publish_status(st: dict[str, Any], now_ns: int, port: Any, rec: Any, notify:
                   + (f" fault={st['fault']}" if st["fault"] else ""))
 
 
-def run(d: Daemon, duration_s: float | None = None) -> int:
-    """``omni-hil run``: the daemon in the process lifecycle, until a signal or duration_s."""
+def _endpoints(cfg: OmniConfig) -> str:
+    e = cfg.transport.daemon
+    parts = [f"{what} {', '.join(eps)}" for what, eps in (("connect", e.connect), ("listen", e.listen)) if eps]
+    return "; ".join(parts) or "no endpoints (multicast scouting only)"
+
+
+def start_line(d: Daemon, config_name: str, duration_s: float | None) -> str:
+    """What ``omni-hil run`` is about to do, in one line: the config, the device, the rate,
+    the endpoints, whether it records, how long."""
+    cfg = d.cfg
+    if d.rec is not None:
+        rec = f"recording to {d.out_dir} (a log, and summary.json at exit)"
+    elif d.out_dir is not None:
+        rec = f"not recording (recording.enabled is false); summary.json to {d.out_dir} at exit"
+    else:
+        rec = "not recording, no summary (--out DIR records)"
+    until = f"for {duration_s:g} s" if duration_s is not None else "until SIGTERM or Ctrl-C"
+    return (f"config {config_name}: device {cfg.transport.device_id} at {cfg.loop.rate_hz:g} Hz, "
+            f"{_endpoints(cfg)}; {rec}; {until}. IDLE until `omni-hil ctl enable`")
+
+
+def end_line(d: Daemon, s: dict[str, Any], waited_s: float, uptime_s: float) -> tuple[str, bool]:
+    """What the run did, in one line, and whether a device ever answered: the states it
+    answered, the control cycles, the faults, where it wrote. waited_s: since the link
+    opened (the start line); uptime_s: since the daemon began, the clock of its faults'
+    times (summary.json's t_s)."""
+    cfg = d.cfg
+    if s["samples_handled"] == 0:
+        rejected = sum(s["rejected"].values())
+        if rejected:
+            why = ", ".join(f"{k} {v}" for k, v in sorted(s["rejected"].items()))
+            return (f"no valid state from device {cfg.transport.device_id} in {waited_s:.1f} s: {rejected} "
+                    f"rejected ({why}); see docs/wire-protocol.md"), False
+        return (f"no device answered in {waited_s:.1f} s (device {cfg.transport.device_id}, {_endpoints(cfg)}): "
+                f"is omni-emulator or omni-bridge running, on the same endpoints and transport.device_id?"), False
+    faults = s["faults"]
+    fault = ("no fault" if not faults else
+             f"{len(faults)} fault{'s' if len(faults) > 1 else ''} (last: {faults[-1]['reason']} at {faults[-1]['t_s']:.2f} s)")
+    wrote = ([str(d.out_dir / "summary.json")] if d.out_dir is not None else []) + \
+        [str(f) for f in (d.recording or {}).get("files", [])]
+    return (f"stopped {uptime_s:.1f} s after start: {s['samples_handled']} states answered, {s['cycles']} control cycles, "
+            f"{s['deadline_misses']} deadline misses, {fault}, {s['mode_at_stop']} at stop; "
+            + (f"wrote {', '.join(wrote)}" if wrote else "wrote nothing (no --out)")), True
+
+
+def run(d: Daemon, duration_s: float | None = None, config_name: str = "default") -> int:
+    """``omni-hil run``: the daemon in the process lifecycle, until a signal or duration_s.
+    A line on stderr at start and one at exit; 1 when no device ever answered."""
     cfg = d.cfg
     with Process("omni-hil run") as proc:
         login = security.login(cfg, "controller")   # a bad password or certificate fails here, nothing open
@@ -232,6 +278,11 @@ def run(d: Daemon, duration_s: float | None = None) -> int:
         proc.on_exit(port.close)
         d.attach(port)
         proc.on_exit(d.leave_at_zero)
+        proc.say(start_line(d, config_name, duration_s))
+        waiting_from_ns = d.clock()
         d.notify.status("waiting for the device")
         d.serve(duration_s)
-    return 0
+    now_ns = d.clock()
+    line, answered = end_line(d, d.summary(), (now_ns - waiting_from_ns) * 1e-9, (now_ns - d._t_start_ns) * 1e-9)
+    proc.say(line)
+    return 0 if answered else 1

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -38,6 +38,7 @@ class Design:
     kp_nm_per_rad: tuple[float, float, float] = (0.6, 0.8, 0.6)
     kd_nm_s_per_rad: tuple[float, float, float] = (0.012, 0.015, 0.012)
     starts: int = 4
+    evaluations_per_start: int = 1500     # Powell's maxfev: the search's length, and its progress's unit
     seed: int = 1
     sample_hz: float = 20.0
 
@@ -86,15 +87,23 @@ def evaluate(cfg: OmniConfig, d: Design, ec: ExcitationConfig, p_nominal: np.nda
             "q_max_rad": q.max(axis=0).tolist(), "over": over, "within_limits": all(v == 0 for v in over.values())}
 
 
-def design(cfg: OmniConfig, d: Design = Design()) -> tuple[ExcitationConfig, dict[str, Any]]:
-    """The designed trajectory and its evaluation."""
+def design(cfg: OmniConfig, d: Design = Design(),
+           progress: Callable[[int, int], None] | None = None) -> tuple[ExcitationConfig, dict[str, Any]]:
+    """The designed trajectory and its evaluation. progress(done, total), if given, after
+    each evaluation of the search: ``total`` is d.starts × d.evaluations_per_start, and a
+    start that ends early jumps ``done`` to its end (done == total at the last)."""
     from scipy.optimize import minimize
 
     p_nom = nominal_parameters(cfg)
     rng = np.random.default_rng(d.seed)
     n = 2 * 3 * d.harmonics
+    per, total = d.evaluations_per_start, d.starts * d.evaluations_per_start
+    evaluations = [0, 0]             # the start's index, its evaluations so far
 
     def cost(x: np.ndarray) -> float:
+        if progress is not None:
+            evaluations[1] += 1
+            progress(evaluations[0] * per + min(evaluations[1], per), total)
         e = evaluate(cfg, d, _config(cfg, d, x), p_nom)
         o = e["over"]
         # well conditioned, and every joint's torque well above the noise floor (a joint that
@@ -104,11 +113,14 @@ def design(cfg: OmniConfig, d: Design = Design()) -> tuple[ExcitationConfig, dic
                 + 100.0 * (o["joints"] + o["elbow"] + o["speed"] / 10.0 + o["torque"] * 10.0))
 
     best = None
-    for _ in range(d.starts):
+    for i in range(d.starts):
+        evaluations[:] = [i, 0]
         x0 = rng.normal(0.0, 0.08, n) / np.tile(np.arange(1, d.harmonics + 1), 6)
-        res = minimize(cost, x0, method="Powell", options={"maxfev": 1500, "xtol": 1e-4, "ftol": 1e-6})
+        res = minimize(cost, x0, method="Powell", options={"maxfev": per, "xtol": 1e-4, "ftol": 1e-6})
         if best is None or res.fun < best.fun:
             best = res
+        if progress is not None:
+            progress((i + 1) * per, total)
     assert best is not None
     ec = _config(cfg, d, best.x)
     ev = evaluate(cfg, d, ec, p_nom)

@@ -106,3 +106,147 @@ def test_did_you_mean_finds_the_schemas_path(typed, meant):
 
 def test_did_you_mean_is_quiet_for_a_known_path_or_nothing_close():
     assert did_you_mean("loop.rate_hz") == "" and did_you_mean("xyzzy") == ""
+
+
+# ---------------------------------------------------------------- progress: stderr's terminal only
+def test_the_progress_bar_writes_nothing_off_a_terminal(capsys):
+    from omni_hil.tools import progress
+
+    with progress.bar(True, 10, "working") as update:
+        update(3)
+        update()
+    assert capsys.readouterr() == ("", "")
+
+
+def test_the_progress_bar_draws_on_the_terminal_it_is_given_never_on_stdout(capsys):
+    import io
+
+    from rich.console import Console
+
+    from omni_hil.tools import progress
+
+    term = Console(file=io.StringIO(), force_terminal=True, width=100)
+    with progress.bar(True, 10, "working", console=term) as update:
+        update(5)
+    assert "working" in term.file.getvalue()
+    assert capsys.readouterr().out == ""
+
+
+def test_the_default_bar_is_on_stderr():
+    import sys
+
+    from omni_hil.tools import progress
+
+    assert progress.stderr_console().file is sys.stderr
+
+
+# ---------------------------------------------------------------- excite: progress while it searches
+def test_excite_reports_its_search_as_it_goes_and_designs_the_same(cfg):
+    from omni_hil.tools import excite
+
+    d = excite.Design(duration_s=10.0, starts=2, evaluations_per_start=15)
+    seen: list[tuple[int, int]] = []
+    ec, _ = excite.design(cfg, d, lambda done, total: seen.append((done, total)))
+    assert len(seen) > 2 * 15 / 2
+    assert {t for _, t in seen} == {30}
+    assert [n for n, _ in seen] == sorted(n for n, _ in seen) and seen[-1][0] == 30
+    assert ec == excite.design(cfg, d)[0]            # the progress changes nothing
+
+
+def test_excite_off_a_terminal_says_when_it_starts_and_a_line_per_start(capsys):
+    from omni_hil import cli
+    from omni_hil.tools import excite
+
+    d = excite.Design(starts=2, evaluations_per_start=3)
+    with cli._search_progress(d) as update:
+        for done in (1, 2, 3, 3, 4, 6, 6):
+            update(done, 6)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[0].startswith("omni-hil excite: searching for a 60 s motion from 2 random starts (1 to 3 minutes")
+    assert [line.split(" (")[0] for line in lines[1:]] == ["omni-hil excite: start 1 of 2 done",
+                                                           "omni-hil excite: start 2 of 2 done"]
+
+
+def test_excite_help_says_how_long_it_takes(capsys):
+    from omni_hil import cli
+
+    with pytest.raises(SystemExit):
+        cli.main(["excite", "--help"])
+    assert "1 to 3 minutes" in " ".join(capsys.readouterr().out.split())
+
+
+# ---------------------------------------------------------------- omni-hil run: a line at start, one at exit
+def _daemon(cfg, out_dir=None):
+    from omni_hil.daemon.memory_port import MemoryPort
+    from omni_hil.daemon.runner import Daemon
+
+    d = Daemon(cfg, out_dir, clock=lambda: 10**9)
+    d.attach(MemoryPort(), prepare=lambda: None)
+    return d
+
+
+def test_run_start_line_names_config_device_rate_endpoints_and_recording(cfg, tmp_path):
+    from omni_hil.daemon.runner import start_line
+
+    d = _daemon(cfg)
+    line = start_line(d, "default", None)
+    assert line.startswith(f"config default: device {cfg.transport.device_id} at 100 Hz, ")
+    for ep in cfg.transport.daemon.connect + cfg.transport.daemon.listen:
+        assert ep in line
+    assert "not recording, no summary (--out DIR records)" in line and "until SIGTERM" in line
+    assert "for 5 s" in start_line(_daemon(cfg, tmp_path), "x", 5.0)
+    assert f"summary.json to {tmp_path}" in start_line(_daemon(cfg, tmp_path), "x", 5.0)
+
+
+def test_run_end_line_says_no_device_answered_and_fails(cfg):
+    from omni_hil.daemon.runner import end_line
+
+    d = _daemon(cfg)
+    line, answered = end_line(d, d.summary(), 1.5, 2.0)
+    assert not answered
+    assert line.startswith(f"no device answered in 1.5 s (device {cfg.transport.device_id}, connect ")
+    line, answered = end_line(d, {**d.summary(), "rejected": {"bad_version": 4}}, 1.5, 2.0)
+    assert not answered and "no valid state" in line and "4 rejected (bad_version 4)" in line
+
+
+def test_run_end_line_counts_the_run_and_says_where_it_wrote(cfg, tmp_path):
+    from omni_hil.daemon.runner import end_line
+
+    d = _daemon(cfg, tmp_path)
+    d.recording = {"files": [str(tmp_path / "run-1.mcap")]}
+    s = {**d.summary(), "samples_handled": 120, "cycles": 100, "deadline_misses": 2,
+         "faults": [{"t_s": 3.25, "reason": "stale_input"}], "mode_at_stop": "FAULT"}
+    line, answered = end_line(d, s, 4.0, 5.0)
+    assert answered
+    assert line == (f"stopped 5.0 s after start: 120 states answered, 100 control cycles, 2 deadline misses, "
+                    f"1 fault (last: stale_input at 3.25 s), FAULT at stop; "
+                    f"wrote {tmp_path / 'summary.json'}, {tmp_path / 'run-1.mcap'}")
+
+
+@pytest.mark.process
+def test_run_with_no_device_says_so_and_exits_1(tmp_path):
+    from tests.support.cli import run_cli
+    from tests.support.net import free_port
+
+    res = run_cli("omni_hil.cli", "run", "--duration", "0.5",
+                  "--set", f"transport.daemon.connect=['tcp/127.0.0.1:{free_port()}']",
+                  "--set", "transport.daemon.listen=[]", "--set", "transport.multicast_scouting=false", timeout=60)
+    assert res.returncode == 1, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert lines[-2].startswith("omni-hil run: config default: device omni0 at 100 Hz, connect tcp/127.0.0.1:")
+    assert lines[-1].startswith("omni-hil run: no device answered in ")
+    assert res.stdout == ""
+
+
+# ---------------------------------------------------------------- demo: the table on one clock
+def test_demo_table_counts_fault_times_from_the_start_of_the_run():
+    from omni_hil.tools.demo import since_running
+
+    s = {"duration_s": 14.28, "faults": [{"t_s": 15.81, "t_mono_s": 99.0, "reason": "stalls"}],
+         "transitions": [{"t_s": 1.2, "from": "IDLE", "to": "ARMED", "reason": "enable"},
+                         {"t_s": 1.5, "from": "ARMED", "to": "RUNNING", "reason": "still"},
+                         {"t_s": 15.81, "from": "RUNNING", "to": "FAULT", "reason": "stalls"}]}
+    shown = since_running(s)
+    assert shown["faults"][0]["t_s"] == pytest.approx(14.31) and shown["faults"][0]["reason"] == "stalls"
+    assert s["faults"][0]["t_s"] == 15.81                              # the summary itself is left as written
+    assert since_running({"faults": [], "transitions": []}) == {"faults": [], "transitions": []}

@@ -228,6 +228,12 @@ def test_sigterm_leaves_zero_torque_writes_the_summary_and_exits_0(loop, tmp_pat
     with open(log, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics.message_count > 100
+    # and it said what it was doing, at start and at exit (omni-hil run: a line each)
+    said = [line for line in (tmp_path / "daemon.log").read_text().splitlines() if line.startswith("omni-hil run: ")]
+    assert said[0].startswith(f"omni-hil run: config {h.cfg_path}: device {h.cfg.transport.device_id} at 100 Hz")
+    assert f"recording to {tmp_path / 'out'}" in said[0]
+    assert said[-1].startswith("omni-hil run: stopped ") and "no fault, RUNNING at stop; wrote " in said[-1]
+    assert str(tmp_path / "out" / "summary.json") in said[-1] and str(log) in said[-1]
 
 
 def test_run_with_an_invalid_config_exits_2_and_opens_nothing(tmp_path):
@@ -259,16 +265,20 @@ def test_demo_command_runs_both_processes_and_reports_timing(tmp_path):
     s = json.loads((tmp_path / "d" / "summary.json").read_text())
     assert s["latency_us"]["count"] > 100 and s["compute_us"]["p50"] is not None
     assert "reply latency" in res.stdout and "deadline misses" in res.stdout
+    assert "\x1b" not in res.stdout + res.stderr          # no progress bar off a terminal
 
 
 def test_a_demo_that_ends_in_a_fault_exits_1_and_says_why(tmp_path):
-    """A deadline no reply can meet: the run faults, and the exit code says so (README: exit codes)."""
-    res = run_cli("omni_hil.cli", "demo", "--duration", "2", "--out", str(tmp_path / "d"),
+    """A deadline no reply can meet: the run faults, and the exit code says so (README: exit
+    codes); the demo stops there, not at the end of its --duration (run_cli's timeout is
+    far below it)."""
+    res = run_cli("omni_hil.cli", "demo", "--duration", "900", "--out", str(tmp_path / "d"),
                   "--set", "daemon.reply_deadline_periods=0.001", "--set", "daemon.max_consecutive_misses=1",
                   "--set", "daemon.ride_through_s=0.001",      # off: a run of misses is FAULT at once
                   timeout=120)
     assert res.returncode == 1, res.stderr + res.stdout
     assert "the run ended in FAULT (deadline_misses)" in res.stderr
+    assert "the daemon faulted (deadline_misses): stopping, " in res.stdout
     assert json.loads((tmp_path / "d" / "summary.json").read_text())["faults"]
 
 
