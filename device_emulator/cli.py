@@ -38,7 +38,11 @@ def print_model(cfg: OmniConfig, q: Vec3 | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="omni-emulator", description="the emulated PHANToM Omni, on Zenoh")
+    parser = argparse.ArgumentParser(prog="omni-emulator", description=(
+        "The emulated PHANToM Omni on Zenoh, the device side for omni-hil run: realtime (its own clock "
+        "at loop.rate_hz) or lockstep (a step for each command). Runs until SIGTERM or Ctrl-C (or "
+        "--duration S of device time) and prints one JSON line of counters at exit; --trace FILE writes "
+        "every applied command. --print-model prints the arm's model at a pose and exits."))
     cli_args.add_version_arg(parser)
     add_config_args(parser)
     parser.add_argument("--mode", choices=["realtime", "lockstep"], help="override emulator.mode")

@@ -127,7 +127,12 @@ def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="omni-bridge", description="the device side on a real Omni (OpenHaptics HD)")
+    parser = argparse.ArgumentParser(prog="omni-bridge", description=(
+        "The device side on a real Omni through OpenHaptics HD: serves every device of bridge.devices "
+        "on Zenoh until SIGTERM or Ctrl-C (or --duration S), then zero torque and the HD teardown; one "
+        "JSON line of counters at exit. With force output off: --check-pose prints the pose live (--count "
+        "N lines), --fit-joint-map fits the joint map to a sweep moved by hand for --duration (default 60 "
+        "s) and prints it or writes --out FILE."))
     cli_args.add_version_arg(parser)
     add_config_args(parser)
     parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds")

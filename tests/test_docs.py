@@ -226,3 +226,45 @@ def test_every_repository_path_the_docs_quote_exists(docs):
 def test_the_readme_shows_the_two_commands_on_its_first_screen():
     head = "\n".join((REPO / "README.md").read_text().splitlines()[:45])
     assert "make demo" in head and "make test" in head and "make test-fast" in head
+
+
+# ------------------------------------------------------------------------ the README's command table
+def readme_command_rows(cmds) -> list[tuple[str, set[str], str]]:
+    """(command, the options its row names, the row's first cell) of every row of the
+    README's "## Commands" table; a cell naming several commands (the --version row) gives
+    a row for each."""
+    text = (REPO / "README.md").read_text()
+    section = text.split("\n## Commands\n", 1)[1].split("\n## ", 1)[0]
+    rows = []
+    for line in section.splitlines():
+        cells = re.split(r"(?<!\\)\|", line)
+        if len(cells) < 3 or not cells[1].strip().startswith("`"):
+            continue
+        cell = cells[1].replace("\\|", "|")
+        for program, word, rest in mentions(cell):
+            rows.append((resolve(program, word, cmds), set(OPTION.findall(rest)), cell.strip()))
+    return rows
+
+
+def test_the_readme_command_table_lists_every_option_of_every_command(cmds):
+    """Each command's rows together name every option its parser takes (a mode's row, such
+    as `omni-bridge --check-pose`, names those that mode takes), and a row of a command
+    with --config names --set too: the table is where a user looks first."""
+    rows = readme_command_rows(cmds)
+    listed: dict[str, set[str]] = {}
+    for name, opts, _ in rows:
+        listed.setdefault(name, set()).update(opts)
+    missing = [f"`{name}`: no row" for name in cmds if name not in listed]
+    missing += [f"`{name} {opt}`" for name, parser in cmds.items() if name in listed
+                for opt in sorted(long_options(parser) - listed[name] - {"--help"})]
+    missing += [f"{cell}: has --config, not --set" for name, opts, cell in rows
+                if "--config" in opts and "--set" in long_options(cmds[name]) and "--set" not in opts]
+    assert not missing, "README.md, ## Commands, lacks:\n" + "\n".join(missing)
+
+
+def test_every_command_says_in_its_help_what_it_does(cmds):
+    """`omni-hil run --help` describes run, not only its options: argparse's help= shows
+    in the top list alone, description= in the command's own --help."""
+    bare = [name for name, parser in cmds.items() if len((parser.description or "").split()) < 12
+            and name != "omni-hil"]
+    assert not bare, "no description= (or a few words only): " + ", ".join(bare)
