@@ -516,6 +516,11 @@ def cmd_excite(args: argparse.Namespace) -> int:
 
     cfg = cli_args.config(args)
     design = excite.Design(duration_s=args.duration, seed=args.seed)
+    try:
+        excite.check(cfg, design)
+    except ValueError as exc:
+        print(f"omni-hil excite: --duration {args.duration:g}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     t0 = time.monotonic()
     with _search_progress(design) as update:
         ec, ev = excite.design(cfg, design, update)

@@ -52,6 +52,19 @@ def _config(cfg: OmniConfig, d: Design, coeffs: np.ndarray) -> ExcitationConfig:
                             duration_s=d.duration_s, sine_rad=c[0].tolist(), cosine_rad=c[1].tolist())
 
 
+def check(cfg: OmniConfig, d: Design) -> None:
+    """A ValueError, one line, when no trajectory of d can exist (a --duration shorter than
+    its two ramps), before any search."""
+    from pydantic import ValidationError
+
+    from omni_hil.config import format_validation_error
+
+    try:
+        _config(cfg, d, np.zeros(2 * 3 * d.harmonics))
+    except ValidationError as err:
+        raise ValueError(format_validation_error(err).removeprefix("<root>: ")) from None
+
+
 def nominal_parameters(cfg: OmniConfig) -> np.ndarray:
     """The base parameters of the config's emulated plant (else the shipped default's)."""
     emu = emulator_or_default(cfg)

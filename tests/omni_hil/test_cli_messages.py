@@ -250,3 +250,12 @@ def test_demo_table_counts_fault_times_from_the_start_of_the_run():
     assert shown["faults"][0]["t_s"] == pytest.approx(14.31) and shown["faults"][0]["reason"] == "stalls"
     assert s["faults"][0]["t_s"] == 15.81                              # the summary itself is left as written
     assert since_running({"faults": [], "transitions": []}) == {"faults": [], "transitions": []}
+
+
+def test_excite_refuses_a_duration_too_short_for_its_ramps_in_one_line(capsys, tmp_path):
+    from omni_hil import cli
+
+    assert cli.main(["excite", "--duration", "5", "--out", str(tmp_path / "exc.yaml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["omni-hil excite: --duration 5: duration_s (5.0) must be at least twice ramp_s (3.0)"]
+    assert not (tmp_path / "exc.yaml").exists()
