@@ -500,7 +500,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         identify.write_twin(r, out / "twin.yaml")
         print(f"wrote {out / 'twin.yaml'}")
     else:
-        print(f"omni-hil identify: no twin.yaml: {r['mapping_error']}", file=sys.stderr)
+        print(f"omni-hil identify: no twin.yaml: {r['no_twin_reason']}", file=sys.stderr)
     for f in identify.draw(r, out):
         print(f"wrote {f}")
     return EXIT_OK if r["twin"] is not None and s["mass_matrix_positive_definite"] else EXIT_FAIL

@@ -20,10 +20,17 @@ then viscous b1..b3 and Coulomb f1..f3 per joint [N·m·s/rad, N·m] (v_s is the
 not identified), and optionally a constant torque offset per joint. A payload at the tip
 is merged into the forearm first, as the emulator does.
 
+The arm's lengths l1 and l2 are its kinematics (measured, and what the controller and the
+pose use), not identified: in this form k and g3 share m3 lc3 (k = l1 · g3 / g), so with
+l1 known the rigid-body dynamics have 7 free numbers, not 8 (``tied_k``).
+
 ``plant_from_base`` maps base parameters back to one emulator plant (``emulator.plant`` and
-``emulator.friction``) with the same dynamics: the unidentifiable splits are chosen
-(rotor inertias carry what the links do not), and the lengths l1, lc2, lc3 chosen so that
-every inertia is non-negative."""
+``emulator.friction``) with the same dynamics, keeping the lengths l1, l2 and gravity of the
+plant it is given: the unidentifiable splits are chosen (rotor inertias carry what the links
+do not), and the centres of mass lc2, lc3 chosen so that every inertia is non-negative.
+
+``joint_only`` names the parameters only a joint's own equation shows, where that joint
+moves: with it at rest they reach no other joint's torque."""
 
 from __future__ import annotations
 
@@ -113,18 +120,41 @@ class MappingError(ValueError):
     """Base parameters no physical plant of the emulator's form has (a negative mass...)."""
 
 
+def tied_k(like: dict[str, Any]) -> float | None:
+    """k per g3 of a plant with ``like``'s upper arm and gravity (an emulator.plant section):
+    k = m3 l1 lc3 and g3 = g m3 lc3, so k = (l1 / g) g3; None without gravity."""
+    g = like["gravity_mps2"]
+    return like["l1_m"] / g if g > 0.0 else None
+
+
+def joint_only(j: int, offsets: bool = False) -> tuple[str, ...]:
+    """The parameters that, while joint j (0-based) is at rest, reach no other joint's
+    torque: only joint j's equation, where it moves, identifies them."""
+    rng = np.random.default_rng(0)
+    q, qd, qdd = (rng.uniform(0.2, 1.0, (8, 3)) for _ in range(3))
+    qd[:, j] = qdd[:, j] = 0.0
+    y = regressor(q, qd, qdd, 1.0, offsets)
+    reach = np.abs(np.delete(y, j, axis=1)).max(axis=(0, 1))
+    return tuple(n for n, r in zip(names(offsets), reach) if r == 0.0 and n not in OFFSETS)
+
+
 def plant_from_base(p: np.ndarray, like: dict[str, Any], tanh_velocity_rad_s: float) -> dict[str, Any]:
     """An emulator ``plant`` and ``friction`` section with the dynamics of base parameters
-    p. ``like`` (an emulator.plant section) gives what the torques cannot tell: gravity,
-    l2, and the centre-of-mass positions to start from. Offsets, if any, are not part of
-    the plant (the emulator has none)."""
+    p. ``like`` (an emulator.plant section) gives what the torques cannot tell: the lengths
+    l1 and l2 (the arm's kinematics: kept as they are), gravity, and the centre-of-mass
+    positions to start from. p's k must be (l1 / g) g3 with ``like``'s l1 (``tied_k``; a
+    fit by omni_hil.tools.identify is). Offsets, if any, are not part of the plant (the
+    emulator has none)."""
     m11c, c2sq, s3sq, k, m22, m33, g2, g3 = (float(v) for v in p[:8])
     g = like["gravity_mps2"]
     if g <= 0.0 or g3 <= 0.0 or k <= 0.0 or g2 <= 0.0 or m22 <= 0.0 or m33 <= 0.0:
         raise MappingError(f"no plant of the emulator's form has g2 {g2:.4g}, g3 {g3:.4g}, k {k:.4g}, "
                            f"m22 {m22:.4g}, m33 {m33:.4g} (each must be positive)")
-    l1 = g * k / g3                       # k = m3 l1 lc3 and g3 = g m3 lc3
-    m3lc3 = g3 / g
+    l1 = like["l1_m"]                     # the arm's geometry is the config's, not the fit's
+    m3lc3 = g3 / g                        # k = m3 l1 lc3 and g3 = g m3 lc3
+    if not math.isclose(k, l1 * m3lc3, rel_tol=1e-9):
+        raise MappingError(f"k {k:.6g} kg·m² is not l1 g3 / g = {l1 * m3lc3:.6g} with the upper arm's l1 "
+                           f"{l1:.6g} m: no plant of the emulator's form with that l1 has both")
     # lc3 (with m3 = m3lc3 / lc3): as `like`'s, but long enough that m3 l1² leaves room in
     # m22, and short enough that m3 lc3² leaves room in m33
     lo3, hi3 = 1.05 * m3lc3 * l1 * l1 / m22, 0.9 * m33 / m3lc3
@@ -150,7 +180,7 @@ def plant_from_base(p: np.ndarray, like: dict[str, Any], tanh_velocity_rad_s: fl
     if jr1 < 0.0:
         raise MappingError(f"m11_const {m11c:.4g} kg·m² is less than the link inertias it must hold ({i2l + i3l:.4g})")
     plant = {
-        "l1_m": l1, "l2_m": like["l2_m"], "m2_kg": m2, "lc2_m": lc2,
+        "l1_m": like["l1_m"], "l2_m": like["l2_m"], "m2_kg": m2, "lc2_m": lc2,
         "i2p_kgm2": 0.0, "i2t_kgm2": i2t, "i2l_kgm2": i2l,
         "m3_kg": m3, "lc3_m": lc3, "i3p_kgm2": 0.0, "i3t_kgm2": i3t, "i3l_kgm2": i3l,
         "i1_kgm2": 0.0, "rotor_inertia_kgm2": [jr1, m22 - x2, m33 - m3 * lc3 * lc3],

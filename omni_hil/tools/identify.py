@@ -9,14 +9,21 @@ faulted, or that follow a gap in the sequence, are left out, with a margin of th
 filter's length around them.
 
 Then: a zero-phase Butterworth low-pass (scipy.signal.filtfilt) on θ and on τ alike, θ̇
-and θ̈ by central differences of the filtered θ; samples where a joint moves slower than
-a few times the friction model's tanh velocity are left out (Coulomb friction is not
-defined at rest). The fit is weighted least squares with bounds (scipy.optimize.lsq_linear:
-friction ≥ 0, M's diagonal terms and the gravity terms ≥ 0), each joint's rows weighted by
-the inverse of its residual's spread in a first pass. Each parameter's standard error
-comes from σ²(AᵀWA)⁻¹; cond(Y) is that of the weighted regressor, columns scaled to unit
-norm. M(θ) is checked positive definite over the fitting poses and a grid of the joint
-ranges."""
+and θ̈ by central differences of the filtered θ; a joint's equation where it moves slower
+than --min-speed is left out (Coulomb friction switches there, smeared by the filter). A
+log with too few samples of some joint moving that fast cannot be used: it says which
+joint and which parameters only that joint's motion shows.
+
+The fit is weighted least squares with bounds (scipy.optimize.lsq_linear: friction ≥ 0,
+M's diagonal terms and the gravity terms ≥ 0), each joint's rows weighted by the inverse
+of its residual's spread in a first pass. The arm's lengths are the config's (kinematics,
+not identified): k is fitted as (l1 / g) g3 (regressor.tied_k), so the twin has the
+config's l1 and l2; a second fit with k free gives the l1 the torques alone would imply,
+for the report. Each parameter's standard error comes from σ²(AᵀWA)⁻¹; cond(Y) is that of
+the weighted regressor, columns scaled to unit norm. No twin is written unless the fit
+determines every parameter: cond(Y) at most Options.max_cond and every standard error at
+most Options.max_relative_standard_error of the parameter's nominal value. M(θ) is
+checked positive definite over the fitting poses and a grid of the joint ranges."""
 
 from __future__ import annotations
 
@@ -27,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from omni_hil.config import OmniConfig, emulator_or_default
+from omni_hil.config import OmniConfig, emulator_or_default, load_config
 from omni_hil.control import regressor
 from omni_hil.protocol import wire
 from omni_hil.recording.logs import LogError, LogInfo, iter_io, read_info
@@ -129,11 +136,28 @@ def prepare(raw: dict[str, np.ndarray], cutoff_hz: float, min_speed_rad_s: float
     # a joint's equation near its reversals is left out: Coulomb friction switches there,
     # and the filter smears the switch over tens of milliseconds
     rows = np.abs(arrays["qd"]) >= min_speed_rad_s
-    if rows.sum(axis=0).min() < 50:
-        raise IdentifyError(f"{source}: the arm hardly moves (joint samples faster than {min_speed_rad_s:g} rad/s: "
-                            f"{', '.join(str(n) for n in rows.sum(axis=0))}): nothing to identify "
-                            f"(run an excitation, omni-hil excite)")
     return Samples(arrays["t"], arrays["q"], arrays["qd"], arrays["qdd"], arrays["tau"], rows, [source])
+
+
+def _joints(js: list[int]) -> str:
+    return ("joint " if len(js) == 1 else "joints ") + ", ".join(str(j + 1) for j in js)
+
+
+def check_motion(s: Samples, min_speed_rad_s: float, min_samples: int) -> None:
+    """Refuse samples in which some joint moves at min_speed_rad_s or faster fewer than
+    min_samples times: they cannot identify that joint's own parameters."""
+    counts = s.rows.sum(axis=0)
+    lacking = [j for j in range(3) if counts[j] < min_samples]
+    if not lacking:
+        return
+    peaks = np.abs(s.qd).max(axis=0)
+    params = [n for j in lacking for n in regressor.joint_only(j)]
+    raise IdentifyError(
+        f"{', '.join(s.sources)}: samples where each joint moves at {min_speed_rad_s:g} rad/s or faster "
+        f"(--min-speed): {', '.join(str(int(n)) for n in counts)} of {len(s.t_s)}, {min_samples} needed per "
+        f"joint; {_joints(lacking)} at most {', '.join(f'{peaks[j]:.2g}' for j in lacking)} rad/s, so "
+        f"{'this log' if len(s.sources) == 1 else 'these logs'} cannot identify {', '.join(params)}. A slow "
+        f"motion (the paper's law's) identifies no twin: run an excitation (omni-hil excite)")
 
 
 def merge(parts: list[Samples]) -> Samples:
@@ -148,35 +172,50 @@ def _lower_bounds(offsets: bool) -> np.ndarray:
     return lo
 
 
-def fit(s: Samples, tanh_velocity_rad_s: float, offsets: bool = False) -> dict[str, Any]:
-    """Weighted, bounded least squares; the parameters with their standard errors."""
+def fit(s: Samples, tanh_velocity_rad_s: float, offsets: bool = False,
+        k_per_g3: float | None = None) -> dict[str, Any]:
+    """Weighted, bounded least squares; the parameters with their standard errors.
+    ``k_per_g3``: fit k as this times g3 (regressor.tied_k: the arm's l1 / g), not as a
+    parameter of its own; None: k free."""
     from scipy.optimize import lsq_linear
 
+    names = regressor.names(offsets)
     y = regressor.regressor(s.q, s.qd, s.qdd, tanh_velocity_rad_s, offsets)      # (N, 3, P)
     npar = y.shape[2]
+    # p = T r: r the fitted parameters, T ties k to g3
+    t = np.eye(npar)
+    ik, ig3 = names.index("k"), names.index("g3")
+    if k_per_g3 is not None:
+        t[ik, ig3] = k_per_g3
+        t = np.delete(t, ik, axis=1)
+    yr = y @ t                                 # (N, 3, R)
+    nr = t.shape[1]
     weights = np.ones(3)
-    lo = _lower_bounds(offsets)
+    lo = _lower_bounds(offsets) if k_per_g3 is None else np.delete(_lower_bounds(offsets), ik)
     used = s.rows.reshape(-1)
     for _ in range(2):                        # 1: unweighted; 2: each joint by 1/σ of its residual
-        a = (y * weights[None, :, None]).reshape(-1, npar)[used]
+        a = (yr * weights[None, :, None]).reshape(-1, nr)[used]
         b = (s.tau * weights[None, :]).reshape(-1)[used]
         scale = np.linalg.norm(a, axis=0)
         scale[scale == 0] = 1.0
-        sol = lsq_linear(a / scale, b, bounds=(lo * scale, np.full(npar, np.inf)), method="bvls")
-        p = sol.x / scale
+        sol = lsq_linear(a / scale, b, bounds=(lo * scale, np.full(nr, np.inf)), method="bvls")
+        r = sol.x / scale
+        p = t @ r
         res = np.where(s.rows, s.tau - np.einsum("nij,j->ni", y, p), np.nan)
         sigma = np.nanstd(res, axis=0)
         weights = 1.0 / np.where(sigma > 0, sigma, 1.0)
     an = a / scale
-    dof = max(a.shape[0] - npar, 1)
-    s2 = float(np.sum((b - a @ p) ** 2) / dof)
+    dof = max(a.shape[0] - nr, 1)
+    s2 = float(np.sum((b - a @ r) ** 2) / dof)
     try:
-        cov = s2 * np.linalg.inv(an.T @ an) / np.outer(scale, scale)
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        cov_r = s2 * np.linalg.inv(an.T @ an) / np.outer(scale, scale)
+        se = np.sqrt(np.clip(np.diag(t @ cov_r @ t.T), 0, None))
     except np.linalg.LinAlgError:
         se = np.full(npar, np.nan)
     return {"p": p, "se": se, "cond": float(np.linalg.cond(an)), "weights": weights.tolist(),
-            "samples": int(len(s.t_s)), "equations": int(used.sum()), "names": regressor.names(offsets)}
+            "samples": int(len(s.t_s)), "equations": int(used.sum()),
+            "equations_per_joint": [int(n) for n in s.rows.sum(axis=0)], "names": names,
+            "k_per_g3": k_per_g3}
 
 
 def residuals(s: Samples, p: np.ndarray, tanh_velocity_rad_s: float, offsets: bool = False) -> dict[str, Any]:
@@ -204,6 +243,11 @@ class Options:
     cutoff_hz: float = 6.0
     min_speed_rad_s: float = 0.1      # a joint's equation is used where it moves at least this fast
     offsets: bool = False
+    min_samples_per_joint: int = 50   # fewer samples of a joint moving that fast: the log cannot be used
+    # the twin is written only from a fit that determines every parameter: cond(Y) at most
+    # this, and each parameter's standard error at most this fraction of its nominal value
+    max_cond: float = 100.0
+    max_relative_standard_error: float = 0.10
 
 
 def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Samples, OmniConfig]:
@@ -217,7 +261,9 @@ def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Sampl
         parts.append(prepare(read_log(info), opts.cutoff_hz, opts.min_speed_rad_s, str(path)))
     if cfg is None:
         raise IdentifyError(f"no {what} log given")
-    return merge(parts), cfg
+    s = merge(parts)
+    check_motion(s, opts.min_speed_rad_s, opts.min_samples_per_joint)
+    return s, cfg
 
 
 def _tanh_velocity(cfg: OmniConfig) -> float:
@@ -225,11 +271,57 @@ def _tanh_velocity(cfg: OmniConfig) -> float:
     return emulator_or_default(cfg).friction.tanh_velocity_rad_s
 
 
+def nominal(cfg: OmniConfig, offsets: bool = False) -> np.ndarray:
+    """The base parameters of the config's emulated plant (else the shipped default's), each
+    zero one the shipped default's: the scale each standard error is judged against."""
+    def base(emu) -> np.ndarray:
+        return regressor.base_from_plant(emu.plant.model_dump(), emu.friction.model_dump(), emu.mismatch.payload_kg,
+                                         offsets)
+
+    p = base(emulator_or_default(cfg))
+    return np.where(p != 0.0, p, base(load_config("default").require("emulator")))
+
+
+def undetermined(f: dict[str, Any], scale: np.ndarray, opts: Options) -> dict[str, float]:
+    """The parameters the fit does not determine: standard error above
+    opts.max_relative_standard_error of the nominal value (offsets are not judged: the twin
+    has none)."""
+    out = {}
+    for n, e, s in zip(f["names"], f["se"], np.abs(scale)):
+        if n in regressor.OFFSETS or s == 0.0:
+            continue
+        rel = e / s if np.isfinite(e) else math.inf
+        if rel > opts.max_relative_standard_error:
+            out[n] = float(rel)
+    return out
+
+
+def _no_twin_reason(f: dict[str, Any], weak: dict[str, float], opts: Options) -> str | None:
+    """Why the fit is not good enough for a twin, or None."""
+    why = []
+    if not f["cond"] <= opts.max_cond:
+        why.append(f"cond(Y) is {f['cond']:.0f} (at most {opts.max_cond:g})")
+    if weak:
+        pct = ", ".join(f"{v * 100:.0f}" if v >= 0.1 else f"{v * 100:.1f}" for v in weak.values())
+        why.append(f"the standard errors of {', '.join(weak)} are {pct} % of their nominal values "
+                   f"(at most {opts.max_relative_standard_error * 100:g} %)")
+    if not why:
+        return None
+    return (f"the fitting logs do not determine the dynamics: {'; '.join(why)}. Their motion does not show "
+            f"these parameters (a slow one, such as the paper's law's, does not): run an excitation (omni-hil excite)")
+
+
 def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) -> dict[str, Any]:
     """Everything identify reports (and what it needs to write the twin)."""
     fitting, cfg = load(logs, opts)
     vs = _tanh_velocity(cfg)
-    f = fit(fitting, vs, opts.offsets)
+    like = emulator_or_default(cfg).plant.model_dump()
+    # the arm's lengths are the config's (its kinematics): k is fitted as l1 g3 / g
+    f = fit(fitting, vs, opts.offsets, regressor.tied_k(like))
+    free = fit(fitting, vs, opts.offsets)     # k free: what l1 the torques alone would say
+    k_free, g3_free = (float(free["p"][free["names"].index(n)]) for n in ("k", "g3"))
+    geometry = {"l1_m": like["l1_m"], "l2_m": like["l2_m"],
+                "l1_from_torques_m": like["gravity_mps2"] * k_free / g3_free if g3_free > 0 else None}
     fit_res = residuals(fitting, f["p"], vs, opts.offsets)
     val = None
     if validate:
@@ -238,35 +330,45 @@ def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) 
         val["samples"] = int(len(vsamples.t_s))
     poses = np.concatenate([fitting.q, workspace_grid(cfg)])
     min_eig = regressor.min_eigenvalue(f["p"], poses)
-    like = emulator_or_default(cfg).plant.model_dump()
-    try:
-        mapped = regressor.plant_from_base(f["p"], like, vs)
-        mapping_error = None
-    except regressor.MappingError as exc:
-        mapped, mapping_error = None, str(exc)
+    p_nominal = nominal(cfg, opts.offsets)
+    weak = undetermined(f, p_nominal, opts)
+    mapped, mapping_error = None, None
+    no_twin = _no_twin_reason(f, weak, opts)
+    if no_twin is None:
+        try:
+            mapped = regressor.plant_from_base(f["p"], like, vs)
+        except regressor.MappingError as exc:
+            mapping_error = no_twin = str(exc)
     return {"config": cfg, "fit": f, "fitting": fitting, "fit_residuals": fit_res, "validation": val,
             "validation_samples": vsamples if validate else None,
             "mass_matrix_min_eigenvalue": min_eig, "mass_matrix_positive_definite": bool(min_eig > 0),
-            "twin": mapped, "mapping_error": mapping_error, "options": opts}
+            "nominal": p_nominal, "undetermined": weak, "geometry": geometry,
+            "twin": mapped, "mapping_error": mapping_error, "no_twin_reason": no_twin, "options": opts}
 
 
 # ------------------------------------------------------------------------------ outputs
 def summary(r: dict[str, Any]) -> dict[str, Any]:
     """identification.json's body."""
-    f = r["fit"]
+    f, o = r["fit"], r["options"]
     params = {n: {"value": float(v), "standard_error": float(e), "unit": regressor.UNITS[n],
-                  "relative_standard_error": float(e / abs(v)) if v else None}
-              for n, v, e in zip(f["names"], f["p"], f["se"])}
+                  "relative_standard_error": float(e / abs(v)) if v else None, "nominal": float(nom),
+                  "determined": n not in r["undetermined"]}
+              for n, v, e, nom in zip(f["names"], f["p"], f["se"], r["nominal"])}
     strip = lambda d: None if d is None else {k: v for k, v in d.items() if k != "predicted"}   # noqa: E731
-    return {"parameters": params, "cond_Y": f["cond"], "samples": f["samples"], "joint_weights": f["weights"],
+    peaks = np.abs(r["fitting"].qd).max(axis=0)
+    return {"parameters": params, "cond_Y": f["cond"], "samples": f["samples"],
+            "equations_per_joint": f["equations_per_joint"], "peak_speed_rad_s": peaks.tolist(),
+            "joint_weights": f["weights"],
             "fitting": strip(r["fit_residuals"]), "validation": strip(r["validation"]),
             "sources": r["fitting"].sources, "mass_matrix_min_eigenvalue": r["mass_matrix_min_eigenvalue"],
             "mass_matrix_positive_definite": r["mass_matrix_positive_definite"],
-            "twin": r["twin"], "mapping_error": r["mapping_error"],
-            "options": {"cutoff_hz": r["options"].cutoff_hz, "min_speed_rad_s": r["options"].min_speed_rad_s,
-                        "offsets": r["options"].offsets},
-            "conditioning": ("good" if f["cond"] < 100 else "poor: the motion excites some parameters little; "
-                             "their standard errors say which (omni-hil excite designs a better motion)")}
+            "geometry": r["geometry"], "undetermined": r["undetermined"],
+            "twin": r["twin"], "no_twin_reason": r["no_twin_reason"], "mapping_error": r["mapping_error"],
+            "options": {"cutoff_hz": o.cutoff_hz, "min_speed_rad_s": o.min_speed_rad_s, "offsets": o.offsets,
+                        "min_samples_per_joint": o.min_samples_per_joint, "max_cond": o.max_cond,
+                        "max_relative_standard_error": o.max_relative_standard_error},
+            "conditioning": ("good" if f["cond"] <= o.max_cond else "poor: the motion excites some parameters "
+                             "little; their standard errors say which (omni-hil excite designs a better motion)")}
 
 
 def write_twin(r: dict[str, Any], path: Path) -> None:
@@ -276,10 +378,13 @@ def write_twin(r: dict[str, Any], path: Path) -> None:
     body = {"extends": "default.yaml",
             "emulator": {"plant": r["twin"]["plant"], "friction": r["twin"]["friction"],
                          "mismatch": {"payload_kg": 0.0}}}
+    g = r["geometry"]
     head = ("# omni-hil identify: this unit's plant, identified from its logs "
             f"({', '.join(Path(s).name for s in r['fitting'].sources)}).\n"
             "# The dynamics are the identified base parameters (identification.json); the split of\n"
-            "# lengths and inertias among links and rotors is one choice of many with the same torques.\n")
+            "# masses and inertias among links and rotors is one choice of many with the same torques.\n"
+            f"# l1_m {g['l1_m']:g} and l2_m {g['l2_m']:g} are the config's geometry, not identified (the fit\n"
+            "# takes k = l1 g3 / g with this l1): the twin moves no length.\n")
     path.write_text(head + yaml.safe_dump(body, sort_keys=False), encoding="utf-8")
 
 

@@ -126,16 +126,22 @@ def test_identify_writes_the_twin_and_the_report(logs, tmp_path, capsys):
     assert set(body["parameters"]) == set(regressor.names()) and body["validation"]["samples"] > 1000
     assert all(v["standard_error"] >= 0 for v in body["parameters"].values())
     twin_cfg = load_config(out / "twin.yaml")          # a config that loads, extending the default
+    plant = make_config().emulator.plant                 # the twin moves no length
+    assert (twin_cfg.emulator.plant.l1_m, twin_cfg.emulator.plant.l2_m) == (plant.l1_m, plant.l2_m)
     p = _truth(twin_cfg)
     assert np.allclose(p, [body["parameters"][n]["value"] for n in regressor.names()], rtol=1e-6, atol=1e-12)
     assert (out / "identify_fitting.png").stat().st_size > 0 and (out / "identify_validation.png").stat().st_size > 0
 
 
-def test_a_log_of_the_paper_law_identifies_and_says_it_is_poorly_conditioned(logs):
+def test_a_log_of_the_paper_law_does_not_determine_the_arm(logs):
     exc = identify.fit(identify.load([logs["exc"]], identify.Options())[0], 0.01)
     paper, _ = identify.load([logs["paper_law"]], identify.Options(min_speed_rad_s=0.0))
     f = identify.fit(paper, 0.01)
     assert f["cond"] > 3 * exc["cond"]
+    # with every sample it can take, the turret's parameters stay undetermined: no twin
+    for speed in (0.001, 0.02):
+        r = identify.identify([logs["paper_law"]], [], identify.Options(min_speed_rad_s=speed))
+        assert r["twin"] is None and {"m11_const", "s3sq", "b1"} <= set(r["undetermined"]), r["undetermined"]
 
 
 def test_identify_refuses_a_log_where_nothing_moves(tmp_path, capsys):
