@@ -311,11 +311,21 @@ def _no_twin_reason(f: dict[str, Any], weak: dict[str, float], opts: Options) ->
             f"these parameters (a slow one, such as the paper's law's, does not): run an excitation (omni-hil excite)")
 
 
+def like_plant(cfg: OmniConfig) -> dict[str, Any]:
+    """The plant the twin is mapped like: the config's emulated plant (else the shipped
+    default's), with the config's geometry: the emulated arm's lengths, or for a config
+    without an emulator (a real unit's) its kinematics, the lengths the controller uses."""
+    like = emulator_or_default(cfg).plant.model_dump()
+    if cfg.emulator is None:
+        like.update(l1_m=cfg.kinematics.l1_m, l2_m=cfg.kinematics.l2_m)
+    return like
+
+
 def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) -> dict[str, Any]:
     """Everything identify reports (and what it needs to write the twin)."""
     fitting, cfg = load(logs, opts)
     vs = _tanh_velocity(cfg)
-    like = emulator_or_default(cfg).plant.model_dump()
+    like = like_plant(cfg)
     # the arm's lengths are the config's (its kinematics): k is fitted as l1 g3 / g
     f = fit(fitting, vs, opts.offsets, regressor.tied_k(like))
     free = fit(fitting, vs, opts.offsets)     # k free: what l1 the torques alone would say

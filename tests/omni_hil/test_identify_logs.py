@@ -133,3 +133,15 @@ def test_joint_only_names_what_only_a_joints_own_motion_shows():
     assert regressor.joint_only(1) == ("m22", "g2", "b2", "f2")
     assert regressor.joint_only(2, offsets=True) == ("m33", "g3", "b3", "f3")
 
+
+
+def test_the_twins_lengths_are_the_emulated_arms_else_the_kinematics():
+    # a sim's config: the emulated arm's lengths (which may differ from what the controller assumes)
+    sim_cfg = make_config(**{"emulator.plant.l1_m": 0.131, "kinematics.l1_m": 0.135})
+    assert identify.like_plant(sim_cfg)["l1_m"] == 0.131
+    # a real unit's config has no emulator: its kinematics, not the shipped default's plant
+    real = with_overrides(load_config("real-omni"), {"kinematics.l1_m": 0.135, "kinematics.l2_m": 0.134})
+    assert real.emulator is None
+    like = identify.like_plant(real)
+    assert (like["l1_m"], like["l2_m"]) == (0.135, 0.134)
+    assert like["m3_kg"] == load_config("default").emulator.plant.m3_kg
