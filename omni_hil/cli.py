@@ -465,6 +465,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if m["kind"] != "sim":
         print(format_timing(m))
     print(f"wrote {out / 'metrics.json'} and {len(m['figures'])} figures in {out}")
+    for name, why in m.get("figures_not_drawn", {}).items():
+        print(f"omni-hil analyze: no {name}: {why}")
     return EXIT_OK
 
 

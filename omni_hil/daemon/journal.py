@@ -6,7 +6,6 @@ writes nothing."""
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -30,10 +29,7 @@ class Journal:
         """The daemon's recorder, run-<time>.mcap in out_dir, if recording is on: in a process
         of its own (recorder_process), so that encoding and compression do not hold the
         loop's GIL. An unwritable place raises here, before anything else opens."""
-        if not cfg.recording.enabled:
-            return
-        if out_dir is None:
-            print("omni-hil run: no --out directory: not recording", file=sys.stderr)
+        if not cfg.recording.enabled or out_dir is None:     # the run's start line says which
             return
         stem = "run-" + time.strftime("%Y%m%d-%H%M%S")
         offset = time.time_ns() - time.monotonic_ns()   # MCAP log times are wall-clock ns

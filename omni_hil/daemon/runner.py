@@ -83,6 +83,10 @@ class Daemon:
     def request_stop(self) -> None:
         self._stop = True
 
+    @property
+    def stopped_by_signal(self) -> bool:
+        return self._stop
+
     # ------------------------------------------------------------------ one state
     def _cycle(self, payload: bytes, rx_ns: int) -> None:
         core = self.core
@@ -265,7 +269,9 @@ def end_line(d: Daemon, s: dict[str, Any], waited_s: float, uptime_s: float) -> 
 
 def run(d: Daemon, duration_s: float | None = None, config_name: str = "default") -> int:
     """``omni-hil run``: the daemon in the process lifecycle, until a signal or duration_s.
-    A line on stderr at start and one at exit; 1 when no device ever answered."""
+    A line on stderr at start and one at exit. Exit 1 when the run's --duration ended and
+    no device ever answered; a signal (systemd's stop, Ctrl-C) is an operator's stop and
+    exits 0 even then, with the line saying so (configs/omni-hil@.service)."""
     cfg = d.cfg
     with Process("omni-hil run") as proc:
         login = security.login(cfg, "controller")   # a bad password or certificate fails here, nothing open
@@ -285,4 +291,4 @@ def run(d: Daemon, duration_s: float | None = None, config_name: str = "default"
     now_ns = d.clock()
     line, answered = end_line(d, d.summary(), (now_ns - waiting_from_ns) * 1e-9, (now_ns - d._t_start_ns) * 1e-9)
     proc.say(line)
-    return 0 if answered else 1
+    return 0 if answered or d.stopped_by_signal else 1

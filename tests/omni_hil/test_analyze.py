@@ -115,3 +115,4 @@ def test_the_progress_bar_leaves_stdout_alone(sim_log_in_process, tmp_path, caps
     assert cli.main(["analyze", str(sim_log_in_process), "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
     assert out.splitlines()[0] == f"omni-hil analyze: {sim_log_in_process}", out[:200]
+    assert "omni-hil analyze: no timing.png: " in out and "no wall-clock timing in a sim log" in out

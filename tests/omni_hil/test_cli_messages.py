@@ -259,3 +259,31 @@ def test_excite_refuses_a_duration_too_short_for_its_ramps_in_one_line(capsys, t
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["omni-hil excite: --duration 5: duration_s (5.0) must be at least twice ramp_s (3.0)"]
     assert not (tmp_path / "exc.yaml").exists()
+
+
+@pytest.mark.process
+def test_run_stopped_by_sigterm_before_any_device_says_so_and_exits_0():
+    """systemd's stop (SIGTERM) is an operator's stop, not a failure of the unit: the line
+    says no device answered, the exit code is 0 (configs/omni-hil@.service)."""
+    import subprocess
+    import sys
+
+    from tests.support.cli import env
+    from tests.support.net import free_port
+
+    p = subprocess.Popen([sys.executable, "-m", "omni_hil.cli", "run",
+                          "--set", f"transport.daemon.connect=['tcp/127.0.0.1:{free_port()}']",
+                          "--set", "transport.daemon.listen=[]", "--set", "transport.multicast_scouting=false"],
+                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = p.stderr.readline()               # the start line: the daemon serves from here on
+        assert first.startswith("omni-hil run: config default: device omni0 at 100 Hz"), first
+        p.terminate()
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err
+    assert err.strip().splitlines()[-1].startswith("omni-hil run: no device answered in "), err
+    assert out == ""
