@@ -171,21 +171,27 @@ class McapSink:
         self.written = 0
         self._writer: foxglove.mcap.MCAPWriter | None = None
         self._file_started = 0.0
+        self._rotate_due = False
         out_dir.mkdir(parents=True, exist_ok=True)
         self._open_file()           # fail here, at start, if the path is not writable
 
     def write(self, messages: list[Message]) -> None:
+        if self._rotate_due and messages:
+            self._rotate_due = False
+            self.finish()
+            self._open_file()
         for topic, log_ns, data in messages:
             self._ch[topic].log(data, log_time=log_ns)
             self.written += 1
 
     def flush(self, now: float) -> None:
-        """Close the chunk; then start the next file if this one is big or old enough."""
+        """Close the chunk; if this file is big or old enough, the next message starts the
+        next file. Not before: a rotation right after the last record left an empty
+        continuation, a file with no cycle (seen when the writer caught up at the end)."""
         self._writer.flush()  # type: ignore[union-attr]
         if (self.files[-1].stat().st_size >= self.rcfg.rotate_max_bytes
                 or now - self._file_started >= self.rcfg.rotate_max_s):
-            self.finish()
-            self._open_file()
+            self._rotate_due = True
 
     def finish(self) -> None:
         """Finish the file (summary and index)."""

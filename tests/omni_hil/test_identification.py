@@ -35,9 +35,10 @@ def _truth(cfg):
 
 @pytest.fixture(scope="module")
 def exc_config(tmp_path_factory) -> Path:
-    """A designed excitation of 40 s for the default config, written as `omni-hil excite` writes it."""
+    """A designed excitation of 20 s for the default config, written as `omni-hil excite`
+    writes it (the search takes about as long as the motion lasts: 20 s keeps it short)."""
     out = tmp_path_factory.mktemp("exc") / "exc.yaml"
-    assert cli.main(["excite", "--duration", "40", "--out", str(out)]) == 0
+    assert cli.main(["excite", "--duration", "20", "--out", str(out)]) == 0
     return out
 
 
@@ -64,8 +65,8 @@ def logs(exc_config, tmp_path_factory) -> dict[str, Path]:
     ex["sine_rad"] = [[-a for a in row] for row in ex["sine_rad"]]
     val = exc_config.with_name("val.yaml")
     val.write_text(yaml.safe_dump(data))
-    return {"exc": _log_on_secret_plant(load_config(exc_config), 40.0, root / "exc"),
-            "val": _log_on_secret_plant(load_config(val), 40.0, root / "val"),
+    return {"exc": _log_on_secret_plant(load_config(exc_config), 20.0, root / "exc"),
+            "val": _log_on_secret_plant(load_config(val), 20.0, root / "val"),
             "paper_law": _log_on_secret_plant(make_config(), 40.0, root / "paper")}
 
 

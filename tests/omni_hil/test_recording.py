@@ -411,3 +411,22 @@ def test_foxglove_live_view_advertises_the_recorded_channels(loop):
     assert set(schemas.CHANNELS) <= set(topics)
     assert topics[schemas.TOPIC_TF]["schemaName"] == "foxglove.FrameTransforms"
     assert topics[schemas.TOPIC_CYCLE]["encoding"] == "json"
+
+
+def test_a_rotation_due_after_the_last_record_leaves_no_empty_file(cfg, tmp_path):
+    """A file big enough to rotate is finished, and the next one opened, by the next
+    message, not by the flush: a writer that caught up with the loop at the end and flushed
+    past the size left an empty continuation (a file with no cycle, as a loaded host showed)."""
+    from omni_hil.recording.recorder import McapSink
+
+    c = with_overrides(cfg, {"recording.rotate_max_s": 1.0})
+    sink = McapSink(c, tmp_path, "lazy", "sim", live=False)
+    line = [(schemas.TOPIC_LOG, 1, schemas.encode_log(1, schemas.LOG_INFO, "a line"))]
+    sink.write(line)
+    sink.flush(time.monotonic() + 2.0)            # past the age: due, but no file yet
+    assert sink.files == [tmp_path / "lazy.mcap"]
+    sink.write(line)                              # the next message opens the next file
+    sink.flush(time.monotonic())                  # a young file: not due
+    sink.finish()
+    assert sink.files == [tmp_path / "lazy.mcap", tmp_path / "lazy-001.mcap"]
+    assert [sum(1 for _ in logs.iter_messages(logs.read_info(p), [schemas.TOPIC_LOG])) for p in sink.files] == [1, 1]
