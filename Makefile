@@ -1,8 +1,9 @@
 # The two commands a new user needs: `make demo` and `make test`. Both create the
 # virtual environment from pyproject.toml when it is missing or older than pyproject.toml.
-# `make test-fast`: only the quick in-process tests (not marked `process` or `slow`), in about a minute.
-# `make test-slow`: the long in-process checks (`slow`: the compiled control cycle against the
-# Python one over a million states and a 130 s run), about 2 minutes; CI runs it after `make test`.
+# `make test`: every test but the `slow` ones, on up to 4 cores (pytest-xdist); `make test-fast`:
+# only the quick in-process tests (not marked `process`, `long` or `slow`); `make test-slow`: the
+# checks of a minute or more (`slow`), one at a time, as they time real loops. CI runs `make test`
+# then `make test-slow`, with a fresh HOME (.ci/run). The README gives the measured times.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -21,14 +22,18 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/omni-hil demo --duration 30 --out out/demo
 
+# Workers: this machine's cores (nproc), at most 4; `make test WORKERS=1` runs one at a time.
+WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ "$$n" -gt 4 ] && n=4; echo $$n)
+PARALLEL = -n $(WORKERS) --dist worksteal
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" $(PARALLEL)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not process and not slow"
+	$(BIN)/python -m pytest -q -m "not process and not slow and not long" $(PARALLEL)
 
 clean:
 	rm -rf $(VENV) out build dist *.egg-info

@@ -18,6 +18,7 @@ Q0_HD = (0.0, -0.26, -0.5)
 
 
 @pytest.mark.process
+@pytest.mark.slow     # an excitation of 24 s in real time through the bridge, then identify: 30-90 s
 def test_identify_finds_the_fake_arm_through_the_bridge(tmp_path, fake_hd_lib):
     base = make_config()
     ec, ev = excite.design(base, excite.Design(duration_s=24.0, starts=1))

@@ -31,6 +31,7 @@ def c_choose(cmd: servo.Command, now: int, faults: int, base: int) -> tuple[tupl
     return tuple(out), flags
 
 
+@pytest.mark.long
 def test_the_c_tick_chooses_as_the_device_side_does_over_random_inputs():
     """10^5 random cases: no command yet, fresh or stale by a few ns around the watchdog,
     ENABLE on or off, latched faults or none, lock-step's base flag or not."""

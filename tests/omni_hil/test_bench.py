@@ -12,6 +12,7 @@ from tests.support.cli import run_cli
 pytestmark = pytest.mark.process
 
 
+@pytest.mark.slow     # the whole bench --quick, a benchmark: about a minute of real-time runs
 def test_bench_quick_reports_every_section(tmp_path):
     out = tmp_path / "bench.json"
     res = run_cli("omni_hil.cli", "bench", "--quick", "--json", str(out), timeout=300)

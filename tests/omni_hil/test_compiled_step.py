@@ -118,6 +118,7 @@ def test_the_cases_cover_what_a_cycle_decides():
     assert sat > 100 and min(blend) > 1000
 
 
+@pytest.mark.long
 def test_compiled_equals_python_on_random_states_quick():
     for name in ("1khz.yaml", "default.yaml"):     # two estimator stages, and one
         cfg = _cfg(name)

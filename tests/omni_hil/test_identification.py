@@ -19,6 +19,9 @@ from omni_hil.recording.recorder import Recorder
 from omni_hil.tools import excite, identify, sim, twin
 from tests.support.config import make_config
 
+# seconds each: a designed excitation, logs of 20 and 40 s, identify on them (make test, not test-fast)
+pytestmark = pytest.mark.long
+
 # A plant the daemon's config does not know: masses, inertias and friction all different,
 # Coulomb friction zero on one joint.
 SECRET = {"emulator.plant.m2_kg": 0.028, "emulator.plant.m3_kg": 0.056, "emulator.plant.lc3_m": 0.095,

@@ -244,6 +244,7 @@ def test_a_full_queue_drops_and_counts_never_blocks(cfg, tmp_path):
     assert enqueue_s < 1.0  # 2000 hand-overs: nothing waited for the writer
 
 
+@pytest.mark.long
 def test_rotation_keeps_each_file_self_describing_and_replayable(cfg, tmp_path):
     c = with_overrides(cfg, {"recording.rotate_max_bytes": 1_000_000, "recording.chunk_interval_s": 0.05})
     rec = Recorder(c, tmp_path, "rot", "sim")

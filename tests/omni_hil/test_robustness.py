@@ -156,6 +156,7 @@ def test_sweep_in_process_and_tally():
 
 
 # --------------------------------------------------------------------------- the margin
+@pytest.mark.long
 def test_margin_finds_the_torque_unit_where_the_loop_goes_unstable():
     cfg = make_config()
     (up,) = [s for s in margin.searches(cfg) if s.name == "torque_unit_up"]

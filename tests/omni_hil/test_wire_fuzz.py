@@ -4,11 +4,15 @@ decoder returns a valid message or raises WireError, and a returned message is v
 import math
 import struct
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from omni_hil.control import safety
 from omni_hil.protocol import wire
+
+# thousands of hypothesis examples a test (make test, not test-fast)
+pytestmark = pytest.mark.long
 
 CODEC = wire.Codec("omni0", 15000)
 GOOD_STATE = CODEC.encode_state(wire.StateMsg(7, 70_000_000, (1, -620, -1194), 0, 0, 0, 6, 1000, 0, 0))
