@@ -79,8 +79,11 @@ def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_
     re-arms each time (REARM_AFTER_S after the fault), and the summary lists every fault."""
     from omni_hil.tools import bench
 
-    # (the ride-through off: a run of misses is FAULT at once, not a stall on the way back)
-    c = cfg_with(daemon__reply_deadline_periods=0.001, daemon__max_consecutive_misses=1, daemon__ride_through_s=0.001)
+    # (the ride-through off: a run of misses is FAULT at once, not a stall on the way back;
+    # the stale rule at 50 periods, not 1.5: on a busy host a 15 ms gap between states is
+    # common, and with no ride-through it faulted stale_input among the deadline faults)
+    c = cfg_with(daemon__reply_deadline_periods=0.001, daemon__max_consecutive_misses=1, daemon__ride_through_s=0.001,
+                 daemon__stale_after_periods=50.0)
     s = bench.full_loop(c, 2 * bench.REARM_AFTER_S + 2.0, tmp_path / "loop")
     assert len(s["faults"]) >= 2 and {f["reason"] for f in s["faults"]} == {"deadline_misses"}
     assert [t["to"] for t in s["transitions"]].count("RUNNING") >= 2

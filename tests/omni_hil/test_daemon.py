@@ -275,6 +275,9 @@ def test_a_demo_that_ends_in_a_fault_exits_1_and_says_why(tmp_path):
     res = run_cli("omni_hil.cli", "demo", "--duration", "900", "--out", str(tmp_path / "d"),
                   "--set", "daemon.reply_deadline_periods=0.001", "--set", "daemon.max_consecutive_misses=1",
                   "--set", "daemon.ride_through_s=0.001",      # off: a run of misses is FAULT at once
+                  # and the stale rule at 50 periods, not 1.5: with no ride-through a 15 ms gap of
+                  # a busy host (tests on two workers) faulted stale_input first
+                  "--set", "daemon.stale_after_periods=50",
                   timeout=120)
     assert res.returncode == 1, res.stderr + res.stdout
     assert "the run ended in FAULT (deadline_misses)" in res.stderr

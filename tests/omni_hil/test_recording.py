@@ -291,10 +291,11 @@ def test_demo_log_replays_identical_and_reads_back(tmp_path):
     moved = tmp_path / "moved.mcap"
     stale_ns = round(0.25 * 1e9)                # past the default daemon.ride_through_s: a fault, not a stall
     hit = []
+    target = _steadiest_running_seq(logs[0], round(1e9 / 100.0))
 
     def move(topic: str, data: bytes) -> bytes:
         rec = json.loads(data)
-        if topic != schemas.TOPIC_IO or rec.get("run") is None or hit or rec["seq"] < 200:
+        if topic != schemas.TOPIC_IO or rec.get("run") is None or hit or rec["seq"] != target:
             return data
         hit.append(rec["seq"])
         rec["rx_ns"] += stale_ns + 1
@@ -311,6 +312,25 @@ def test_demo_log_replays_identical_and_reads_back(tmp_path):
     m = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert abs(m["rms_error_m"] - summary["rms_error_m"]) <= 1e-9
     assert m["deadline_misses"] == summary["deadline_misses"]
+
+
+def _steadiest_running_seq(log: Path, period_ns: int, half: int = 20) -> int:
+    """The seq of a state, RUNNING, 200 or later, amid the steadiest stretch of the log: the
+    least worst deviation from the period over the `half` states each side. A record moved
+    there is judged by the stale rule alone; one inside a real stall of a busy host (a
+    ride-through under way) was judged differently, and the test took that for a miss."""
+    recs = [json.loads(d) for _, _, d in logs.iter_messages(logs.read_info(log), [schemas.TOPIC_IO])]
+    recs = [r for r in recs if "seq" in r]
+    best, best_dev = None, None
+    for i in range(half, len(recs) - half):
+        window = recs[i - half:i + half + 1]
+        if recs[i]["seq"] < 200 or any(r.get("run") is None for r in window):
+            continue
+        dev = max(abs(b["rx_ns"] - a["rx_ns"] - period_ns) for a, b in zip(window, window[1:]))
+        if best_dev is None or dev < best_dev:
+            best, best_dev = recs[i]["seq"], dev
+    assert best is not None, "no RUNNING stretch of 41 states from seq 200 on in the demo's log"
+    return best
 
 
 def _children(pid: int) -> list[int]:
