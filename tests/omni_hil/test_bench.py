@@ -53,6 +53,7 @@ def test_bench_quick_reports_every_section(tmp_path):
     assert "omni-hil bench" in res.stdout and "transport floor" in res.stderr
 
 
+@pytest.mark.slow     # the 1 kHz loop timed stage by stage: a benchmark, bound to the host's load
 def test_bench_profile_times_every_stage_of_every_cycle(tmp_path):
     from omni_hil.daemon.profile import CYCLE_STAGES, MAIN_STAGES
 

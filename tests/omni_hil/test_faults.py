@@ -171,7 +171,9 @@ def _limit_file_size(limit: int):
 @pytest.mark.parametrize("policy", ["continue", "stop"])
 def test_a_full_disk_while_recording_follows_the_policy_and_never_hangs(loop, policy):
     # The daemon's files may not grow past 300 kB (RLIMIT_FSIZE): about 5 s of recording.
-    h = loop(recording__on_write_error=policy, recording__chunk_interval_s=0.2, **STALE)
+    # writer_sched normal: the test needs the writer to reach the limit, and under SCHED_IDLE
+    # on a saturated host it got no CPU at all (records dropped, the file never grew)
+    h = loop(recording__on_write_error=policy, recording__chunk_interval_s=0.2, recording__writer_sched="normal", **STALE)
     watcher = h.watch_states()
     h.start_daemon(preexec_fn=_limit_file_size(300_000))
     h.start_emulator()
