@@ -11,13 +11,12 @@ import pytest
 import yaml
 
 from omni_hil import cli
-from device_emulator.plant import Plant
-from omni_hil.config import OmniConfig, load_config, with_overrides
+from omni_hil.config import load_config, with_overrides
 from omni_hil.control import regressor
 from omni_hil.control.laws.excitation import START_POSE_FAULT, trajectory
-from omni_hil.recording.recorder import Recorder
 from omni_hil.tools import excite, identify, sim, twin
 from tests.support.config import make_config
+from tests.support.unit_logs import log_on_plant
 
 # seconds each: a designed excitation, logs of 20 and 40 s, identify on them (make test, not test-fast)
 pytestmark = pytest.mark.long
@@ -45,19 +44,6 @@ def exc_config(tmp_path_factory) -> Path:
     return out
 
 
-def _log_on_secret_plant(config: OmniConfig, duration_s: float, out: Path) -> Path:
-    """A run of `config` on the secret plant, logged as the daemon logs one: the recorded
-    config is the controller's own (it does not know the plant), the plant is the unit."""
-    out.mkdir(parents=True)
-    rec = Recorder(config, out, "run", "sim")
-    try:
-        sim.run(config, duration_s, recorder=rec, plant=Plant(with_overrides(config, SECRET)))
-    finally:
-        rec.close()
-    (path,) = out.glob("*.mcap")
-    return path
-
-
 @pytest.fixture(scope="module")
 def logs(exc_config, tmp_path_factory) -> dict[str, Path]:
     """Logs on the secret plant: the excitation, another excitation for validation (its sine
@@ -68,9 +54,9 @@ def logs(exc_config, tmp_path_factory) -> dict[str, Path]:
     ex["sine_rad"] = [[-a for a in row] for row in ex["sine_rad"]]
     val = exc_config.with_name("val.yaml")
     val.write_text(yaml.safe_dump(data))
-    return {"exc": _log_on_secret_plant(load_config(exc_config), 20.0, root / "exc"),
-            "val": _log_on_secret_plant(load_config(val), 20.0, root / "val"),
-            "paper_law": _log_on_secret_plant(make_config(), 40.0, root / "paper")}
+    return {"exc": log_on_plant(load_config(exc_config), SECRET, 20.0, root / "exc"),
+            "val": log_on_plant(load_config(val), SECRET, 20.0, root / "val"),
+            "paper_law": log_on_plant(make_config(), SECRET, 40.0, root / "paper")}
 
 
 def test_the_excitation_stays_inside_its_limits_and_ends_at_rest(exc_config):

@@ -12,14 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from device_emulator.plant import Plant
 from omni_hil import cli
 from omni_hil.config import load_config, with_overrides
 from omni_hil.control import regressor
 from omni_hil.control.kinematics import forward
-from omni_hil.recording.recorder import Recorder
-from omni_hil.tools import excite, identify, sim
+from omni_hil.tools import excite, identify
 from tests.support.config import make_config
+from tests.support.unit_logs import log_on_plant
 
 # a plant the daemon's config does not know (heavier forearm, more turret inertia, other friction)
 UNIT = {"emulator.plant.m3_kg": 0.056, "emulator.plant.lc3_m": 0.095, "emulator.plant.i1_kgm2": 3.0e-4,
@@ -37,22 +36,10 @@ EXCITATION = {"kp_nm_per_rad": [0.6, 0.8, 0.6], "kd_nm_s_per_rad": [0.012, 0.015
                              [-0.527, -0.037, 0.005, 0.007, 0.051]]}
 
 
-def _log(cfg, duration_s: float, out: Path) -> Path:
-    """A sim of `cfg` on the UNIT plant, logged with cfg as the recorded config."""
-    out.mkdir(parents=True)
-    rec = Recorder(cfg, out, "run", "sim")
-    try:
-        sim.run(cfg, duration_s, recorder=rec, plant=Plant(with_overrides(cfg, UNIT)))
-    finally:
-        rec.close()
-    (path,) = out.glob("*.mcap")
-    return path
-
-
 @pytest.fixture(scope="module")
 def paper_log(tmp_path_factory) -> Path:
     """10 s of the paper's law: its 4 s blend from the inkwell, then its slow reference."""
-    return _log(make_config(), 10.0, tmp_path_factory.mktemp("paper") / "run")
+    return log_on_plant(make_config(), UNIT, 10.0, tmp_path_factory.mktemp("paper") / "run")
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +48,7 @@ def excitation_log(tmp_path_factory) -> Path:
     c = cfg.controller.section()
     ev = excite.evaluate(cfg, excite.Design(duration_s=c.duration_s), c, excite.nominal_parameters(cfg))
     assert ev["within_limits"], ev
-    return _log(cfg, c.duration_s, tmp_path_factory.mktemp("exc") / "run")
+    return log_on_plant(cfg, UNIT, c.duration_s, tmp_path_factory.mktemp("exc") / "run")
 
 
 def test_a_paper_law_log_is_refused_with_what_it_lacks(paper_log, tmp_path, capsys):
