@@ -86,7 +86,10 @@ def device_command(device: tuple[str, dict[str, str]] | None, cfg_path: Path) ->
     realtime, or ``device`` = (module, extra environment), with the config at cfg_path."""
     if device is None:
         return ["-m", "device_emulator.cli", "--config", str(cfg_path), "--mode", "realtime"], None
-    return ["-m", device[0], "--config", str(cfg_path)], {**os.environ, **device[1]}
+    # the fake HD library's settings are the caller's alone: a shell's FAKEHD_HAND (a
+    # rehearsal's, docs/real-omni.md) must not reach the bench's fake
+    inherited = {k: v for k, v in os.environ.items() if not k.startswith("FAKEHD_")}
+    return ["-m", device[0], "--config", str(cfg_path)], {**inherited, **device[1]}
 
 
 class _FaultWatch:
@@ -102,7 +105,11 @@ class _FaultWatch:
         self.last: dict[str, Any] | None = None
         t = cfg.transport
         self.link = operator_link(t, security.login(cfg, "operator")).open()
-        self.link.subscribe(wire.keys(t.key_prefix, t.device_id).status, self._on_status)
+        try:
+            self.link.subscribe(wire.keys(t.key_prefix, t.device_id).status, self._on_status)
+        except BaseException:
+            self.link.close()
+            raise
 
     def _on_status(self, payload: bytes) -> None:
         st = json.loads(payload)

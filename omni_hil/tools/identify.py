@@ -222,8 +222,9 @@ def residuals(s: Samples, p: np.ndarray, tanh_velocity_rad_s: float, offsets: bo
     pred = np.einsum("nij,j->ni", regressor.regressor(s.q, s.qd, s.qdd, tanh_velocity_rad_s, offsets), p)
     res = np.where(s.rows, s.tau - pred, np.nan)       # over the equations the fit uses
     tau = np.where(s.rows, s.tau, np.nan)
-    rms_tau = np.sqrt(np.nanmean(tau ** 2, axis=0))
-    rms_res = np.sqrt(np.nanmean(res ** 2, axis=0))
+    n = s.rows.sum(axis=0)                             # a joint with none (a slow validation log): NaN
+    rms_tau = np.sqrt(np.where(n > 0, np.nansum(tau ** 2, axis=0) / np.maximum(n, 1), np.nan))
+    rms_res = np.sqrt(np.where(n > 0, np.nansum(res ** 2, axis=0) / np.maximum(n, 1), np.nan))
     return {"residual_rms_nm": rms_res.tolist(), "torque_rms_nm": rms_tau.tolist(),
             "relative_error": (rms_res / np.where(rms_tau > 0, rms_tau, np.nan)).tolist(),
             "relative_error_all": float(np.sqrt(np.nanmean(res ** 2)) / np.sqrt(np.nanmean(tau ** 2))),
@@ -262,7 +263,11 @@ def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Sampl
     if cfg is None:
         raise IdentifyError(f"no {what} log given")
     s = merge(parts)
-    check_motion(s, opts.min_speed_rad_s, opts.min_samples_per_joint)
+    if what == "fitting":          # a validation log identifies nothing: a slow one is only judged
+        check_motion(s, opts.min_speed_rad_s, opts.min_samples_per_joint)
+    elif not s.rows.any():
+        raise IdentifyError(f"{', '.join(s.sources)}: no sample where a joint moves at {opts.min_speed_rad_s:g} "
+                            f"rad/s or faster (--min-speed): nothing to validate on")
     return s, cfg
 
 

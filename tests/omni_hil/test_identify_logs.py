@@ -132,3 +132,13 @@ def test_the_twins_lengths_are_the_emulated_arms_else_the_kinematics():
     like = identify.like_plant(real)
     assert (like["l1_m"], like["l2_m"]) == (0.135, 0.134)
     assert like["m3_kg"] == load_config("default").emulator.plant.m3_kg
+
+
+def test_a_slow_log_is_refused_to_fit_but_validates_a_fit(excitation_log, paper_log, tmp_path):
+    """The motion rule is for the fitting logs: a validation log identifies nothing, so the
+    paper's law's slow log validates an excitation's fit (its samples that move at all)."""
+    out = tmp_path / "id"
+    assert cli.main(["identify", str(excitation_log), "--validate", str(paper_log), "--out", str(out)]) == 0
+    body = json.loads((out / "identification.json").read_text())
+    assert body["validation"] is not None and len(body["validation"]["residual_rms_nm"]) == 3
+    assert (out / "twin.yaml").is_file()

@@ -23,6 +23,11 @@ import tempfile
 # processes the tests start inherit it. matplotlib builds its font cache the first time it
 # draws, with `fc-list`: build it now, before any guard refuses that process (on a machine
 # that had no cache, 4 in-process tests failed so the first time; issue 26).
+# Nothing of the user's shell decides a test: the fake HD library's settings (a rehearsal's
+# `export FAKEHD_HAND=sweep`, docs/real-omni.md) and rich's terminal overrides (FORCE_COLOR,
+# TTY_INTERACTIVE make a pipe a terminal) are dropped, for the tests and the processes they start.
+for _name in [k for k in os.environ if k.startswith("FAKEHD_") or k in ("FORCE_COLOR", "TTY_INTERACTIVE")]:
+    del os.environ[_name]
 assert "matplotlib" not in sys.modules, "tests/support/guard.py must set MPLCONFIGDIR before matplotlib is imported"
 os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="omni-hil-tests-mpl-")
 atexit.register(shutil.rmtree, os.environ["MPLCONFIGDIR"], True)
