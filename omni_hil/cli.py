@@ -10,7 +10,8 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from omni_hil import __version__
+from omni_hil import __version__, commands
+from omni_hil.commands._common import out_dir as _out_dir
 from omni_hil.runtime import cli_args
 from omni_hil.runtime.cli_args import (
     add_config_args, positive_hz, positive_int, positive_mm, positive_rad_s, positive_seconds,
@@ -20,51 +21,20 @@ from omni_hil.control.metrics import format_table, format_timing
 from omni_hil.config import ConfigError, override_labels, parse_overrides, with_overrides
 from omni_hil.runtime.security import SecurityError
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+from omni_hil.runtime.cli_args import EXIT_FAIL, EXIT_OK, EXIT_USAGE
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="omni-hil", description="PHANToM Omni hardware-in-the-loop controller")
     parser.add_argument("--version", action="version", version=f"omni-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for add in (_sim_parser, _run_parser, _ctl_parser, _demo_parser, _replay_parser, _analyze_parser,
+    for command in commands.COMMANDS:
+        command.add_arguments(sub.add_parser(command.NAME, help=command.HELP, description=command.DESCRIPTION))
+    for add in (_ctl_parser, _demo_parser, _replay_parser, _analyze_parser,
                 _compare_parser, _robustness_parser, _excite_parser, _identify_parser, _twin_parser, _bench_parser,
                 _router_parser, _check_config_parser, _conformance_parser):
         add(sub)
     return parser
-
-
-def _sim_parser(sub) -> None:
-    p = sub.add_parser("sim", help="lock-step simulation of the paper's experiment in simulated time", description=(
-        "The controller and the emulated Omni in one process, in lock-step simulated time: the paper's "
-        "experiment, deterministic. Prints the run's table and writes DIR/summary.json and, with "
-        "recording.enabled, the log DIR/sim.mcap. The paper's 130 s take a few seconds (about 80x real "
-        "time at 100 Hz on a 2-core VM)."))
-    add_config_args(p)
-    p.add_argument("--duration", type=positive_seconds, default=130.0, metavar="S",
-                   help="simulated seconds (default 130, the paper's run)")
-    p.add_argument("--out", metavar="DIR", help="output directory (default: out/sim-<time>)")
-    p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
-    p.add_argument("--stall", type=_stall_arg, action="append", default=[], metavar="AT:S",
-                   help="stop the controller at AT s for S s, as an OS stall stops the daemon (the device "
-                        "keeps its watchdog's rule); repeatable, e.g. --stall 7.3:0.1")
-
-
-def _run_parser(sub) -> None:
-    p = sub.add_parser("run", help="the controller daemon: serve the device over Zenoh until SIGTERM", description=(
-        "The controller daemon: serves the device side (omni-emulator or omni-bridge) over Zenoh until "
-        "SIGTERM or Ctrl-C (or --duration). It starts IDLE: nothing moves before `omni-hil ctl enable`. "
-        "One line on stderr at start (config, device, rate, endpoints, recording) and one at exit "
-        "(states, cycles, faults, what it wrote); exit 1 if no device answered during the whole run. "
-        "With --out DIR it records DIR/run-<time>.mcap and writes DIR/summary.json at exit."))
-    add_config_args(p)
-    p.add_argument("--out", metavar="DIR", help=(
-        "record: the log DIR/run-<time>.mcap (with recording.enabled, the default) and DIR/summary.json at exit; "
-        "without --out the daemon records nothing and writes no summary"))
-    p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds (default: run until signalled)")
-    p.add_argument("--foxglove", action="store_true", help="stream the recorded channels live to Foxglove (WebSocket, 127.0.0.1)")
-    p.add_argument("--profile", action="store_true",
-                   help="time each stage of every cycle, into summary.json's profile (docs/timing.md)")
 
 
 def _ctl_parser(sub) -> None:
@@ -245,87 +215,12 @@ def _conformance_parser(sub) -> None:
         "FAIL line per clause; exit 1 if any fails. Writes nothing. About 8 s at 100 Hz.")))
 
 
-def _stall_arg(text: str):
-    from omni_hil.tools import sim
-
-    try:
-        return sim.parse_stall(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _out_dir(given: str | None, command: str) -> Path | None:
-    """--out, or out/COMMAND-<time>, created; None (said on stderr) if it cannot be."""
-    out = Path(given) if given else Path("out") / datetime.now().strftime(f"{command}-%Y%m%d-%H%M%S")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"omni-hil {command}: cannot create output directory {out}: {exc.strerror}", file=sys.stderr)
-        return None
-    return out
-
-
-def cmd_sim(args: argparse.Namespace) -> int:
-    from omni_hil.tools import sim
-
-    cfg = cli_args.config(args)
-    out = _out_dir(args.out, "sim")
-    if out is None:
-        return EXIT_USAGE
-    recorder = None
-    if cfg.recording.enabled:
-        from omni_hil.recording.recorder import Recorder
-
-        recorder = Recorder(cfg, out, "sim", "sim", live=args.foxglove)
-    t0 = time.perf_counter()
-    try:
-        summary = sim.run(cfg, args.duration, recorder=recorder, stalls=args.stall)
-    finally:
-        rec = recorder.close() if recorder is not None else None
-    wall = time.perf_counter() - t0
-    path = out / "summary.json"
-    path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    print(f"omni-hil sim: {args.config or 'default config'}, {summary['duration_s']:g} s simulated")
-    print(format_table(summary))
-    for e in summary.get("stalls", {}).get("events", []):
-        print(f"  {'stall':<24}  {e['duration_s'] * 1e3:.0f} ms at {e['at_s']:.2f} s"
-              + (", the device zeroed the torque" if e["watchdog_zeroed"] else ", torque held by the device"))
-    print(f"  {'speed':<24}  {summary['duration_s'] / wall:.1f}x real time ({wall:.2f} s wall)")
-    print(f"wrote {path}")
-    if rec is not None:
-        if rec["error"]:
-            print(f"omni-hil sim: recording failed: {rec['error']}", file=sys.stderr)
-        for f in rec["files"]:
-            print(f"wrote {f} ({rec['messages_written']} messages, {rec['records_dropped']} records dropped)")
-    return EXIT_OK
-
-
 def cmd_check_config(args: argparse.Namespace) -> int:
     import yaml
 
     cfg = cli_args.config(args)
     print(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False), end="")
     return EXIT_OK
-
-
-def cmd_run(args: argparse.Namespace) -> int:
-    from omni_hil.daemon.runner import Daemon, run
-    from omni_hil.runtime.transport import TransportError
-
-    cfg = cli_args.config(args)
-    try:
-        d = Daemon(cfg, Path(args.out) if args.out else None, live=args.foxglove)
-        if args.profile:
-            from omni_hil.daemon.profile import instrument
-
-            d.profile = instrument(d)
-        return run(d, args.duration, args.config or "default")
-    except TransportError as exc:
-        print(f"omni-hil run: {exc}", file=sys.stderr)
-        return EXIT_FAIL
-    except OSError as exc:
-        print(f"omni-hil run: cannot record to {args.out}: {exc.strerror or exc}", file=sys.stderr)
-        return EXIT_FAIL
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -648,7 +543,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return EXIT_FAIL
 
 
-COMMANDS = {"sim": cmd_sim, "run": cmd_run, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
+COMMANDS = {**{c.NAME: c.main for c in commands.COMMANDS}, "ctl": cmd_ctl, "demo": cmd_demo, "replay": cmd_replay,
             "analyze": cmd_analyze, "compare": cmd_compare, "robustness": cmd_robustness, "excite": cmd_excite,
             "identify": cmd_identify, "twin": cmd_twin, "bench": cmd_bench, "router": cmd_router,
             "check-config": cmd_check_config, "conformance": cmd_conformance}

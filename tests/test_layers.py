@@ -17,7 +17,7 @@ PACKAGES = ("omni_hil", "device_emulator", "omni_bridge")
 # omni_hil's layers, bottom first: a module may import its own layer and those below.
 # testing (check_law, for a law's tests) sits on top: nothing of the package's own imports it.
 LAYERS = [("config", "plugins"), ("control",), ("protocol",), ("runtime",), ("recording",), ("daemon",),
-          ("tools",), ("cli",), ("testing",)]
+          ("tools",), ("commands",), ("cli",), ("testing",)]
 LAYER_OF = {name: i for i, names in enumerate(LAYERS) for name in names}
 
 

@@ -9,7 +9,8 @@ import math
 import sys
 from typing import Any, Callable
 
-EXIT_USAGE = 2      # bad usage or a bad config
+EXIT_OK, EXIT_FAIL = 0, 1   # done; failed (a fault, a divergence, a refusal, no answer)
+EXIT_USAGE = 2              # bad usage or a bad config
 
 
 def _positive(text: str, what: str) -> float:
