@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 from typing import Protocol
 
-from omni_hil.commands import run, sim
+from omni_hil.commands import (analyze, bench, check_config, compare, conformance, ctl, demo, excite, identify,
+                               replay, robustness, router, run, sim, twin)
 
 
 class Command(Protocol):
@@ -33,6 +34,19 @@ class Command(Protocol):
 COMMANDS: tuple[Command, ...] = (
     sim,
     run,
+    ctl,
+    demo,
+    replay,
+    analyze,
+    compare,
+    robustness,
+    excite,
+    identify,
+    twin,
+    bench,
+    router,
+    check_config,
+    conformance,
 )
 
 

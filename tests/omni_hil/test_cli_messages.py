@@ -154,11 +154,11 @@ def test_excite_reports_its_search_as_it_goes_and_designs_the_same(cfg):
 
 
 def test_excite_off_a_terminal_says_when_it_starts_and_a_line_per_start(capsys):
-    from omni_hil import cli
+    from omni_hil.commands.excite import search_progress
     from omni_hil.tools import excite
 
     d = excite.Design(starts=2, evaluations_per_start=3)
-    with cli._search_progress(d) as update:
+    with search_progress(d) as update:
         for done in (1, 2, 3, 3, 4, 6, 6):
             update(done, 6)
     lines = capsys.readouterr().err.strip().splitlines()

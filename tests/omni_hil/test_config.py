@@ -264,7 +264,7 @@ def test_every_float_refuses_nan(cfg, dotted):
 def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
     import shlex
 
-    from omni_hil import cli
+    from omni_hil import cli, commands
 
     text = (CONFIGS / unit).read_text()
     exec_start = next(line.split("=", 1)[1] for line in text.splitlines() if line.startswith("ExecStart="))
@@ -272,7 +272,7 @@ def test_every_systemd_unit_starts_a_command_line_the_cli_accepts(unit):
     assert argv[0].startswith("/opt/omni-hil/.venv/bin/")
     if argv[0].endswith("/omni-hil"):
         args = cli.build_parser().parse_args(argv[1:])
-        assert args.command in cli.COMMANDS and args.config == "/etc/omni-hil/omni0.yaml"
+        assert args.command in {c.NAME for c in commands.COMMANDS} and args.config == "/etc/omni-hil/omni0.yaml"
         assert "Type=notify" in text and "WatchdogSec=" in text   # both send READY and ping the watchdog
     elif argv[0].endswith("/omni-bridge"):
         from omni_bridge import cli as bridge_cli
