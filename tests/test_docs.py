@@ -9,9 +9,10 @@
 - Every relative link points at a file and a heading that exist, and every repository path
   the docs quote in backticks exists (a file the docs cite and the repository lacks fails).
 
-The parsers are taken in-process: ``omni_hil.cli.build_parser()``,
-``omni_bridge.cli.build_parser()``, and the one ``device_emulator.cli.main`` builds, caught
-at ``parse_args``. A mention is a command's name in code (an inline code span, or a line of
+The parsers are taken in-process: ``omni_hil.cli.build_parser()``, one subcommand for each
+command of the registry (``omni_hil.commands.COMMANDS``, and every command module in
+omni_hil/commands/ must be in it), ``omni_bridge.cli.build_parser()``, and the one
+``device_emulator.cli.main`` builds, caught at ``parse_args``. A mention is a command's name in code (an inline code span, or a line of
 a fenced block, with its ``\\`` continuations) up to the end of that code or a shell
 separator."""
 
@@ -66,16 +67,33 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 
 def commands() -> dict[str, argparse.ArgumentParser]:
-    """'omni-hil', 'omni-hil sim', ..., 'omni-emulator', 'omni-bridge' -> its parser."""
+    """'omni-hil', 'omni-hil sim', ..., 'omni-emulator', 'omni-bridge' -> its parser; the
+    omni-hil subcommands are those of the registry, each with the parser build_parser gave it."""
     from omni_bridge import cli as bridge_cli
     from omni_hil import cli as hil_cli
+    from omni_hil import commands as registry
 
     top = hil_cli.build_parser()
+    subs = _subparsers(top)
+    assert list(subs) == [c.NAME for c in registry.COMMANDS], "omni-hil's subcommands are not the registry's"
     out = {"omni-hil": top}
-    out.update({f"omni-hil {name}": p for name, p in _subparsers(top).items()})
+    out.update({f"omni-hil {c.NAME}": subs[c.NAME] for c in registry.COMMANDS})
     out["omni-emulator"] = _emulator_parser()
     out["omni-bridge"] = bridge_cli.build_parser()
     return out
+
+
+COMMANDS_DIR = REPO / "omni_hil" / "commands"
+
+
+def unregistered(directory: Path = COMMANDS_DIR) -> list[str]:
+    """The command modules in ``directory`` (every module whose name does not start with
+    ``_``) that the registry lacks: omni-hil --help would not show them."""
+    from omni_hil import commands as registry
+
+    registered = {c.__name__.rpartition(".")[2] for c in registry.COMMANDS}
+    return [f"omni_hil/commands/{p.name}: not in omni_hil.commands.COMMANDS" for p in sorted(directory.glob("*.py"))
+            if not p.stem.startswith("_") and p.stem not in registered]
 
 
 def long_options(parser: argparse.ArgumentParser) -> set[str]:
@@ -158,6 +176,34 @@ def test_the_parsers_are_found(cmds):
     assert "--print-model" in long_options(cmds["omni-emulator"])
     assert "--fit-joint-map" in long_options(cmds["omni-bridge"])
     assert positional_choices(cmds["omni-hil ctl"]) == {"status", "enable", "disable", "reset"}
+
+
+def test_every_command_module_is_in_the_registry_once():
+    from omni_hil import commands as registry
+
+    assert not unregistered(), "\n".join(unregistered())
+    names = [c.NAME for c in registry.COMMANDS]
+    assert len(names) == len(set(names)) == len(registry.COMMANDS), names
+
+
+def test_a_command_module_not_in_the_registry_fails_the_docs_check(tmp_path, monkeypatch, docs):
+    """A module put in omni_hil/commands/ and not registered is named; a command taken out
+    of the registry is named too, and the docs that show it then fail: it has no --help."""
+    from omni_hil import commands as registry
+
+    for p in COMMANDS_DIR.glob("*.py"):
+        (tmp_path / p.name).touch()
+    (tmp_path / "export.py").touch()
+    assert unregistered(tmp_path) == ["omni_hil/commands/export.py: not in omni_hil.commands.COMMANDS"]
+
+    monkeypatch.setattr(registry, "COMMANDS", tuple(c for c in registry.COMMANDS if c.NAME != "twin"))
+    assert unregistered() == ["omni_hil/commands/twin.py: not in omni_hil.commands.COMMANDS"]
+    with pytest.raises(AssertionError):
+        test_every_command_module_is_in_the_registry_once()
+    cmds = commands()
+    assert "omni-hil twin" not in cmds
+    with pytest.raises(AssertionError, match="`omni-hil twin`: no such subcommand"):
+        test_the_docs_name_no_option_or_subcommand_that_help_lacks(cmds, docs)
 
 
 def test_every_subcommand_option_and_choice_is_documented_with_its_command(cmds, docs):
