@@ -1,13 +1,15 @@
-"""``omni-hil bench``: its command line and its exit codes; the measurements are
-omni_hil.tools.bench."""
+"""``omni-hil bench``: its command line, which measurements it runs, the table it prints and
+the JSON it writes, and its exit codes; the measurements are omni_hil.tools.bench, the rows
+of the table omni_hil.tools.bench_report."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
-from omni_hil.runtime.cli_args import EXIT_FAIL, positive_seconds
+from omni_hil.runtime.cli_args import EXIT_FAIL, EXIT_OK, positive_seconds
 
 NAME = "bench"
 HELP = "measure the loop against the transport's floor on this machine"
@@ -29,11 +31,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from omni_hil.config import parse_overrides
-    from omni_hil.tools import bench
 
     try:
-        return bench.main_bench(args.quick, args.soak, Path(args.json) if args.json else None,
-                                parse_overrides(args.overrides), with_profile=args.profile)
+        return _bench(args.quick, args.soak, Path(args.json) if args.json else None,
+                      parse_overrides(args.overrides), with_profile=args.profile)
     except RuntimeError as exc:   # a loop that could not run: say why, in one line
         print(f"omni-hil bench: {exc}", file=sys.stderr)
         return EXIT_FAIL
+
+
+def _bench(quick: bool, soak_min: float | None, json_path: Path | None, overrides: dict,
+           with_profile: bool = False) -> int:
+    from omni_hil.config import default_config_dir, load_config
+    from omni_hil.control.metrics import json_safe
+    from omni_hil.tools import bench
+    from omni_hil.tools.bench_report import print_table, profile_rows, report
+
+    base = load_config(None, overrides)
+    one_khz = load_config(default_config_dir() / "1khz.yaml", overrides)
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)   # noqa: E731
+    if with_profile:
+        r = {"profile": bench.profile(one_khz, bench.Durations(quick).loop1k_s, log)}
+        print_table(profile_rows(r["profile"]), "omni-hil bench --profile: the daemon's stages per cycle, 1 kHz")
+        if json_path is not None:
+            json_path.write_text(json.dumps(json_safe(r), indent=2, sort_keys=True) + "\n")
+        return EXIT_OK
+    r = bench.run(base, one_khz, quick, soak_min, log=log)
+    rows, derived = report(r)
+    r["derived"] = derived
+    print_table(rows)
+    if json_path is not None:
+        json_path.write_text(json.dumps(json_safe(r), indent=2, sort_keys=True) + "\n")
+    return EXIT_OK

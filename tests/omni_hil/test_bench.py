@@ -77,7 +77,7 @@ def test_bench_profile_times_every_stage_of_every_cycle(tmp_path):
 def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_path):
     """A deadline no reply can meet: every run faults at once; the bench resets and
     re-arms each time (REARM_AFTER_S after the fault), and the summary lists every fault."""
-    from omni_hil.tools import bench
+    from omni_hil.tools import bench, bench_report
 
     # (the ride-through off: a run of misses is FAULT at once, not a stall on the way back;
     # the stale rule at 50 periods, not 1.5: on a busy host a 15 ms gap between states is
@@ -87,6 +87,6 @@ def test_the_bench_loop_rearms_after_a_fault_and_counts_every_one(cfg_with, tmp_
     s = bench.full_loop(c, 2 * bench.REARM_AFTER_S + 2.0, tmp_path / "loop")
     assert len(s["faults"]) >= 2 and {f["reason"] for f in s["faults"]} == {"deadline_misses"}
     assert [t["to"] for t in s["transitions"]].count("RUNNING") >= 2
-    assert bench._faults(s) == f"{len(s['faults'])} deadline_misses"
+    assert bench_report._faults(s) == f"{len(s['faults'])} deadline_misses"
     # a 10 µs deadline: every cycle's reply left the daemon too late, and is counted as that
     assert s["deadline_misses_by_kind"]["compute"] == s["deadline_misses"] > 0

@@ -70,9 +70,9 @@ def test_the_stand_in_process_runs_against_the_emulator(tmp_path):
 
 
 def test_the_pairs_ratios_pool_the_misses_and_name_the_faults():
-    """bench.pair_ratios: misses pooled over all cycles, latencies the median of the runs',
+    """bench_report.pair_ratios: misses pooled over all cycles, latencies the median of the runs',
     inf when only the daemon missed, and the daemon's fault reasons kept by name."""
-    from omni_hil.tools import bench
+    from omni_hil.tools import bench_report
 
     def run(cycles, misses, p50, p99, faults=()):
         return {"cycles": cycles, "deadline_misses": misses, "latency_us": {"p50": p50, "p99": p99},
@@ -80,15 +80,15 @@ def test_the_pairs_ratios_pool_the_misses_and_name_the_faults():
 
     ps = [{"standin": run(1000, 10, 300, 600), "daemon": run(1000, 20, 360, 700, ["deadline_misses"])},
           {"standin": run(3000, 10, 320, 640), "daemon": run(1000, 0, 380, 720, ["stale_input", "deadline_misses"])}]
-    r = bench.pair_ratios(ps)
+    r = bench_report.pair_ratios(ps)
     assert r["standin"]["misses_per_10k"] == 50.0 and r["daemon"]["misses_per_10k"] == 100.0
     assert r["ratio"]["misses"] == 2.0 and r["ratio"]["p50"] == 370 / 310 and r["ratio"]["p99"] == 710 / 620
     assert r["daemon"]["faults"] == 3 and r["daemon"]["fault_reasons"] == ["deadline_misses", "stale_input"]
     assert r["standin"]["fault_reasons"] == [] and [round(e["p50"], 3) for e in r["each"]] == [1.2, 1.188]
-    only_daemon = bench.pair_ratios([{"standin": run(1000, 0, 300, 600), "daemon": run(1000, 1, 330, 620)}])
+    only_daemon = bench_report.pair_ratios([{"standin": run(1000, 0, 300, 600), "daemon": run(1000, 1, 330, 620)}])
     assert only_daemon["ratio"]["misses"] == math.inf
     # a run whose device applied no command has no latency (null in JSON): left out, and counted
     ps[1]["daemon"]["latency_us"] = {"p50": None, "p99": math.nan}
-    r = bench.pair_ratios(ps)
+    r = bench_report.pair_ratios(ps)
     assert r["daemon"]["p50_us"] == 360 and r["daemon"]["p99_us"] == 700 and r["daemon"]["runs_without_latency"] == 1
     assert math.isnan(r["each"][1]["p50"]) and math.isnan(r["each"][1]["p99"])
