@@ -6,6 +6,7 @@ through entry points, omni_hil.plugins)."""
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -129,6 +130,37 @@ def test_omni_hil_loads_nothing_by_a_computed_name():
              if isinstance(n, ast.Attribute) and n.attr == "import_module"
              or isinstance(n, ast.Name) and n.id == "__import__"]
     assert not found, found
+
+
+MAX_LINES = 420      # "about 400": a module longer than that says in its docstring why it is one module
+
+
+def long_modules_without_a_reason(paths) -> list[str]:
+    """The modules over MAX_LINES whose docstring does not give their length a reason (the
+    reason names it in lines: "its length (some 660 lines ...) is the tree's")."""
+    out = []
+    for p in paths:
+        text = p.read_text(encoding="utf-8")
+        n = len(text.splitlines())
+        if n > MAX_LINES and " lines" not in (ast.get_docstring(ast.parse(text)) or ""):
+            out.append(f"{p.relative_to(REPO)}: {n} lines, and its docstring does not say why")
+    return out
+
+
+def test_no_module_is_long_without_saying_why():
+    """A long module is split along a seam (cli.py into omni_hil/commands/, bench.py's report
+    apart from its measurements) or says why it is one (config/schema.py: the one tree)."""
+    found = long_modules_without_a_reason(sorted((REPO / "omni_hil").rglob("*.py")))
+    assert not found, "\n".join(found)
+
+
+def test_a_long_module_without_a_reason_is_found(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    long = tmp_path / "long.py"
+    long.write_text('"""A module."""\n' + "x = 1\n" * MAX_LINES)
+    assert long_modules_without_a_reason([long]) == [f"long.py: {MAX_LINES + 1} lines, and its docstring does not say why"]
+    long.write_text('"""A module, one of 421 lines: the reason."""\n' + "x = 1\n" * MAX_LINES)
+    assert long_modules_without_a_reason([long]) == []
 
 
 @pytest.mark.parametrize("bad, rule", [

@@ -6,6 +6,10 @@ tree is frozen and rejects unknown keys. It has no numeric defaults: the values 
 the YAML files under ``configs/``, so a reader sees every number in one place.
 
 Load it once (``load_config``) and pass it down; nothing else reads files or globals.
+
+Its length (some 660 lines, over the 400 of the other modules) is the tree's: the one
+config tree is whole in one file, so that a reader finds every section and every field
+in one place; its loading is apart (``loading``).
 """
 
 from __future__ import annotations

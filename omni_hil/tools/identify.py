@@ -23,7 +23,11 @@ for the report. Each parameter's standard error comes from σ²(AᵀWA)⁻¹; co
 the weighted regressor, columns scaled to unit norm. No twin is written unless the fit
 determines every parameter: cond(Y) at most Options.max_cond and every standard error at
 most Options.max_relative_standard_error of the parameter's nominal value. M(θ) is
-checked positive definite over the fitting poses and a grid of the joint ranges."""
+checked positive definite over the fitting poses and a grid of the joint ranges.
+
+One module of some 430 lines, over the 400 of the others: the method above, in its order
+(read, prepare, check the motion, fit, residuals, the twin and its figures), reads top to
+bottom; the command's report is omni_hil.commands.identify."""
 
 from __future__ import annotations
 
