@@ -8,8 +8,11 @@ Subpackages, bottom first; each imports only its own layer and those below
 - runtime: transport, security, realtime, pacing, systemd, statistics, process lifecycle
 - recording: the MCAP channels, the recorder, reading logs
 - daemon: the parts that decide, the core that composes them, the runner
-- tools: sim, demo, bench, conformance, replay, analyze, ctl, router
-- cli: the omni-hil command
+- tools: what each command does: sim, demo, bench, conformance, replay, analyze, compare, ctl,
+  router, robustness, excite, identify, twin
+- commands: one module per omni-hil command (its options, messages, exit codes) and COMMANDS,
+  the one registry of them
+- cli: the omni-hil command: the top-level parser, the registry walk, the one error path
 """
 
 __version__ = "0.2.0.dev0"

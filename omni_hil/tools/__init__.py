@@ -1,1 +1,1 @@
-"""The commands built on the daemon and the control core: sim, demo, bench, conformance, replay, analyze, ctl, router."""
+"""What the commands do, built on the daemon and the control core: sim, demo, bench, conformance, replay, analyze, compare, ctl, router, robustness, excite, identify, twin; each command's command line is in omni_hil.commands."""
