@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -57,7 +58,8 @@ def main(args: argparse.Namespace) -> int:
         res = s[what]
         if res is not None:
             print(f"  {what + ' residual':<22} " + ", ".join(
-                f"{a * 1e3:.2f} mN·m ({b * 100:.1f} %)" for a, b in zip(res["residual_rms_nm"], res["relative_error"])))
+                "— (no sample moves)" if math.isnan(a) else f"{a * 1e3:.2f} mN·m ({b * 100:.1f} %)"
+                for a, b in zip(res["residual_rms_nm"], res["relative_error"])))
     print(f"  M(θ) positive definite  {s['mass_matrix_positive_definite']} (min eigenvalue "
           f"{s['mass_matrix_min_eigenvalue']:.3g} kg·m² over the fitted poses and the joint ranges)")
     print(f"wrote {out / 'identification.json'}")

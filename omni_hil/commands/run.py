@@ -16,7 +16,7 @@ DESCRIPTION = (
     "The controller daemon: serves the device side (omni-emulator or omni-bridge) over Zenoh until "
     "SIGTERM or Ctrl-C (or --duration). It starts IDLE: nothing moves before `omni-hil ctl enable`. "
     "One line on stderr at start (config, device, rate, endpoints, recording) and one at exit "
-    "(states, cycles, faults, what it wrote); exit 1 if no device answered during the whole run. "
+    "(states, cycles, faults, what it wrote); exit 1 if its --duration ended and no device answered (a signal still exits 0). "
     "With --out DIR it records DIR/run-<time>.mcap and writes DIR/summary.json at exit.")
 
 

@@ -60,7 +60,7 @@ def did_you_mean(dotted: str) -> str:
     schema does not know at its place replaced by the closest one there (difflib over
     field_paths), else a field of that name elsewhere (rate_hz: loop.rate_hz); '' for a
     known path or when nothing is close."""
-    keys = dotted.split(".")
+    keys = moved_path(dotted).split(".")      # an old name's field is looked for at its new place
     paths = field_paths()
     known = set(paths)
     got: list[str] = []
@@ -79,8 +79,10 @@ def did_you_mean(dotted: str) -> str:
         changed = True
     else:
         return f" (did you mean {'.'.join(got)}?)" if changed else ""
-    if changed:
-        return f" (did you mean {'.'.join(got + keys[len(got):])}?)"
+    if changed:      # the rest as typed: a suggestion only if that whole path is the schema's
+        guess = got + keys[len(got):]
+        norm = ".".join("0" if g.isdigit() else g for g in guess)
+        return f" (did you mean {'.'.join(guess)}?)" if norm in known else ""
     named = [p for p in paths if p.endswith("." + keys[-1]) and "." not in keys[-1]]
     return f" (did you mean {named[0]}?)" if len(keys) == 1 and len(named) == 1 else ""
 

@@ -256,7 +256,8 @@ def end_line(d: Daemon, s: dict[str, Any], waited_s: float, uptime_s: float) -> 
             return (f"no valid state from device {cfg.transport.device_id} in {waited_s:.1f} s: {rejected} "
                     f"rejected ({why}); see docs/wire-protocol.md"), False
         return (f"no device answered in {waited_s:.1f} s (device {cfg.transport.device_id}, {_endpoints(cfg)}): "
-                f"is omni-emulator or omni-bridge running, on the same endpoints and transport.device_id?"), False
+                f"is omni-emulator or omni-bridge running, on the same endpoints and transport.device_id?"
+                + (" Stopped by a signal: exit 0." if d.stopped_by_signal else "")), False
     faults = s["faults"]
     fault = ("no fault" if not faults else
              f"{len(faults)} fault{'s' if len(faults) > 1 else ''} (last: {faults[-1]['reason']} at {faults[-1]['t_s']:.2f} s)")

@@ -258,10 +258,13 @@ def _yield_to_the_loop(sched: str, nice: int) -> None:
     if sched == "idle" and hasattr(os, "SCHED_IDLE"):
         try:
             for tid in _threads():
-                os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+                try:
+                    os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+                except ProcessLookupError:
+                    pass                  # a thread that ended meanwhile
             return
         except OSError:
-            pass
+            pass                          # refused (EPERM, EINVAL): niced instead
     for tid in _threads():
         try:
             os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))

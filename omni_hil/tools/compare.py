@@ -169,11 +169,11 @@ def _first_fault(m: dict[str, Any]) -> str:
 
 
 def _timing(key: str, which: str) -> Callable[[dict[str, Any]], Any]:
-    return lambda m: None if m["kind"] == "sim" else _num(m[key].get(which))
+    return lambda m: None if m["kind"] != REAL_TIME_KIND else _num(m[key].get(which))
 
 
 def _not_sim(key: str) -> Callable[[dict[str, Any]], Any]:
-    return lambda m: None if m["kind"] == "sim" else m[key]
+    return lambda m: None if m["kind"] != REAL_TIME_KIND else m[key]
 
 
 def _error(key: str) -> Callable[[dict[str, Any]], Any]:

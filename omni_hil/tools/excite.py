@@ -65,10 +65,11 @@ def check(cfg: OmniConfig, d: Design) -> None:
         raise ValueError(format_validation_error(err).removeprefix("<root>: ")) from None
 
 
-def nominal_parameters(cfg: OmniConfig) -> np.ndarray:
+def nominal_parameters(cfg: OmniConfig, offsets: bool = False) -> np.ndarray:
     """The base parameters of the config's emulated plant (else the shipped default's)."""
     emu = emulator_or_default(cfg)
-    return regressor.base_from_plant(emu.plant.model_dump(), emu.friction.model_dump(), emu.mismatch.payload_kg)
+    return regressor.base_from_plant(emu.plant.model_dump(), emu.friction.model_dump(), emu.mismatch.payload_kg,
+                                     offsets)
 
 
 def evaluate(cfg: OmniConfig, d: Design, ec: ExcitationConfig, p_nominal: np.ndarray) -> dict[str, Any]:

@@ -42,6 +42,7 @@ from omni_hil.config import OmniConfig, emulator_or_default, load_config
 from omni_hil.control import regressor
 from omni_hil.protocol import wire
 from omni_hil.recording.logs import LogError, LogInfo, iter_io, read_info
+from omni_hil.tools.excite import nominal_parameters
 
 
 class IdentifyError(Exception):
@@ -283,12 +284,8 @@ def _tanh_velocity(cfg: OmniConfig) -> float:
 def nominal(cfg: OmniConfig, offsets: bool = False) -> np.ndarray:
     """The base parameters of the config's emulated plant (else the shipped default's), each
     zero one the shipped default's: the scale each standard error is judged against."""
-    def base(emu) -> np.ndarray:
-        return regressor.base_from_plant(emu.plant.model_dump(), emu.friction.model_dump(), emu.mismatch.payload_kg,
-                                         offsets)
-
-    p = base(emulator_or_default(cfg))
-    return np.where(p != 0.0, p, base(load_config("default").require("emulator")))
+    p = nominal_parameters(cfg, offsets)
+    return np.where(p != 0.0, p, nominal_parameters(load_config("default"), offsets))
 
 
 def undetermined(f: dict[str, Any], scale: np.ndarray, opts: Options) -> dict[str, float]:

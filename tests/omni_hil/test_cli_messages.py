@@ -276,7 +276,10 @@ def test_run_stopped_by_sigterm_before_any_device_says_so_and_exits_0():
                           "--set", "transport.daemon.listen=[]", "--set", "transport.multicast_scouting=false"],
                          env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        first = p.stderr.readline()               # the start line: the daemon serves from here on
+        import select
+
+        ready, _, _ = select.select([p.stderr], [], [], 60.0)    # never a hang of the suite
+        first = p.stderr.readline() if ready else ""             # the start line: it serves from here on
         assert first.startswith("omni-hil run: config default: device omni0 at 100 Hz"), first
         p.terminate()
         out, err = p.communicate(timeout=60)
@@ -285,5 +288,19 @@ def test_run_stopped_by_sigterm_before_any_device_says_so_and_exits_0():
             p.kill()
             p.wait()
     assert p.returncode == 0, err
-    assert err.strip().splitlines()[-1].startswith("omni-hil run: no device answered in "), err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("omni-hil run: no device answered in ") and last.endswith("Stopped by a signal: exit 0."), err
     assert out == ""
+
+
+@pytest.mark.parametrize("typed, says", [
+    ("lop.rate_hz", " (did you mean loop.rate_hz?)"),
+    ("lop.xyz", ""),                                        # no such field under loop either: nothing
+    ("transport.emulator.connct", " (did you mean transport.device.connect?)"),   # a moved name, misspelt
+    ("controller.robust_adaptive.gama_per_s", " (did you mean controller.robust_adaptive.gamma_per_s?)"),
+    ("loop.rate_hz", ""),
+])
+def test_did_you_mean_suggests_only_a_field_the_schema_has(typed, says):
+    assert did_you_mean(typed) == says
+    if says:
+        assert says[len(" (did you mean "):-len("?)")] in field_paths()

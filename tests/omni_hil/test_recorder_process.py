@@ -162,11 +162,12 @@ def _thread_policies(pid: int) -> dict[int, tuple[int, int]]:
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
 @pytest.mark.parametrize("sched", ["idle", "normal"])
-def test_the_recorder_starts_at_normal_priority_then_every_thread_yields(cfg, tmp_path, sched):
-    """The child opens its file at the daemon's priority (the daemon waits for it before its
-    link opens: under SCHED_IDLE on a busy host that took 22 s), then every thread it has,
-    the writer's among them, takes recording.writer_sched (idle) or the nice of
-    writer_nice (normal)."""
+def test_once_started_every_thread_of_the_recorder_yields(cfg, tmp_path, sched):
+    """Once its file is open, every thread the child has, the writer's among them, takes
+    recording.writer_sched (idle) or the nice of writer_nice (normal): the policy is per
+    thread, and the writer starts before the child yields. (That the file is opened at the
+    daemon's priority, before the yield, is not checked here: it is seen as a start time on
+    a busy host, 22 s before and 0.9 s after, which a test cannot assert.)"""
     import time
 
     cfg = with_overrides(cfg, {"recording.writer_sched": sched, "recording.writer_nice": 7})
