@@ -49,7 +49,7 @@ from omni_hil.runtime.lifecycle import Process
 from omni_hil.runtime.sdnotify import SdNotify
 
 from . import hd
-from .device import FATAL_ERRORS, FAULT_OF_ERROR, DeviceOpenError, OmniDevice
+from .device import FATAL_ERRORS, FAULT_OF_ERROR, LOOP_END_ERRORS, DeviceOpenError, OmniDevice
 from .joint_fit import Geometry, pose_error_mm
 from .joint_map import JointMap
 from .servo import Servo
@@ -155,7 +155,7 @@ class Bridge:
             self._wake_r, self._wake_w = os.pipe()
             os.set_blocking(self._wake_w, False)
         self.servo = Servo(lib, self.servo_period_ns, self.ticks_per_state, force, sorted(FATAL_ERRORS),
-                           FAULT_OF_ERROR, self._wake_w)
+                           FAULT_OF_ERROR, self._wake_w, sorted(LOOP_END_ERRORS))
         self.states = 0
         self.fatal: str | None = None
         self.fatal_published = False

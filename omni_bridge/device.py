@@ -34,11 +34,16 @@ FAULT_OF_ERROR = {
 # The end of the servo loop, as the vendor's examples treat them: the link to the device
 # is lost (the user likely unplugged it: a re-plugged unit needs a new hdInitDevice), or
 # the scheduler or the bridge itself is broken. Zero torque, publish the fault, exit 1;
-# systemd restarts the bridge. An error from a calibration call is never fatal (servo.c).
+# systemd restarts the bridge.
 FATAL_ERRORS = {hd.HD_COMM_ERROR, hd.HD_COMM_CONFIG_ERROR, hd.HD_TIMER_ERROR, hd.HD_SCHEDULER_FULL,
                 hd.HD_INVALID_PRIORITY, hd.HD_ILLEGAL_BEGIN, hd.HD_ILLEGAL_END, hd.HD_FRAME_ERROR,
                 hd.HD_INVALID_ENUM, hd.HD_INVALID_VALUE, hd.HD_INVALID_OPERATION, hd.HD_INVALID_INPUT_TYPE,
                 hd.HD_BAD_HANDLE, hd.HD_INVALID_LICENSE}
+# The errors that end the servo loop whatever call raised them, as the vendor's
+# hduIsSchedulerError has them: fatal even from hdUpdateCalibration, whose other errors (a
+# harmless HD_INVALID_* of the call) are recorded, never fatal (servo.c).
+LOOP_END_ERRORS = {hd.HD_COMM_ERROR, hd.HD_COMM_CONFIG_ERROR, hd.HD_TIMER_ERROR, hd.HD_INVALID_PRIORITY,
+                   hd.HD_SCHEDULER_FULL}
 
 
 class DeviceOpenError(RuntimeError):

@@ -37,8 +37,11 @@
  * as omni_bridge/joint_map.py's to_paper) and the paper's Eq. 40 with the true geometry,
  * plus a frame offset, in mm; the nominal forces and the motor temperatures; the model
  * string. And what a real library does on its own: force output turned off at the next
- * frame (force_off_next), an error from a calibration call (calibration_error), a stuck
- * scheduler (freeze), and late servo ticks counted (missed_slots). */
+ * frame (force_off_next), an error from a calibration call (calibration_error), a unit that
+ * needs an update at every tick (calibration_update_sticks), an error raised from a frame's
+ * begin, its calibration check or its end (inject_error, inject_error_check_calibration,
+ * inject_error_end_frame; the tick it fired at: inject_fired_tick), a stuck scheduler
+ * (freeze), and late servo ticks counted (missed_slots). */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
@@ -121,9 +124,12 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     double hand_t_s;            /* t: the seconds the hand has moved the stylus */
     uint64_t torque_sets;       /* frames that set HD_CURRENT_JOINT_TORQUE */
     uint64_t nonzero_while_disabled; /* nonzero torque set after hdDisableDevice or with force off */
+    uint64_t inject_fired_tick; /* the scheduler's tick count when an injected error last fired */
     int32_t hold;               /* 1: the test sets angles_rad, the arm does not move */
     int32_t calibration;        /* HD_CALIBRATION_* */
     int32_t inject_error;       /* raised at the next hdBeginFrame of this device, then cleared */
+    int32_t inject_error_check_calibration; /* raised at its next hdCheckCalibration, then cleared */
+    int32_t inject_error_end_frame; /* raised at its next hdEndFrame, then cleared */
     int32_t buttons;
     int32_t initialized;
     int32_t force_enabled;
@@ -134,7 +140,7 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     int32_t force_off_next;     /* at the next hdBeginFrame of this device force output goes off, then cleared */
     int32_t calibration_error;  /* an HD error hdUpdateCalibration pushes (and fails) once, then cleared */
     int32_t hand;               /* 1: while force output is off the hand moves the stylus through its sweep */
-    int32_t spare;              /* keeps the layout free of padding */
+    int32_t calibration_update_sticks; /* 1: hdUpdateCalibration succeeds but the device still needs one */
     char name[32];
     char model[32];             /* hdGetString(HD_DEVICE_MODEL_TYPE); NUL-terminated unless all 32 are used */
 };
@@ -180,6 +186,14 @@ static void push_error(HDerror code, HHD h) {
     pthread_mutex_lock(&lock);
     if (nerrors < 16) errors[nerrors++] = (HDErrorInfo){code, (int)code, h};
     pthread_mutex_unlock(&lock);
+}
+
+/* an injected error of device h, if one is set in *slot: raised once, its tick noted */
+static void fire(int32_t *slot, HHD h) {
+    int err = __atomic_exchange_n(slot, 0, __ATOMIC_SEQ_CST);
+    if (!err) return;
+    C->dev[h].inject_fired_tick = C->ticks;
+    push_error((HDerror)err, h);
 }
 
 /* what a fresh control file holds (tests/support/fakehd.py's Control writes the same) */
@@ -321,12 +335,12 @@ void hdBeginFrame(HHD h) {
     if (slow > 0) usleep((useconds_t)slow * 1000);
     if (__atomic_exchange_n(&C->dev[h].force_off_next, 0, __ATOMIC_SEQ_CST))
         C->dev[h].force_enabled = 0;   /* the library's own safety shutdown: the bridge must notice */
-    int err = __atomic_exchange_n(&C->dev[h].inject_error, 0, __ATOMIC_SEQ_CST);
-    if (err) push_error((HDerror)err, h);
+    fire(&C->dev[h].inject_error, h);
 }
 void hdEndFrame(HHD h) {
     if (in_frame != (int)h) { push_error(HD_ILLEGAL_END, h); return; }
     in_frame = -1;
+    fire(&C->dev[h].inject_error_end_frame, h);     /* the frame still ends: its torque is committed */
     struct fake_dev *d = &C->dev[h];
     if (!pending_set[h]) return;
     pending_set[h] = 0;
@@ -431,6 +445,7 @@ HDstring hdGetString(HDenum what) {
 
 HDenum hdCheckCalibration(void) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return HD_CALIBRATION_NEEDS_MANUAL_INPUT; }
+    fire(&C->dev[current].inject_error_check_calibration, current);
     return (HDenum)C->dev[current].calibration;
 }
 void hdUpdateCalibration(HDenum style) {
@@ -439,7 +454,8 @@ void hdUpdateCalibration(HDenum style) {
     if (err) { push_error((HDerror)err, current); return; }   /* the call fails: nothing updated */
     if (!(style & (HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET))) { push_error(HD_INVALID_VALUE, current); return; }
     C->dev[current].calibration_updates++;
-    if (C->dev[current].calibration == HD_CALIBRATION_NEEDS_UPDATE) C->dev[current].calibration = HD_CALIBRATION_OK;
+    if (C->dev[current].calibration == HD_CALIBRATION_NEEDS_UPDATE && !C->dev[current].calibration_update_sticks)
+        C->dev[current].calibration = HD_CALIBRATION_OK;
 }
 
 /* --------------------------------------------------------------- scheduler */

@@ -7,8 +7,9 @@
  * torque of the newest fresh enabled command (or zero) through the dual joint map,
  * clamped to the unit's continuous rating with a peak allowed for a bounded time (an i²t
  * budget per joint), and HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
- * tick are drained and classified first. Every servo_rate / loop_rate ticks a byte on
- * wake_fd tells the Python side to publish a state.
+ * tick are drained and classified first, and again before a calibration update, so that
+ * the update's own drain never takes an error it did not raise. Every servo_rate /
+ * loop_rate ticks a byte on wake_fd tells the Python side to publish a state.
  *
  * The Python side (omni_bridge/servo.py, bridge.py) does the protocol: the intake decodes
  * and orders commands (omni_hil.protocol.device_side) and hands the newest to this tick
@@ -130,6 +131,7 @@ struct servo {
     uint64_t errors_n;              /* errors recorded, the newest SERVO_ERRORS in the ring */
     uint64_t max_ns;
     uint64_t fatal_codes[16];       /* fatal HD error codes (0 ends the list): omni_bridge/device.py */
+    uint64_t loop_end_codes[8];     /* the fatal codes that end the loop even from a calibration call (0 ends) */
     uint64_t fault_map[32];         /* (HD error code, FAULT_* bits) pairs, 0 ends; others: FAULT_COMM */
     struct hd_api api;
     struct servo_error errors[SERVO_ERRORS];
@@ -237,9 +239,20 @@ static uint32_t fault_bits(const struct servo *s, HDerror code) {
     return FAULT_COMM;
 }
 
+/* Which errors a drain may take as fatal: every fatal code, or (after a calibration call,
+ * whose own HD_INVALID_* is harmless) only those that end the servo loop. */
+enum { FATAL_ANY, FATAL_LOOP_END };
+
+static int ends_loop(const struct servo *s, HDerror code) {
+    for (int i = 0; i < 8 && s->loop_end_codes[i]; i++)
+        if (s->loop_end_codes[i] == code) return 1;
+    return 0;
+}
+
 /* Drain the queue; each error's bits go to its device (or to all, -1 index), a fatal one
- * is remembered (unless fatal_ok: errors from a calibration call are never fatal). */
-static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_DEV], int fatal_ok) {
+ * is remembered. The queue is shared by every device and call: a drain must never drop a
+ * fatal error, whoever raised it. */
+static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_DEV], int which) {
     for (int n = 0; n < 64; n++) {
         HDErrorInfo e = s->api.get_error();
         if (e.errorCode == HD_SUCCESS) break;
@@ -251,7 +264,8 @@ static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_
         for (int i = 0; i < s->ndev; i++)
             if (s->dev[i].handle == (int64_t)e.hHD) { bits[i] |= b; hit = 1; }
         if (!hit) for (int i = 0; i < s->ndev; i++) bits[i] |= b;
-        if (fatal_ok && is_fatal(s, e.errorCode) && s->fatal == 0) s->fatal = e.errorCode;
+        int fatal = which == FATAL_ANY ? is_fatal(s, e.errorCode) : ends_loop(s, e.errorCode);
+        if (fatal && s->fatal == 0) s->fatal = e.errorCode;
     }
 }
 
@@ -267,8 +281,11 @@ static void wake(struct servo *s) {
 }
 
 /* ---------------------------------------------------------------------------- a tick */
-static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int64_t now, uint32_t bits,
-                        int zero, double dt_s) {
+/* One device's frame. bits: the tick's fault bits per device, from the errors drained so
+ * far; a drain here adds to them (for a device ticked earlier they latch at the tick's end). */
+static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uint32_t bits[SERVO_MAX_DEV],
+                        int stopping, double dt_s) {
+    struct servo_dev *d = &s->dev[idx];
     const struct hd_api *hd = &s->api;
     HHD h = (HHD)d->handle;
     struct servo_reading r;
@@ -281,16 +298,24 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     hd->get_doublev(HD_CURRENT_POSITION, r.position_mm);
     if (d->read_temperature) hd->get_doublev(HD_MOTOR_TEMPERATURE, r.temperature);
     HDenum cal = hd->check_calibration();
-    uint64_t noted = bits;
-    if (s->fatal) noted |= FAULT_COMM;      /* a condition from the fatal error on: every state says it */
+    uint64_t noted = 0;
     if (cal != HD_CALIBRATION_OK) {
         noted |= FAULT_CALIBRATION;             /* no torque until calibrated (the stylus in its inkwell) */
         if (cal == HD_CALIBRATION_NEEDS_UPDATE && d->calibration_style) {
-            uint32_t calib_bits[SERVO_MAX_DEV] = {0};
-            hd->update_calibration((HDenum)d->calibration_style);
-            drain_errors(s, tick, calib_bits, 0);   /* recorded, never fatal: a harmless HD_INVALID_* */
+            /* what is queued now is not the update's (this frame's calls, an earlier device's
+             * hdEndFrame): into the fatal check first, so that the update's drain cannot lose it */
+            drain_errors(s, tick, bits, FATAL_ANY);
+            if (!s->fatal) {
+                uint32_t own[SERVO_MAX_DEV] = {0};
+                hd->update_calibration((HDenum)d->calibration_style);
+                /* the update's own errors: recorded; fatal only if they end the servo loop
+                 * (a lost link), never for a harmless HD_INVALID_* of the call */
+                drain_errors(s, tick, own, FATAL_LOOP_END);
+            }
         }
     }
+    noted |= bits[idx];
+    if (s->fatal) noted |= FAULT_COMM;      /* a condition from the fatal error on: every state says it */
     double tmax = 0.0;
     for (int i = 0; i < 6; i++) if (r.temperature[i] > tmax) tmax = r.temperature[i];
     if (tmax > d->temperature_peak) d->temperature_peak = tmax;
@@ -304,7 +329,7 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     double wanted[3];
     int64_t flags = servo_choose(&c, now, d->watchdog_ns, faults, d->base_flags, wanted);
     if (flags & FLAG_WATCHDOG) d->watchdog_ticks++;
-    if (zero || !d->torque_allowed) {
+    if (stopping || s->fatal || !d->torque_allowed) {
         wanted[0] = wanted[1] = wanted[2] = 0.0;
         flags &= ~(int64_t)FLAG_TORQUE_ON;
     }
@@ -330,11 +355,14 @@ HDCallbackCode servo_tick(void *user) {
     int64_t seq = tick / s->ticks_per_state;
     uint32_t bits[SERVO_MAX_DEV] = {0};
     int was_fatal = s->fatal != 0;
-    drain_errors(s, tick, bits, 1);
+    drain_errors(s, tick, bits, FATAL_ANY);
     int stopping = s->zero_ticks_left >= 0;
-    int zero = stopping || s->fatal != 0;
     double dt_s = (double)s->servo_period_ns * 1e-9;
-    for (int i = 0; i < s->ndev; i++) tick_device(s, &s->dev[i], tick, t0, bits[i], zero, dt_s);
+    for (int i = 0; i < s->ndev; i++) tick_device(s, i, tick, t0, bits, stopping, dt_s);
+    /* errors drained after a device's frame (at a later device's calibration update) latch
+     * on it now: its next state carries them */
+    for (int i = 0; i < s->ndev; i++)
+        if (bits[i]) __atomic_or_fetch(&s->dev[i].faults, (uint64_t)bits[i], __ATOMIC_SEQ_CST);
     if (seq > s->last_state_seq) {
         __atomic_store_n(&s->last_state_seq, seq, __ATOMIC_RELEASE);
         s->states++;

@@ -63,7 +63,7 @@ class Shared(ctypes.Structure):
     _fields_ = [("servo_period_ns", _I), ("ticks_per_state", _I), ("ndev", _I), ("force", _I), ("wake_fd", _I),
                 ("start_ns", _I), ("last_state_seq", _I), ("zero_ticks_left", _I), ("fatal", _I),
                 ("callbacks", _U), ("overruns", _U), ("states", _U), ("errors_n", _U), ("max_ns", _U),
-                ("fatal_codes", _U * 16), ("fault_map", _U * 32), ("api", HdApi), ("errors", Error * ERRORS), ("hist", _U * HIST),
+                ("fatal_codes", _U * 16), ("loop_end_codes", _U * 8), ("fault_map", _U * 32), ("api", HdApi), ("errors", Error * ERRORS), ("hist", _U * HIST),
                 ("dev", Dev * MAX_DEV)]
 
 
@@ -125,16 +125,19 @@ class Servo:
     """The shared structure and the tick's entry point, for one HD library."""
 
     def __init__(self, hd_lib: ctypes.CDLL, servo_period_ns: int, ticks_per_state: int, force: bool,
-                 fatal_codes: list[int], fault_of_error: dict[int, int], wake_fd: int = -1):
+                 fatal_codes: list[int], fault_of_error: dict[int, int], wake_fd: int = -1,
+                 loop_end_codes: list[int] = ()):
         self.lib = load()
         self.shared = Shared()
         s = self.shared
         s.servo_period_ns, s.ticks_per_state, s.force, s.wake_fd = servo_period_ns, ticks_per_state, int(force), wake_fd
         s.last_state_seq, s.zero_ticks_left = -1, -1
-        if len(fatal_codes) > 15 or len(fault_of_error) > 15:
-            raise ValueError("servo.c holds at most 15 fatal codes and 15 fault mappings")
+        if len(fatal_codes) > 15 or len(fault_of_error) > 15 or len(loop_end_codes) > 7:
+            raise ValueError("servo.c holds at most 15 fatal codes, 7 loop-end codes and 15 fault mappings")
         for i, code in enumerate(fatal_codes):
             s.fatal_codes[i] = code
+        for i, code in enumerate(loop_end_codes):     # fatal even from a calibration call
+            s.loop_end_codes[i] = code
         for i, (code, bits) in enumerate(fault_of_error.items()):
             s.fault_map[2 * i], s.fault_map[2 * i + 1] = code, bits
         for field, name in zip((f for f, _ in HdApi._fields_), API_SYMBOLS):

@@ -245,3 +245,44 @@ def test_a_failure_of_the_bridges_own_python_side_zeroes_and_exits_1(bridge_loop
     assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0)
     text = h.bridge_log.read_text()
     assert "publisher: " in text and "Traceback" not in text, text
+
+
+DEFAULT_MAP = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute",
+               "frame_offset_mm": [0.0, 0.0, 0.0]}
+
+
+@pytest.mark.parametrize("raised_at", ["check_calibration", "end_frame"])
+def test_a_comm_error_a_calibration_update_could_swallow_ends_the_bridge(bridge_loop, answerer, raised_at):
+    """Two devices, the second one needing a calibration update at every tick. HD_COMM_ERROR
+    raised after the tick's first drain and before the update (from the second device's
+    calibration check, or from the first device's hdEndFrame in the same tick): the update's
+    own drain must not take it. The bridge zeroes every device from the next tick on and
+    exits 1."""
+    h = bridge_loop(**{"bridge.devices": [
+        {"device_id": "omni0", "hd_device_name": None, "joint_map": DEFAULT_MAP},
+        {"device_id": "omni1", "hd_device_name": "Omni2", "joint_map": DEFAULT_MAP}]})
+    for i in (0, 1):
+        h.fake.set_angles(Q0_HD, i, hold=True)
+    stuck = h.fake.dev(1)
+    stuck.calibration, stuck.calibration_update_sticks = fakehd.HD_CALIBRATION_NEEDS_UPDATE, 1
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.0, 0.05, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON on omni0")
+    h.fake.wait(lambda: stuck.calibration_updates > 20, what="updates of the stuck device")
+    target = stuck if raised_at == "check_calibration" else h.fake.dev(0)
+    t0 = time.monotonic()
+    setattr(target, f"inject_error_{raised_at}", fakehd.HD_COMM_ERROR)
+    assert bridge.wait(10) == 1
+    exit_s = time.monotonic() - t0
+    fired = target.inject_fired_tick
+    assert fired > 0
+    after = [(k, dev, t) for k, dev, _, t in h.fake.torques() if h.fake.c.log[k % fakehd.LOG].tick > fired]
+    assert after and {dev for _, dev, _ in after} == {0, 1}
+    assert all(t == (0.0, 0.0, 0.0) for *_, t in after), after[:3]
+    assert all(tuple(h.fake.dev(i).torque_mnm) == (0.0, 0.0, 0.0) for i in (0, 1))
+    # zero from the tick after the error on: 1 ms at 1 kHz, far inside 100 ms
+    first_zero = min(h.fake.c.log[k % fakehd.LOG].tick for k, *_ in after)
+    assert first_zero == fired + 1, (first_zero, fired)
+    text = h.bridge_log.read_text()
+    assert "HD error 0x0302" in text and h.bridge_report()["fatal"].startswith("HD error 0x0302")
+    print(f"{raised_at}: zero from tick {first_zero - fired} after the error; the process exited after {exit_s:.3f} s")

@@ -43,12 +43,14 @@ class FakeDev(ctypes.Structure):
                 ("hand_center_rad", ctypes.c_double * 3), ("hand_amplitude_rad", ctypes.c_double * 3),
                 ("hand_period_s", ctypes.c_double * 3), ("hand_t_s", ctypes.c_double),
                 ("torque_sets", ctypes.c_uint64), ("nonzero_while_disabled", ctypes.c_uint64),
+                ("inject_fired_tick", ctypes.c_uint64),
                 ("hold", ctypes.c_int32), ("calibration", ctypes.c_int32), ("inject_error", ctypes.c_int32),
+                ("inject_error_check_calibration", ctypes.c_int32), ("inject_error_end_frame", ctypes.c_int32),
                 ("buttons", ctypes.c_int32), ("initialized", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
                 ("disabled", ctypes.c_int32), ("calibration_updates", ctypes.c_int32),
                 ("true_sign", ctypes.c_int32 * 3), ("true_elbow_relative", ctypes.c_int32),
                 ("force_off_next", ctypes.c_int32), ("calibration_error", ctypes.c_int32),
-                ("hand", ctypes.c_int32), ("spare", ctypes.c_int32),
+                ("hand", ctypes.c_int32), ("calibration_update_sticks", ctypes.c_int32),
                 ("name", ctypes.c_char * 32), ("model", ctypes.c_char * 32)]
 
 
