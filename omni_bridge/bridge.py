@@ -13,7 +13,8 @@ Three threads, and only the first is real-time:
   interlock, and encodes and puts the state (seq +1 per state). It never holds up a tick:
   the tick only writes to an eventfd (a non-blocking pipe where there is none).
 - Zenoh's threads run the intake (``on_command``: decode, order, counts, in the shared
-  device side) and hand the newest command to the tick through a seqlock.
+  device side, one command at a time under the device's intake lock) and hand the newest
+  command to the tick through a seqlock (its writers serialised by servo.c's writer lock).
 
 Seq and device time come from the tick: tick = the servo periods elapsed on the monotonic
 clock since the start; seq = tick // ticks_per_state; device time = seq × loop period. A
@@ -74,6 +75,7 @@ class Served:
         self.keys = wire.keys(cfg.transport.key_prefix, self.device_id)
         self.side = DeviceSide(wire.Codec.from_config(cfg, self.device_id), cfg.watchdog_ns)
         self.put: Callable[[bytes], None] = lambda data: None
+        self.intake = threading.Lock()     # one command at a time: Zenoh may call on_command from several threads
         self.last_seq = -1
         self.interlock: PoseInterlock | None = None     # set by the bridge when force output is on
 
@@ -173,13 +175,17 @@ class Bridge:
 
     # ------------------------------------------------------------ the intake (Zenoh's threads)
     def on_command(self, s: Served, payload: bytes) -> None:
-        msg = s.side.on_command(payload, time.monotonic_ns())
-        if msg is None:
-            return
-        newest = s.side.newest
-        self.servo.set_command(s.index, msg.answers_seq, newest.tx_ns if newest else 0, msg.enable, msg.torque_nm)
-        if not msg.enable:
-            self.servo.clear_faults(s.index)    # the controller has seen the faults and stopped: the latch clears
+        # Zenoh may run this on several threads at once: the ordering of the device side and
+        # the hand-over to the tick under one lock, so that an older command cannot overtake
+        # a newer one on its way to the tick (servo.c's writer lock keeps the seqlock whole)
+        with s.intake:
+            msg = s.side.on_command(payload, time.monotonic_ns())
+            if msg is None:
+                return
+            newest = s.side.newest
+            self.servo.set_command(s.index, msg.answers_seq, newest.tx_ns if newest else 0, msg.enable, msg.torque_nm)
+            if not msg.enable:
+                self.servo.clear_faults(s.index)    # the controller has seen the faults and stopped: the latch clears
 
     # ------------------------------------------------------------ the publisher's thread
     def _publish_loop(self) -> None:

@@ -23,6 +23,7 @@
  * Python module: no Python API is used). */
 #include <errno.h>
 #include <math.h>
+#include <sched.h>
 #include <stdint.h>
 #include <string.h>
 #include <time.h>
@@ -110,6 +111,7 @@ struct servo_dev {
     uint64_t watchdog_ticks, clamped_ticks, budget_limited_ticks, force_off_ticks;
     double i2t_mnm2s[3];
     double temperature_peak;
+    uint64_t cmd_writer;            /* the command's writer lock: 1 while one writer holds it */
     struct servo_command cmd;
     struct servo_command last_cmd;  /* the tick's own copy of the last consistent command */
     struct servo_reading reading;
@@ -185,7 +187,10 @@ int servo_clamp(struct servo_dev *d, const double tau_nm[3], double dt_s, double
 /* ------------------------------------------------------------------------ seqlocks */
 /* The command and the reading are each a seqlock: a struct whose first field is a version,
  * odd while its one writer copies the rest in. A reader retries until it copied the whole
- * struct between two equal even versions, at most `tries` times (0: it gave up). */
+ * struct between two equal even versions, at most `tries` times (0: it gave up). A seqlock
+ * has one writer at a time: the reading's is the tick; the command's writers (Zenoh's
+ * callback threads, which ctypes runs without the GIL) take cmd_writer first, or two of
+ * them interleaved would leave the version odd for good, or even in the middle of a write. */
 static void seq_write(void *dst, const void *src, size_t n) {
     uint64_t *version = (uint64_t *)dst;
     uint64_t v = __atomic_load_n(version, __ATOMIC_RELAXED);
@@ -207,11 +212,22 @@ static int seq_read(const void *src, void *dst, size_t n, int tries) {
     return 0;
 }
 
+/* The writers' lock: a spin on a word that yields the CPU while another writer holds it
+ * (the writers are ordinary threads; the tick never takes it, it only reads). */
+static void writer_lock(uint64_t *lock) {
+    while (__atomic_exchange_n(lock, 1, __ATOMIC_ACQUIRE))
+        while (__atomic_load_n(lock, __ATOMIC_RELAXED)) sched_yield();
+}
+
+static void writer_unlock(uint64_t *lock) { __atomic_store_n(lock, 0, __ATOMIC_RELEASE); }
+
 /* ------------------------------------------------------------ the Python side's calls */
 void servo_set_command(struct servo_dev *d, int64_t answers_seq, int64_t answered_tx_ns, int64_t enable,
                        double t0, double t1, double t2) {
     struct servo_command c = {0, answers_seq, answered_tx_ns, enable, {t0, t1, t2}};
+    writer_lock(&d->cmd_writer);
     seq_write(&d->cmd, &c, sizeof c);
+    writer_unlock(&d->cmd_writer);
 }
 
 void servo_clear_faults(struct servo_dev *d) { __atomic_store_n(&d->faults, 0, __ATOMIC_SEQ_CST); }
@@ -377,4 +393,39 @@ HDCallbackCode servo_tick(void *user) {
     if ((int64_t)dt > s->servo_period_ns) s->overruns++;
     __atomic_add_fetch(&s->callbacks, 1, __ATOMIC_RELEASE);
     return HD_CALLBACK_CONTINUE;
+}
+
+/* ------------------------------------------------------------- test entry points only */
+/* tests/omni_bridge/test_servo.py: writers and a reader of the command seqlock at full
+ * speed, from threads of the test (ctypes runs each call without the GIL). Writer w's
+ * k-th command is v = w·n + k: answers_seq v, enable v & 1, torque (v, −v, v/2), so a
+ * command copied from two writes is seen. The writers meet at a barrier (*ready counts
+ * them in), so that they overlap. */
+int64_t servo_test_write_commands(struct servo_dev *d, int64_t writer, int64_t n, int64_t answered_tx_ns,
+                                  int64_t *ready, int64_t writers) {
+    __atomic_add_fetch(ready, 1, __ATOMIC_ACQ_REL);           /* a barrier: every writer starts at once */
+    while (__atomic_load_n(ready, __ATOMIC_ACQUIRE) < writers) {}
+    for (int64_t k = 0; k < n; k++) {
+        int64_t v = writer * n + k;
+        servo_set_command(d, v, answered_tx_ns, v & 1, (double)v, -(double)v, 0.5 * (double)v);
+    }
+    return n;
+}
+
+/* Reads until *stop is nonzero (and once after), as the tick does (1000 tries); out: the
+ * reads that got a command, those whose fields came from two writes (torn), and those
+ * that gave up. */
+void servo_test_read_commands(struct servo_dev *d, const int64_t *stop, int64_t out[3]) {
+    out[0] = out[1] = out[2] = 0;
+    int last = 0;
+    while (!last) {
+        last = __atomic_load_n(stop, __ATOMIC_ACQUIRE) != 0;
+        struct servo_command c;
+        if (!read_command(d, &c)) { out[2]++; continue; }
+        if (c.answers_seq < 0) continue;            /* none written yet */
+        out[0]++;
+        double v = (double)c.answers_seq;
+        if (c.enable != (c.answers_seq & 1) || c.torque_nm[0] != v || c.torque_nm[1] != -v || c.torque_nm[2] != 0.5 * v)
+            out[1]++;
+    }
 }

@@ -52,7 +52,7 @@ class Dev(ctypes.Structure):
                 ("budget_mnm2s", _D * 3), ("warm_fraction", _D),
                 ("faults", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
                 ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("temperature_peak", _D),
-                ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
+                ("cmd_writer", _U), ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
 
 
 class Error(ctypes.Structure):
@@ -114,6 +114,11 @@ def load() -> ctypes.CDLL:
     lib.servo_choose.argtypes = [ctypes.POINTER(Command), _I, _I, _U, _I, ctypes.POINTER(_D)]
     lib.servo_clamp.restype = ctypes.c_int
     lib.servo_clamp.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_D), _D, ctypes.POINTER(_D), ctypes.POINTER(_D)]
+    # test entry points only (tests/omni_bridge/test_servo.py)
+    lib.servo_test_write_commands.restype = _I
+    lib.servo_test_write_commands.argtypes = [ctypes.POINTER(Dev), _I, _I, _I, ctypes.POINTER(_I), _I]
+    lib.servo_test_read_commands.restype = None
+    lib.servo_test_read_commands.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_I), ctypes.POINTER(_I)]
     return lib
 
 

@@ -7,16 +7,20 @@ from __future__ import annotations
 
 import ctypes
 import math
+import shutil
+import threading
+import time
 
 import numpy as np
 import pytest
 
-from omni_bridge import servo
-from omni_bridge.device import OmniDevice
+from omni_bridge import hd, servo
+from omni_bridge.device import FATAL_ERRORS, FAULT_OF_ERROR, LOOP_END_ERRORS, OmniDevice
 from omni_bridge.joint_map import JointMap
 from omni_hil.control import safety
 from omni_hil.protocol import wire
 from omni_hil.protocol.device_side import DeviceSide
+from tests.support.fakehd import Control
 
 try:
     LIB = servo.load()
@@ -111,3 +115,61 @@ def test_the_peak_lasts_peak_time_s_from_rest_then_the_clamp_is_the_continuous_r
 
 def test_the_structure_layout_matches_the_compiled_tick():
     assert LIB.servo_sizeof() == ctypes.sizeof(servo.Shared)
+
+
+@pytest.fixture
+def tick_on_fake(fake_hd_lib, tmp_path, monkeypatch):
+    """(servo, control): a Servo on a private copy of the fake HD library in this process,
+    one device opened with force output on and its torque allowed; the test calls the tick
+    itself (no scheduler)."""
+    monkeypatch.setenv("FAKEHD_CONTROL", str(tmp_path / "c"))
+    ctl = Control(tmp_path / "c")
+    lib = hd.load(str(shutil.copy(fake_hd_lib, tmp_path / "libHD.so")))
+    h = lib.hdInitDevice(hd.HD_DEFAULT_DEVICE)
+    lib.hdEnable(hd.HD_FORCE_OUTPUT)
+    s = servo.Servo(lib, 1_000_000, 10, True, sorted(FATAL_ERRORS), FAULT_OF_ERROR, -1, sorted(LOOP_END_ERRORS))
+    om = OmniDevice.__new__(OmniDevice)
+    om.jmap = JointMap((-1, 1, 1), (0.0,) * 3, False)
+    to_hd, to_paper = om.torque_matrices()
+    big = (1e12, 1e12, 1e12)                        # no clamp: the torque arrives as written
+    s.add_device(h, 10**10, to_hd, to_paper, big, big, (0.0,) * 3, 2.0, 0, False)
+    s.dev(0).torque_allowed = 1
+    yield s, ctl
+    ctl.close()
+
+
+@pytest.mark.process        # the fake's fixture runs cc
+def test_two_writers_never_leave_the_command_seqlock_odd_or_torn_and_the_tick_reads_the_last(tick_on_fake):
+    """Two writer threads, 10^6 commands each, at full speed in C (ctypes runs each call
+    without the GIL), a reader as the tick reads beside them: no command copied from two
+    writes, the version even and advanced by 2 per write at the end (no write lost or left
+    half done), and the tick then applies the last command written."""
+    s, ctl = tick_on_fake
+    d, n = s.dev(0), 10**6
+    lib = s.lib
+    ready, stop, seen = ctypes.c_int64(0), ctypes.c_int64(0), (ctypes.c_int64 * 3)()
+    reader = threading.Thread(target=lib.servo_test_read_commands, args=(ctypes.byref(d), ctypes.byref(stop), seen))
+    fresh = time.monotonic_ns()                     # within the fixture's 10 s watchdog when the tick reads it
+    writers = [threading.Thread(target=lib.servo_test_write_commands,
+                                args=(ctypes.byref(d), w, n, fresh, ctypes.byref(ready), 2)) for w in (0, 1)]
+    reader.start()
+    t0 = time.monotonic()
+    for w in writers:                               # they start together, at a barrier in C
+        w.start()
+    for w in writers:
+        w.join()
+    took_s = time.monotonic() - t0
+    stop.value = 1
+    reader.join()
+    reads, torn, gave_up = seen
+    assert reads > 0 and torn == 0, (reads, torn, gave_up)
+    assert d.cmd.version == 2 * 2 * n and d.cmd_writer == 0
+    last = d.cmd.answers_seq
+    assert last in (n - 1, 2 * n - 1)
+    # the tick's read after the writers stopped: the last command, fresh (its enable is
+    # last & 1: set), applied through the joint map in mN·m
+    lib.servo_tick(s.user_data)
+    assert d.last_cmd.answers_seq == last and tuple(d.last_cmd.torque_nm) == (last, -last, 0.5 * last)
+    assert s.reading(0).flags & wire.FLAG_TORQUE_ON
+    assert tuple(ctl.dev(0).torque_mnm) == (-1000.0 * last, -1000.0 * last, 500.0 * last)
+    print(f"2 x {n} writes in {took_s:.2f} s; {reads} reads beside them, {gave_up} gave up")
