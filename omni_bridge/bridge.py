@@ -15,6 +15,8 @@ Three threads, and only the first is real-time:
 - Zenoh's threads run the intake (``on_command``: decode, order, counts, in the shared
   device side, one command at a time under the device's intake lock) and hand the newest
   command to the tick through a seqlock (its writers serialised by servo.c's writer lock).
+- Zenoh's threads also bring the daemon's status (``on_status``): the daemon leaving FAULT
+  (the operator's reset) is the one thing that turns force output on again.
 
 Seq and device time come from the tick: tick = the servo periods elapsed on the monotonic
 clock since the start; seq = tick // ticks_per_state; device time = seq × loop period. A
@@ -77,6 +79,12 @@ class Served:
         self.put: Callable[[bytes], None] = lambda data: None
         self.intake = threading.Lock()     # one command at a time: Zenoh may call on_command from several threads
         self.last_seq = -1
+        # the daemon's mode from its status channel: leaving FAULT is the operator's reset
+        self.status_lock = threading.Lock()
+        self.daemon_mode: str | None = None
+        self.daemon_uptime_s = -1.0
+        self.resets_seen = 0
+        self.reenables_said = 0
         self.interlock: PoseInterlock | None = None     # set by the bridge when force output is on
 
 
@@ -187,6 +195,25 @@ class Bridge:
             if not msg.enable:
                 self.servo.clear_faults(s.index)    # the controller has seen the faults and stopped: the latch clears
 
+    def on_status(self, s: Served, payload: bytes) -> None:
+        """The daemon's status (Zenoh's threads). The daemon leaves FAULT only through a
+        reset (the operator's ``omni-hil ctl reset``): then, and only then, the tick turns
+        force output on again if the library had turned it off. A status whose uptime went
+        back is a new daemon: no reset is inferred from it."""
+        try:
+            st = json.loads(payload)
+            mode, uptime_s = str(st["mode"]), float(st["uptime_s"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with s.status_lock:
+            prev = s.daemon_mode if uptime_s >= s.daemon_uptime_s else None
+            s.daemon_mode, s.daemon_uptime_s = mode, uptime_s
+            reset = prev == "FAULT" and mode != "FAULT"
+            if reset:
+                s.resets_seen += 1
+        if reset and self.force:
+            self.servo.reenable_force(s.index)
+
     # ------------------------------------------------------------ the publisher's thread
     def _publish_loop(self) -> None:
         try:
@@ -210,6 +237,11 @@ class Bridge:
         self.wake.set()
 
     def _publish(self, s: Served) -> None:
+        d = self.servo.dev(s.index)
+        if d.force_reenables > s.reenables_said:
+            s.reenables_said = d.force_reenables
+            print(f"omni-bridge: {s.device_id}: force output was off; on again after the daemon's reset (hdEnable)",
+                  flush=True)
         r = self.servo.reading(s.index)
         seq = r.tick // self.ticks_per_state
         if seq <= s.last_seq:
@@ -324,6 +356,7 @@ def report(bridge: Bridge) -> dict:
             "model": s.dev.model, "rated_force_n": {"peak": s.dev.rating.peak_n, "continuous": s.dev.rating.continuous_n},
             **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
             "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
+            "daemon_resets_seen": s.resets_seen, "force_reenables": d.force_reenables,
             "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
             "pose_error_max_mm": round(lock.error_max_mm, 2) if lock else None, "pose_refused": lock.refused if lock else None,
             "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
@@ -349,6 +382,7 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
         for s in bridge.served:
             s.put = link.publisher(s.keys.state)
             link.subscribe(s.keys.command, lambda payload, s=s: bridge.on_command(s, payload))
+            link.subscribe(s.keys.status, lambda payload, s=s: bridge.on_status(s, payload))
             link.token(s.keys.alive_device)
         code = 1
         try:

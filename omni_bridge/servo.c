@@ -3,7 +3,8 @@
  * other Python thread: milliseconds, and a servo loop that runs late disables the device).
  *
  * Each tick, for every device, inside its frame: the joints, buttons, the device's own tip
- * position and motor temperatures, the calibration check, force output checked on, the
+ * position and motor temperatures, the calibration check, force output checked on (and
+ * turned on again only when an explicit reset asks, servo_reenable_force), the
  * torque of the newest fresh enabled command (or zero) through the dual joint map,
  * clamped to the unit's continuous rating with a peak allowed for a bounded time (an i²t
  * budget per joint), and HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
@@ -69,6 +70,7 @@ struct hd_api {                     /* the HD functions the tick calls, from the
     void (*update_calibration)(HDenum);
     HDErrorInfo (*get_error)(void);
     HDboolean (*is_enabled)(HDenum);
+    void (*enable)(HDenum);
 };
 
 struct servo_command {              /* the newest command, from the intake (seqlock) */
@@ -108,6 +110,8 @@ struct servo_dev {
     double warm_fraction;           /* a motor temperature at or above this: FAULT_MOTOR_TEMP */
     /* the tick's */
     uint64_t faults;                /* latched FAULT_* (servo_clear_faults clears it) */
+    uint64_t force_reenable;        /* 1: an explicit reset asks for force output on again (servo_reenable_force) */
+    uint64_t force_reenables;       /* the times the tick turned force output on again */
     uint64_t watchdog_ticks, clamped_ticks, budget_limited_ticks, force_off_ticks;
     double i2t_mnm2s[3];
     double temperature_peak;
@@ -232,6 +236,11 @@ void servo_set_command(struct servo_dev *d, int64_t answers_seq, int64_t answere
 
 void servo_clear_faults(struct servo_dev *d) { __atomic_store_n(&d->faults, 0, __ATOMIC_SEQ_CST); }
 
+/* An explicit reset (the daemon's, after the operator's `ctl reset`): the device's next
+ * frame turns force output on again if the library had turned it off. Nothing else does:
+ * force output off after a safety event stays off until someone resets. */
+void servo_reenable_force(struct servo_dev *d) { __atomic_store_n(&d->force_reenable, 1, __ATOMIC_SEQ_CST); }
+
 /* The tick's read: a writer preempted mid-write gives up after 1000 tries (the caller keeps
  * its last copy); the publisher's may wait longer, the tick never stops mid-write. */
 static int read_command(struct servo_dev *d, struct servo_command *out) {
@@ -336,6 +345,10 @@ static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uin
     for (int i = 0; i < 6; i++) if (r.temperature[i] > tmax) tmax = r.temperature[i];
     if (tmax > d->temperature_peak) d->temperature_peak = tmax;
     if (tmax >= d->warm_fraction) noted |= FAULT_MOTOR_TEMP;    /* before the library's own HD_WARM_MOTORS */
+    if (s->force && __atomic_exchange_n(&d->force_reenable, 0, __ATOMIC_SEQ_CST) && !hd->is_enabled(HD_FORCE_OUTPUT)) {
+        hd->enable(HD_FORCE_OUTPUT);            /* only on an explicit reset, never on its own */
+        __atomic_add_fetch(&d->force_reenables, 1, __ATOMIC_RELEASE);
+    }
     if (s->force && !hd->is_enabled(HD_FORCE_OUTPUT)) { noted |= FAULT_FORCE_OFF; d->force_off_ticks++; }
     uint64_t faults = __atomic_or_fetch(&d->faults, noted, __ATOMIC_SEQ_CST);
 

@@ -2,7 +2,8 @@
 library found beside this module (built at install), and the calls the Python side makes.
 
 The tick runs on the HD scheduler's thread without the GIL. Python hands it the newest
-command (``set_command``), clears the fault latch (``clear_faults``), and reads each
+command (``set_command``), clears the fault latch (``clear_faults``), asks for force output
+on again after an explicit reset (``reenable_force``), and reads each
 device's last reading (``reading``) to publish a state; everything else of the tick is
 set once before the scheduler starts."""
 
@@ -29,11 +30,11 @@ _I, _U, _D = ctypes.c_int64, ctypes.c_uint64, ctypes.c_double
 class HdApi(ctypes.Structure):
     _fields_ = [(n, ctypes.c_void_p) for n in (
         "make_current", "begin_frame", "end_frame", "get_doublev", "get_integerv", "set_doublev",
-        "check_calibration", "update_calibration", "get_error", "is_enabled")]
+        "check_calibration", "update_calibration", "get_error", "is_enabled", "enable")]
 
 
 API_SYMBOLS = ("hdMakeCurrentDevice", "hdBeginFrame", "hdEndFrame", "hdGetDoublev", "hdGetIntegerv", "hdSetDoublev",
-               "hdCheckCalibration", "hdUpdateCalibration", "hdGetError", "hdIsEnabled")
+               "hdCheckCalibration", "hdUpdateCalibration", "hdGetError", "hdIsEnabled", "hdEnable")
 
 
 class Command(ctypes.Structure):
@@ -50,7 +51,7 @@ class Dev(ctypes.Structure):
                 ("torque_allowed", _I), ("read_temperature", _I),
                 ("to_hd", _D * 9), ("to_paper", _D * 9), ("continuous_mnm", _D * 3), ("peak_mnm", _D * 3),
                 ("budget_mnm2s", _D * 3), ("warm_fraction", _D),
-                ("faults", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
+                ("faults", _U), ("force_reenable", _U), ("force_reenables", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
                 ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("temperature_peak", _D),
                 ("cmd_writer", _U), ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
 
@@ -108,6 +109,8 @@ def load() -> ctypes.CDLL:
     lib.servo_set_command.argtypes = [ctypes.POINTER(Dev), _I, _I, _I, _D, _D, _D]
     lib.servo_clear_faults.restype = None
     lib.servo_clear_faults.argtypes = [ctypes.POINTER(Dev)]
+    lib.servo_reenable_force.restype = None
+    lib.servo_reenable_force.argtypes = [ctypes.POINTER(Dev)]
     lib.servo_get_reading.restype = ctypes.c_int
     lib.servo_get_reading.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(RawReading)]
     lib.servo_choose.restype = _I
@@ -180,6 +183,10 @@ class Servo:
 
     def clear_faults(self, i: int) -> None:
         self.lib.servo_clear_faults(ctypes.byref(self.shared.dev[i]))
+
+    def reenable_force(self, i: int) -> None:
+        """An explicit reset: the device's next frame turns force output on if it is off."""
+        self.lib.servo_reenable_force(ctypes.byref(self.shared.dev[i]))
 
     def reading(self, i: int) -> Reading:
         r = self._raw

@@ -294,3 +294,31 @@ def test_the_bridge_tells_systemd_ready_once_the_servo_loop_runs_and_pings_the_w
         assert "READY=1" in msgs and "WATCHDOG=1" in msgs and "STOPPING=1" in msgs
     finally:
         notify.close()
+
+
+def test_force_output_the_library_turned_off_comes_back_only_on_a_reset(bridge_loop):
+    """Force output off (the library's safety shutdown): the daemon faults, and force stays
+    off however long nobody resets (an enable is refused in FAULT). `ctl reset` (the
+    daemon leaves FAULT) is what turns it on again: the bridge says so, and the next
+    enable runs with torque."""
+    h = bridge_loop(**TOLERANT)
+    bridge = _start(h)
+    h.running()
+    h.fake.wait(lambda: any(h.fake.dev(0).torque_mnm), what="a torque")
+    h.fake.dev(0).force_off_next = 1
+    st = h.wait_status(lambda s: s["mode"] == "FAULT", 5.0, "FAULT")
+    assert st["fault"] == f"device_fault_0x{wire.FAULT_FORCE_OFF:x}", st
+    time.sleep(0.5)                               # several status messages in FAULT: nothing turns it on
+    assert h.fake.dev(0).force_enabled == 0
+    assert not h.ctl("enable")["ok"]
+    assert h.fake.dev(0).force_enabled == 0
+    assert h.ctl("reset")["ok"]
+    h.fake.wait(lambda: h.fake.dev(0).force_enabled == 1, what="force output on again after the reset")
+    n = h.fake.c.log_n
+    h.running()
+    h.fake.wait(lambda: any(on and any(t) for _, _, on, t in h.fake.torques(since=n)), what="a torque after the reset")
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    rep = h.bridge_report()["devices"]["omni0"]
+    assert rep["force_reenables"] == 1 and rep["daemon_resets_seen"] >= 1, rep
+    assert "force output was off; on again after the daemon's reset" in h.bridge_log.read_text()
