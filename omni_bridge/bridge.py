@@ -85,6 +85,7 @@ class Served:
         self.daemon_uptime_s = -1.0
         self.resets_seen = 0
         self.reenables_said = 0
+        self.readings_given_up = 0         # reads of the tick's reading that gave up (no state sent from them)
         self.interlock: PoseInterlock | None = None     # set by the bridge when force output is on
 
 
@@ -243,6 +244,9 @@ class Bridge:
             print(f"omni-bridge: {s.device_id}: force output was off; on again after the daemon's reset (hdEnable)",
                   flush=True)
         r = self.servo.reading(s.index)
+        if r is None:                           # the tick stopped mid-write: no state from half of it
+            s.readings_given_up += 1
+            return
         seq = r.tick // self.ticks_per_state
         if seq <= s.last_seq:
             return
@@ -296,9 +300,12 @@ class Bridge:
         self.scheduled = True
         self.notify.ready(status="servo loop running")
 
-    def pose(self, s: Served) -> tuple[tuple, tuple, tuple, int]:
-        """(HD angles, θ, the device's tip position [mm], calibration) of the last tick."""
+    def pose(self, s: Served) -> tuple[tuple, tuple, tuple, int] | None:
+        """(HD angles, θ, the device's tip position [mm], calibration) of the last tick, all
+        of one tick; None if the read gave up."""
         r = self.servo.reading(s.index)
+        if r is None:
+            return None
         return r.q_hd, s.dev.jmap.to_paper(r.q_hd), r.position_mm, r.calibration
 
     @property
@@ -357,6 +364,7 @@ def report(bridge: Bridge) -> dict:
             **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
             "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
             "daemon_resets_seen": s.resets_seen, "force_reenables": d.force_reenables,
+            "readings_given_up": s.readings_given_up,
             "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
             "pose_error_max_mm": round(lock.error_max_mm, 2) if lock else None, "pose_refused": lock.refused if lock else None,
             "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}

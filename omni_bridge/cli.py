@@ -66,7 +66,10 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
         while not proc.stop.is_set() and (count is None or n < count) and bridge.fatal is None:
             time.sleep(1.0 / cfg.bridge.check_pose_rate_hz)
             for s in bridge.served:
-                q, th, pos, calibration = bridge.pose(s)
+                pose = bridge.pose(s)
+                if pose is None:                # the read gave up: no line from half a tick
+                    continue
+                q, th, pos, calibration = pose
                 x = forward(th, k.l1_m, k.l2_m, k.ly_m, k.lz_m)
                 mine = tuple(1e3 * x[i] + s.frame_offset_mm[i] for i in range(3))
                 diff = sum((mine[i] - pos[i]) ** 2 for i in range(3)) ** 0.5
@@ -97,7 +100,10 @@ def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> 
         while not proc.stop.is_set() and time.monotonic() < end and bridge.fatal is None:
             time.sleep(0.1 / cfg.bridge.check_pose_rate_hz)
             for s in bridge.served:
-                q, _th, pos, calibration = bridge.pose(s)
+                pose = bridge.pose(s)
+                if pose is None:                # the read gave up: no sample from half a tick
+                    continue
+                q, _th, pos, calibration = pose
                 if calibration == hd.HD_CALIBRATION_OK:
                     samples[s.device_id].append((q, pos))
 

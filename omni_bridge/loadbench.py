@@ -73,7 +73,8 @@ def measure(cfg, lib, load: str, seconds: float) -> dict:
             threads[-1].start()
         time.sleep(seconds)
         sh = bridge.servo.shared
-        elapsed_ticks = bridge.servo.reading(0).tick + 1
+        last = bridge.servo.reading(0)
+        elapsed_ticks = last.tick + 1 if last is not None else sh.callbacks
         out = {"load": load, "callbacks": sh.callbacks, "callback_us": bridge.servo.callback_us(),
                "overruns": sh.overruns, "missed_slots": max(0, elapsed_ticks - sh.callbacks),
                "rejected_commands": bridge.served[0].side.rejected_commands}

@@ -442,3 +442,20 @@ void servo_test_read_commands(struct servo_dev *d, const int64_t *stop, int64_t 
             out[1]++;
     }
 }
+
+/* Writes readings, as the tick does, until *stop is nonzero: the k-th has tick k and every
+ * number of it k, so a reading copied from two writes is seen. Returns the count. */
+int64_t servo_test_write_readings(struct servo_dev *d, const int64_t *stop) {
+    int64_t k = 0;
+    while (!__atomic_load_n(stop, __ATOMIC_ACQUIRE)) {
+        struct servo_reading r;
+        double v = (double)++k;
+        r.version = 0;
+        r.tick = r.buttons = r.calibration = r.flags = r.faults = k;
+        for (int i = 0; i < 3; i++) r.q_hd[i] = r.position_mm[i] = r.applied_nm[i] = v;
+        for (int i = 0; i < SERVO_TEMPS; i++) r.temperature[i] = v;
+        seq_write(&d->reading, &r, sizeof r);
+        sched_yield();                                  /* a tick writes once a period, not back to back */
+    }
+    return k;
+}

@@ -122,6 +122,8 @@ def load() -> ctypes.CDLL:
     lib.servo_test_write_commands.argtypes = [ctypes.POINTER(Dev), _I, _I, _I, ctypes.POINTER(_I), _I]
     lib.servo_test_read_commands.restype = None
     lib.servo_test_read_commands.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_I), ctypes.POINTER(_I)]
+    lib.servo_test_write_readings.restype = _I
+    lib.servo_test_write_readings.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_I)]
     return lib
 
 
@@ -153,7 +155,6 @@ class Servo:
         # the tick itself, as the HD library will call it: a C function, no Python on that thread
         self.callback = hd.CALLBACK(_addr(self.lib.servo_tick))
         self.user_data = ctypes.c_void_p(ctypes.addressof(s))
-        self._raw = RawReading()
 
     def add_device(self, handle: int, watchdog_ns: int, to_hd: list[list[float]], to_paper: list[list[float]],
                    continuous_mnm: Vec3, peak_mnm: Vec3, budget_mnm2s: Vec3, warm_fraction: float,
@@ -188,9 +189,14 @@ class Servo:
         """An explicit reset: the device's next frame turns force output on if it is off."""
         self.lib.servo_reenable_force(ctypes.byref(self.shared.dev[i]))
 
-    def reading(self, i: int) -> Reading:
-        r = self._raw
-        self.lib.servo_get_reading(ctypes.byref(self.shared.dev[i]), ctypes.byref(r))
+    def reading(self, i: int) -> Reading | None:
+        """Device i's last tick, whole: None if the read gave up (the tick stopped in the
+        middle of a write: never the fields of two ticks). Each call copies into a buffer of
+        its own, so the publisher and the main thread (--check-pose, --fit-joint-map) never
+        fill one another's."""
+        r = RawReading()
+        if not self.lib.servo_get_reading(ctypes.byref(self.shared.dev[i]), ctypes.byref(r)):
+            return None
         return Reading(r.tick, tuple(r.q_hd), tuple(r.position_mm), tuple(r.applied_nm), r.buttons & 0xFFFF_FFFF,
                        r.calibration, r.flags, r.faults, tuple(r.temperature[:6]))
 

@@ -173,3 +173,39 @@ def test_two_writers_never_leave_the_command_seqlock_odd_or_torn_and_the_tick_re
     assert s.reading(0).flags & wire.FLAG_TORQUE_ON
     assert tuple(ctl.dev(0).torque_mnm) == (-1000.0 * last, -1000.0 * last, 500.0 * last)
     print(f"2 x {n} writes in {took_s:.2f} s; {reads} reads beside them, {gave_up} gave up")
+
+
+def test_a_reading_is_one_ticks_whole_for_two_readers_at_once_and_none_when_it_gives_up():
+    """A C writer writes readings as the tick does (every field of the k-th is k) while two
+    Python threads read (the publisher and --check-pose's main thread): every reading each
+    gets is one write's. A reading whose version stays odd (a tick stopped mid-write) is
+    None, never a mix."""
+    s = servo.Servo.__new__(servo.Servo)            # only the calls: no HD library needed here
+    s.lib, s.shared = LIB, servo.Shared()
+    d = s.shared.dev[0]
+    stop = ctypes.c_int64(0)
+    writer = threading.Thread(target=LIB.servo_test_write_readings, args=(ctypes.byref(d), ctypes.byref(stop)))
+    mixed, got = [], [0, 0]
+
+    def read(who: int) -> None:
+        for _ in range(20_000):
+            r = s.reading(0)
+            if r is None or r.tick == 0:
+                continue
+            got[who] += 1
+            k = r.tick
+            if not (r.buttons == r.calibration == r.flags == r.faults == k
+                    and r.q_hd == r.position_mm == r.applied_nm == (float(k),) * 3 and r.temperature == (float(k),) * 6):
+                mixed.append(r)
+
+    readers = [threading.Thread(target=read, args=(i,)) for i in (0, 1)]
+    writer.start()
+    for t in readers:
+        t.start()
+    for t in readers:
+        t.join()
+    stop.value = 1
+    writer.join()
+    assert got[0] > 0 and got[1] > 0 and not mixed, (got, mixed[:2])
+    d.reading.version += 1                           # odd: a write that never ends
+    assert s.reading(0) is None
