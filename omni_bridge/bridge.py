@@ -354,7 +354,8 @@ def report(bridge: Bridge) -> dict:
     timing = bridge.servo.callback_us()      # one snapshot: the tick still runs (the HD teardown comes after)
     out = {
         "servo_rate_hz": bridge.cfg.bridge.servo_rate_hz, "callbacks": timing["count"], "states": bridge.states,
-        "callback_overruns": sh.overruns, "callback_us": timing, "tick": "C (servo.c)",
+        "callback_overruns": sh.overruns, "callback_us": timing, "servo_measured": bridge.servo.measured_rate(),
+        "tick": "C (servo.c)",
         "fatal": bridge.fatal, "devices": {},
     }
     for s in bridge.served:

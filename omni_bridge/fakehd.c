@@ -145,7 +145,7 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     char model[32];             /* hdGetString(HD_DEVICE_MODEL_TYPE); NUL-terminated unless all 32 are used */
 };
 
-struct fake_log { uint64_t tick; int32_t dev; int32_t force_enabled; double torque_mnm[3]; };
+struct fake_log { uint64_t tick; int32_t dev; int32_t force_enabled; double torque_mnm[3]; double t_s; };
 
 struct fake_control {
     uint32_t magic;
@@ -169,7 +169,7 @@ struct fake_control {
 /* the layout rule, checked: 8-byte fields first, no padding (the Python mirror has none) */
 _Static_assert(sizeof(struct fake_dev) == offsetof(struct fake_dev, model) + 32 && sizeof(struct fake_dev) % 8 == 0,
                "struct fake_dev is padded");
-_Static_assert(offsetof(struct fake_control, dev) == 72 && sizeof(struct fake_log) == 40,
+_Static_assert(offsetof(struct fake_control, dev) == 72 && sizeof(struct fake_log) == 48,
                "struct fake_control is padded");
 
 static struct fake_control *C;
@@ -354,8 +354,11 @@ void hdEndFrame(HHD h) {
     d->torque_sets++;
     uint64_t n = __atomic_fetch_add(&C->log_n, 1, __ATOMIC_SEQ_CST);
     struct fake_log *l = &C->log[n % FAKE_LOG];
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
     l->tick = C->ticks; l->dev = (int32_t)h; l->force_enabled = on;
     memcpy(l->torque_mnm, t, sizeof l->torque_mnm);
+    l->t_s = (double)now.tv_sec + 1e-9 * (double)now.tv_nsec;    /* when the torque took effect */
 }
 
 HDErrorInfo hdGetError(void) {

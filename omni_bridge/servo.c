@@ -7,7 +7,8 @@
  * turned on again only when an explicit reset asks, servo_reenable_force), the
  * torque of the newest fresh enabled command (or zero) through the dual joint map,
  * clamped to the unit's continuous rating with a peak allowed for a bounded time (an i²t
- * budget per joint), and HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
+ * budget per joint, charged over the measured interval between ticks), and
+ * HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
  * tick are drained and classified first, and again before a calibration update, so that
  * the update's own drain never takes an error it did not raise. Every servo_rate /
  * loop_rate ticks a byte on wake_fd tells the Python side to publish a state.
@@ -114,6 +115,7 @@ struct servo_dev {
     uint64_t force_reenables;       /* the times the tick turned force output on again */
     uint64_t watchdog_ticks, clamped_ticks, budget_limited_ticks, force_off_ticks;
     double i2t_mnm2s[3];
+    double held_mnm[3];             /* the torque the last tick set, held until this one [mN·m] */
     double temperature_peak;
     uint64_t cmd_writer;            /* the command's writer lock: 1 while one writer holds it */
     struct servo_command cmd;
@@ -129,7 +131,9 @@ struct servo {
     int64_t ndev;
     int64_t force;                  /* 0: never set a torque (--check-pose) */
     int64_t wake_fd;                /* a byte per state to publish, and on a fatal error; -1: none */
-    int64_t start_ns;
+    int64_t start_ns;               /* the first tick's start */
+    int64_t last_t0_ns;             /* the last tick's start */
+    int64_t interval_max_ns;        /* the longest interval between two ticks' starts */
     int64_t last_state_seq;
     int64_t zero_ticks_left;        /* -1: running; >0: stopping, ticks of zero to go; 0: stopped */
     int64_t fatal;                  /* the first fatal HD error code; 0: none */
@@ -167,20 +171,25 @@ int64_t servo_choose(const struct servo_command *c, int64_t now, int64_t watchdo
 }
 
 /* The clamp in the device's frame: the peak while the joint's i²t budget lasts, the
- * continuous rating once it is spent; the budget fills with (τ² − τ_cont²)·dt and drains
- * below the continuous rating, never below zero. Returns 1 when any joint was limited. */
+ * continuous rating once it is spent. The budget fills with (τ² − τ_cont²)·dt and drains
+ * below the continuous rating, never below zero, where τ is the torque the last tick set
+ * and dt how long it was held: the measured interval since that tick (a late callback
+ * holds its torque longer than a period; a scheduler measured at 1019 Hz for 1 kHz holds
+ * it shorter). Then this tick's torque is clamped and held. Returns 1 when any joint was
+ * limited. */
 int servo_clamp(struct servo_dev *d, const double tau_nm[3], double dt_s, double hd_mnm[3], double applied_nm[3]) {
     int clamped = 0;
     for (int j = 0; j < 3; j++) {
+        double cont = d->continuous_mnm[j], held = d->held_mnm[j];
+        double e = d->i2t_mnm2s[j] + (held * held - cont * cont) * dt_s;
+        d->i2t_mnm2s[j] = e > 0.0 ? e : 0.0;
         double v = d->to_hd[3 * j] * tau_nm[0] + d->to_hd[3 * j + 1] * tau_nm[1] + d->to_hd[3 * j + 2] * tau_nm[2];
-        double cont = d->continuous_mnm[j];
         double lim = d->i2t_mnm2s[j] < d->budget_mnm2s[j] ? d->peak_mnm[j] : cont;
         if (!isfinite(v)) { v = 0.0; clamped = 1; }
         else if (v > lim) { if (lim < d->peak_mnm[j] && v > cont) d->budget_limited_ticks++; v = lim; clamped = 1; }
         else if (v < -lim) { if (lim < d->peak_mnm[j] && -v > cont) d->budget_limited_ticks++; v = -lim; clamped = 1; }
         hd_mnm[j] = v;
-        double e = d->i2t_mnm2s[j] + (v * v - cont * cont) * dt_s;
-        d->i2t_mnm2s[j] = e > 0.0 ? e : 0.0;
+        d->held_mnm[j] = v;
     }
     if (!clamped) { memcpy(applied_nm, tau_nm, 3 * sizeof(double)); return 0; }
     for (int j = 0; j < 3; j++)
@@ -386,7 +395,11 @@ HDCallbackCode servo_tick(void *user) {
     int was_fatal = s->fatal != 0;
     drain_errors(s, tick, bits, FATAL_ANY);
     int stopping = s->zero_ticks_left >= 0;
-    double dt_s = (double)s->servo_period_ns * 1e-9;
+    /* how long the torque of the last tick was held: the measured interval, not a period */
+    int64_t interval = s->last_t0_ns ? t0 - s->last_t0_ns : 0;
+    if (interval > s->interval_max_ns) s->interval_max_ns = interval;
+    __atomic_store_n(&s->last_t0_ns, t0, __ATOMIC_RELEASE);
+    double dt_s = (double)interval * 1e-9;
     for (int i = 0; i < s->ndev; i++) tick_device(s, i, tick, t0, bits, stopping, dt_s);
     /* errors drained after a device's frame (at a later device's calibration update) latch
      * on it now: its next state carries them */

@@ -52,7 +52,7 @@ class Dev(ctypes.Structure):
                 ("to_hd", _D * 9), ("to_paper", _D * 9), ("continuous_mnm", _D * 3), ("peak_mnm", _D * 3),
                 ("budget_mnm2s", _D * 3), ("warm_fraction", _D),
                 ("faults", _U), ("force_reenable", _U), ("force_reenables", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
-                ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("temperature_peak", _D),
+                ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("held_mnm", _D * 3), ("temperature_peak", _D),
                 ("cmd_writer", _U), ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
 
 
@@ -62,7 +62,7 @@ class Error(ctypes.Structure):
 
 class Shared(ctypes.Structure):
     _fields_ = [("servo_period_ns", _I), ("ticks_per_state", _I), ("ndev", _I), ("force", _I), ("wake_fd", _I),
-                ("start_ns", _I), ("last_state_seq", _I), ("zero_ticks_left", _I), ("fatal", _I),
+                ("start_ns", _I), ("last_t0_ns", _I), ("interval_max_ns", _I), ("last_state_seq", _I), ("zero_ticks_left", _I), ("fatal", _I),
                 ("callbacks", _U), ("overruns", _U), ("states", _U), ("errors_n", _U), ("max_ns", _U),
                 ("fatal_codes", _U * 16), ("loop_end_codes", _U * 8), ("fault_map", _U * 32), ("api", HdApi), ("errors", Error * ERRORS), ("hist", _U * HIST),
                 ("dev", Dev * MAX_DEV)]
@@ -224,3 +224,11 @@ class Servo:
             return float(HIST)
 
         return {"count": n, "p50": pct(0.5), "p99": pct(0.99), "max": round(s.max_ns / 1000, 1)}
+
+    def measured_rate(self) -> dict:
+        """The servo loop as it ran: its mean rate over the run [Hz] and the longest
+        interval between two ticks [µs] (what the i²t budget is charged with)."""
+        s = self.shared
+        n, span_ns = s.callbacks, s.last_t0_ns - s.start_ns
+        rate = round((n - 1) / (span_ns * 1e-9), 2) if n > 1 and span_ns > 0 else None
+        return {"rate_hz": rate, "interval_max_us": round(s.interval_max_ns / 1000, 1)}

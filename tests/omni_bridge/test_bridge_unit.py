@@ -128,8 +128,8 @@ def test_a_torque_limit_above_the_units_rating_is_refused_naming_both(bridge_loo
 
 def test_the_peak_lasts_peak_time_s_then_the_clamp_is_the_continuous_rating(bridge_loop, answerer):
     """Asked for 0.3 N·m on the shoulder without end: the unit gives it while the i²t budget
-    lasts (the peak clamp for bridge.peak_time_s, longer below it), then its continuous
-    rating (0.88 N at 0.133 m), flagged CLAMPED."""
+    lasts (the peak clamp for bridge.peak_time_s, longer below it; charged over the time
+    each torque was held), then its continuous rating (0.88 N at 0.133 m), flagged CLAMPED."""
     h = bridge_loop(bridge__peak_time_s=0.5)
     h.fake.set_angles(Q0_HD, hold=True)
     bridge = h.start_bridge()
@@ -140,15 +140,22 @@ def test_the_peak_lasts_peak_time_s_then_the_clamp_is_the_continuous_rating(brid
     bridge.send_signal(signal.SIGTERM)
     assert bridge.wait(15) == 0
     log = [t[1] for *_, t in h.fake.torques(since=n0)]
-    first = next(i for i, v in enumerate(log) if v != 0.0)
-    last_peak = max(i for i, v in enumerate(log) if abs(v - 300.0) < 1e-6)
-    at_peak = sum(1 for v in log if abs(v - 300.0) < 1e-6)
-    # i²t: the budget (peak² − cont²)·peak_time_s with the shoulder's peak clamp of 350 mN·m,
-    # spent at (300² − cont²) a second; a tick of zero in between (no fresh command) gives some back
+    timed = h.fake.timed_torques(since=n0)
+    # i²t: the budget (peak² − cont²)·peak_time_s with the shoulder's peak clamp of 350
+    # mN·m, charged (τ² − cont²) for as long as each torque was held, on the fake's own
+    # clock (a late tick holds its torque longer and spends more; a tick of zero in between,
+    # no fresh command, gives some back): the clamp falls to continuous where it is spent
     c2 = CONTINUOUS_MNM ** 2
-    expected = (350.0 ** 2 - c2) * 0.5 / ((300.0 ** 2 - c2) * 1e-3)
-    zeros = sum(1 for v in log[first:last_peak] if v == 0.0)
-    assert expected - 3 <= at_peak <= expected + 3 + zeros * c2 / (300.0 ** 2 - c2), (at_peak, expected, zeros)
+    budget, spent, spent_at = (350.0 ** 2 - c2) * 0.5, 0.0, None
+    for k in range(1, len(timed)):
+        (t_prev, tau_prev), (t, _) = timed[k - 1], timed[k]
+        spent = max(0.0, spent + (tau_prev[1] ** 2 - c2) * (t - t_prev))
+        if spent >= budget:
+            spent_at = k
+            break
+    limited_at = next(k for k, v in enumerate(log) if abs(v - CONTINUOUS_MNM) < 1e-6)
+    assert spent_at is not None and abs(limited_at - spent_at) <= 2, (limited_at, spent_at)
+    assert all(abs(v - 300.0) < 1e-6 for v in log[:limited_at] if v != 0.0)
     shoulder = [v for v in log if v != 0.0]
     tail = shoulder[-500:]
     assert all(abs(v - CONTINUOUS_MNM) < 1e-6 for v in tail), tail[:5]

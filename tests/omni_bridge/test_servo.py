@@ -209,3 +209,24 @@ def test_a_reading_is_one_ticks_whole_for_two_readers_at_once_and_none_when_it_g
     assert got[0] > 0 and got[1] > 0 and not mixed, (got, mixed[:2])
     d.reading.version += 1                           # odd: a write that never ends
     assert s.reading(0) is None
+
+
+@pytest.mark.process        # the fake's fixture runs cc
+def test_the_budget_is_charged_over_the_measured_interval_not_a_nominal_period(tick_on_fake):
+    """Two ticks 20 ms apart (a late callback at 1 kHz): the torque the first set was held
+    for the measured interval, and the i²t budget is charged for all of it."""
+    s, ctl = tick_on_fake
+    d = s.dev(0)
+    cont, peak = 100.0, 350.0
+    for j in range(3):
+        d.continuous_mnm[j], d.peak_mnm[j], d.budget_mnm2s[j] = cont, peak, 1e9
+    s.set_command(0, 0, time.monotonic_ns(), True, (0.0, 0.3, 0.0))    # 300 mN·m on the shoulder
+    s.lib.servo_tick(s.user_data)
+    assert tuple(ctl.dev(0).torque_mnm)[1] == pytest.approx(300.0) and d.i2t_mnm2s[1] == 0.0
+    t_first = s.shared.last_t0_ns
+    time.sleep(0.02)
+    s.lib.servo_tick(s.user_data)
+    held_s = (s.shared.last_t0_ns - t_first) * 1e-9
+    assert held_s >= 0.02 and s.shared.interval_max_ns == s.shared.last_t0_ns - t_first
+    assert d.i2t_mnm2s[1] == pytest.approx((300.0 ** 2 - cont ** 2) * held_s, rel=1e-12)
+    assert d.i2t_mnm2s[0] == 0.0                   # a joint held at zero only drains

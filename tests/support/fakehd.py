@@ -56,7 +56,7 @@ class FakeDev(ctypes.Structure):
 
 class FakeLog(ctypes.Structure):
     _fields_ = [("tick", ctypes.c_uint64), ("dev", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
-                ("torque_mnm", ctypes.c_double * 3)]
+                ("torque_mnm", ctypes.c_double * 3), ("t_s", ctypes.c_double)]
 
 
 class FakeControl(ctypes.Structure):
@@ -115,6 +115,13 @@ class Control:
         d.true_sign[:] = tuple(sign)
         d.true_offset_rad[:] = tuple(offset_rad)
         d.true_elbow_relative = 1 if elbow_relative else 0
+
+    def timed_torques(self, since: int = 0, dev: int = 0) -> list[tuple[float, tuple[float, float, float]]]:
+        """(monotonic time [s], torque [mN·m]) of every frame of device `dev` that set a joint
+        torque since log index `since`: when each took effect."""
+        n = self.c.log_n
+        return [(e.t_s, tuple(e.torque_mnm)) for e in (self.c.log[k % LOG] for k in range(max(since, n - LOG), n))
+                if e.dev == dev]
 
     def torques(self, since: int = 0, dev: int | None = None) -> list[tuple[int, int, bool, tuple[float, float, float]]]:
         """(log index, device, force enabled, torque [mN·m]) of every frame that set a joint
