@@ -198,6 +198,7 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   motor_warm_fraction: 0.8              # normalised temperature: the warm-motors bit before the library's
   pose_tolerance_mm: 5.0                # the position interlock (docs/real-omni.md)
   disable_device_on_exit: auto          # skipped on FireWire models, where it crashes
+  servo_cpus: []                        # the HD servo thread's CPUs, set from its first tick; []: left as it is
   devices:
     - device_id: null                   # null: transport.device_id
       hd_device_name: null              # null: HD_DEFAULT_DEVICE

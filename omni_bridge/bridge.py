@@ -1,7 +1,9 @@
 """omni-bridge: every configured Omni on one HD scheduler, each behind the shared device
 side (omni_hil.protocol.device_side) and on its own keys over Zenoh.
 
-Three threads, and only the first is real-time:
+Three kinds of thread, and only the first is real-time (realtime.sched_fifo_priority and
+bridge.servo_cpus are set on it alone, from inside its first tick: the process keeps
+normal scheduling, so nothing else inherits them; ``threads`` reports every thread):
 - the HD scheduler's thread runs the servo tick, in C (servo.c, no Python, no GIL), once
   per tick (``bridge.servo_rate_hz``): for each device its frame, the joints, buttons,
   tip position and motor temperatures, the calibration check, force output checked on,
@@ -166,7 +168,9 @@ class Bridge:
             self._wake_r, self._wake_w = os.pipe()
             os.set_blocking(self._wake_w, False)
         self.servo = Servo(lib, self.servo_period_ns, self.ticks_per_state, force, sorted(FATAL_ERRORS),
-                           FAULT_OF_ERROR, self._wake_w, sorted(LOOP_END_ERRORS))
+                           FAULT_OF_ERROR, self._wake_w, sorted(LOOP_END_ERRORS),
+                           cfg.realtime.sched_fifo_priority, list(cfg.bridge.servo_cpus))
+        self.threads: dict | None = None        # the threads and their priorities, taken before the way out
         self.states = 0
         self.fatal: str | None = None
         self.fatal_published = False
@@ -347,6 +351,61 @@ class Bridge:
         return report(self)
 
 
+_POLICIES = {getattr(os, n): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")
+             if hasattr(os, n)}
+
+
+def servo_thread_note(bridge: Bridge) -> str | None:
+    """What the servo thread got of realtime.sched_fifo_priority and bridge.servo_cpus, once
+    its first tick ran (None before)."""
+    sh = bridge.servo.shared
+    if sh.servo_tid == 0:
+        return None
+    rt, cpus = bridge.cfg.realtime.sched_fifo_priority, list(bridge.cfg.bridge.servo_cpus)
+    notes = []
+    if rt > 0:
+        notes.append(f"SCHED_FIFO {rt}" if sh.rt_priority_errno == 0 else
+                     f"SCHED_FIFO {rt} refused ({os.strerror(sh.rt_priority_errno)}: needs CAP_SYS_NICE or "
+                     "LimitRTPRIO in the unit)")
+    if cpus:
+        notes.append(f"CPUs {cpus}" if sh.rt_cpus_errno == 0 else
+                     f"CPUs {cpus} refused ({os.strerror(sh.rt_cpus_errno)}: check them against nproc)")
+    return "servo thread: " + ("; ".join(notes) if notes else "as the HD library set it (realtime.sched_fifo_priority: 0)")
+
+
+def threads(bridge: Bridge) -> dict | None:
+    """Every thread of the bridge with its scheduling policy, priority and CPUs, the servo
+    thread, the main thread and the publisher named (the rest: Zenoh's and the library's),
+    and whether the servo thread is above every other. None where the OS has no
+    /proc/self/task."""
+    task = "/proc/self/task"
+    if not os.path.isdir(task):
+        return None
+    pub = bridge._publisher
+    roles = {bridge.servo.shared.servo_tid: "servo", threading.main_thread().native_id: "main"}
+    if pub is not None and pub.native_id is not None:
+        roles[pub.native_id] = "publisher"
+    rows = []
+    for tid in sorted(int(t) for t in os.listdir(task)):
+        try:
+            policy, prio = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+            cpus = sorted(os.sched_getaffinity(tid))
+            with open(f"{task}/{tid}/comm", encoding="utf-8", errors="replace") as f:
+                name = f.read().strip()
+        except OSError:                          # it ended meanwhile
+            continue
+        rows.append({"tid": tid, "role": roles.get(tid, "other"), "name": name,
+                     "policy": _POLICIES.get(policy, str(policy)), "priority": prio, "cpus": cpus})
+
+    def rank(r: dict) -> int:                    # a real-time priority is above any normal one
+        return r["priority"] if r["policy"] in ("SCHED_FIFO", "SCHED_RR") else 0
+
+    servo = [r for r in rows if r["role"] == "servo"]
+    others = [rank(r) for r in rows if r["role"] != "servo"]
+    above = bool(servo) and rank(servo[0]) > max(others, default=-1)
+    return {"servo_above_others": above, "servo": servo_thread_note(bridge), "threads": rows}
+
+
 def report(bridge: Bridge) -> dict:
     """The JSON line printed at exit: the tick's timing, and per device its model, ratings,
     the protocol counters and what the tick and the interlock saw."""
@@ -356,7 +415,8 @@ def report(bridge: Bridge) -> dict:
         "servo_rate_hz": bridge.cfg.bridge.servo_rate_hz, "callbacks": timing["count"], "states": bridge.states,
         "callback_overruns": sh.overruns, "callback_us": timing, "servo_measured": bridge.servo.measured_rate(),
         "tick": "C (servo.c)",
-        "fatal": bridge.fatal, "devices": {},
+        "fatal": bridge.fatal, "threads": bridge.threads if bridge.threads is not None else threads(bridge),
+        "devices": {},
     }
     for s in bridge.served:
         d, lock = bridge.servo.dev(s.index), s.interlock
@@ -383,7 +443,11 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
     bridge = Bridge(cfg, lib)
     with Process("omni-bridge") as proc:
         proc.catch_signals(on_stop=bridge.wake.set)
-        proc.os_settings(cfg, cfg.realtime.emulator_cpus)
+        # CPUs and locked memory for the process, but not SCHED_FIFO: what is set here every
+        # thread inherits (the HD library's, the publisher, Zenoh's). Only the servo thread
+        # gets the real-time priority, from inside its first tick (servo.c).
+        rt = cfg.realtime
+        realtime.apply_os_settings(rt.model_copy(update={"sched_fifo_priority": 0}), rt.emulator_cpus, proc.prog)
         proc.on_exit(bridge.teardown)       # undone last: the HD side after the report and Zenoh
         link = proc.link(cfg.transport, "device", login)
         proc.on_exit(lambda: print(json.dumps(bridge.report()), flush=True))
@@ -415,6 +479,7 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         return 1
     end = None if duration_s is None else time.monotonic() + duration_s
     last_callbacks = -1
+    said_servo = False
     while not proc.stop.is_set() and not bridge.fatal_published and not bridge.publisher_failed:
         timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
         bridge.wake.wait(timeout)
@@ -424,6 +489,10 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         if bridge.callbacks != last_callbacks:   # the servo loop runs: tell systemd's watchdog
             last_callbacks = bridge.callbacks
             bridge.notify.watchdog()
+        if not said_servo and (note := servo_thread_note(bridge)) is not None:
+            said_servo = True
+            proc.say(note)
+    bridge.threads = threads(bridge)            # every thread still there: for the exit report
     if bridge.fatal is not None:
         proc.say(f"{bridge.fatal}: zero torque, stopping")
         return 1

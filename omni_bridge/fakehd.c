@@ -550,8 +550,9 @@ void hdStartScheduler(void) {
     C->scheduler_running = 1;
     C->stopped = 0;
     pthread_create(&thread, NULL, scheduler_main, NULL);
-    /* FAKEHD_SCHED_FIFO=N: the scheduler thread at SCHED_FIFO priority N, as the real library
-     * runs its servo thread (omni_bridge.loadbench asks for it; refused quietly without the right) */
+    /* FAKEHD_SCHED_FIFO=N: the scheduler thread at SCHED_FIFO priority N, as a library that
+     * raises its own servo thread would (omni_bridge.loadbench asks for it; refused quietly
+     * without the right) */
     const char *fifo = getenv("FAKEHD_SCHED_FIFO");
     if (fifo && atoi(fifo) > 0) {
         struct sched_param sp = {.sched_priority = atoi(fifo)};

@@ -34,7 +34,7 @@ SETTINGS = {
     "FAKEHD_FRAME_OFFSET_MM": "added to the device's tip position, HD_CURRENT_POSITION (default 0,0,0) [mm]",
     "FAKEHD_CONTROL": "a file the fake shares its whole state in (struct fake_control; the tests map it); "
                       "unset: its state lives in the process only",
-    "FAKEHD_SCHED_FIFO": "its servo thread at SCHED_FIFO priority N, as the real library runs its own (the bench)",
+    "FAKEHD_SCHED_FIFO": "its servo thread at SCHED_FIFO priority N, as a library that raises its own would (the bench)",
 }
 
 

@@ -23,11 +23,13 @@
  * Layout: every field 8 bytes (no padding); omni_bridge/servo.py mirrors it and checks
  * servo_sizeof(). Built by setuptools at install (an ext-module loaded by ctypes, not a
  * Python module: no Python API is used). */
+#define _GNU_SOURCE                 /* cpu_set_t, sched_setaffinity: the servo thread's CPUs */
 #include <errno.h>
 #include <math.h>
 #include <sched.h>
 #include <stdint.h>
 #include <string.h>
+#include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -137,6 +139,11 @@ struct servo {
     int64_t last_state_seq;
     int64_t zero_ticks_left;        /* -1: running; >0: stopping, ticks of zero to go; 0: stopped */
     int64_t fatal;                  /* the first fatal HD error code; 0: none */
+    int64_t rt_priority;            /* >0: the servo thread alone at SCHED_FIFO this, from its first tick */
+    uint64_t rt_cpus;               /* bit i: CPU i for the servo thread, from its first tick; 0: left as it is */
+    int64_t servo_tid;              /* the servo thread's id, once its first tick ran */
+    int64_t rt_priority_errno;      /* why SCHED_FIFO was refused; 0: set, or not asked */
+    int64_t rt_cpus_errno;          /* why the CPUs were refused; 0: set, or not asked */
     uint64_t callbacks, overruns, states;
     uint64_t errors_n;              /* errors recorded, the newest SERVO_ERRORS in the ring */
     uint64_t max_ns;
@@ -385,10 +392,33 @@ static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uin
     seq_write(&d->reading, &r, sizeof r);
 }
 
+/* The servo thread alone at the real-time priority: set from inside its first tick, so
+ * that nothing else inherits it (the bridge's process stays at normal scheduling, and the
+ * publisher's and Zenoh's threads with it). On Linux both calls act on the calling thread. */
+static void raise_servo_thread(struct servo *s) {
+    if (s->rt_cpus) {
+        cpu_set_t set;
+        CPU_ZERO(&set);
+        for (int i = 0; i < 64; i++)
+            if ((s->rt_cpus >> i) & 1) CPU_SET(i, &set);
+        s->rt_cpus_errno = sched_setaffinity(0, sizeof set, &set) ? errno : 0;
+    }
+    if (s->rt_priority > 0) {
+        struct sched_param p;
+        memset(&p, 0, sizeof p);
+        p.sched_priority = (int)s->rt_priority;
+        s->rt_priority_errno = sched_setscheduler(0, SCHED_FIFO, &p) ? errno : 0;
+    }
+    __atomic_store_n(&s->servo_tid, (int64_t)syscall(SYS_gettid), __ATOMIC_RELEASE);
+}
+
 HDCallbackCode servo_tick(void *user) {
     struct servo *s = (struct servo *)user;
     int64_t t0 = now_ns();
-    if (s->start_ns == 0) s->start_ns = t0;
+    if (s->start_ns == 0) {
+        s->start_ns = t0;
+        raise_servo_thread(s);
+    }
     int64_t tick = (t0 - s->start_ns + s->servo_period_ns / 2) / s->servo_period_ns;
     int64_t seq = tick / s->ticks_per_state;
     uint32_t bits[SERVO_MAX_DEV] = {0};

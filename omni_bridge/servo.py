@@ -63,6 +63,7 @@ class Error(ctypes.Structure):
 class Shared(ctypes.Structure):
     _fields_ = [("servo_period_ns", _I), ("ticks_per_state", _I), ("ndev", _I), ("force", _I), ("wake_fd", _I),
                 ("start_ns", _I), ("last_t0_ns", _I), ("interval_max_ns", _I), ("last_state_seq", _I), ("zero_ticks_left", _I), ("fatal", _I),
+                ("rt_priority", _I), ("rt_cpus", _U), ("servo_tid", _I), ("rt_priority_errno", _I), ("rt_cpus_errno", _I),
                 ("callbacks", _U), ("overruns", _U), ("states", _U), ("errors_n", _U), ("max_ns", _U),
                 ("fatal_codes", _U * 16), ("loop_end_codes", _U * 8), ("fault_map", _U * 32), ("api", HdApi), ("errors", Error * ERRORS), ("hist", _U * HIST),
                 ("dev", Dev * MAX_DEV)]
@@ -136,7 +137,7 @@ class Servo:
 
     def __init__(self, hd_lib: ctypes.CDLL, servo_period_ns: int, ticks_per_state: int, force: bool,
                  fatal_codes: list[int], fault_of_error: dict[int, int], wake_fd: int = -1,
-                 loop_end_codes: list[int] = ()):
+                 loop_end_codes: list[int] = (), rt_priority: int = 0, rt_cpus: list[int] = ()):
         self.lib = load()
         self.shared = Shared()
         s = self.shared
@@ -148,6 +149,9 @@ class Servo:
             s.fatal_codes[i] = code
         for i, code in enumerate(loop_end_codes):     # fatal even from a calibration call
             s.loop_end_codes[i] = code
+        # the servo thread alone: SCHED_FIFO and its CPUs, from inside its first tick
+        s.rt_priority = rt_priority
+        s.rt_cpus = sum(1 << c for c in set(rt_cpus))
         for i, (code, bits) in enumerate(fault_of_error.items()):
             s.fault_map[2 * i], s.fault_map[2 * i + 1] = code, bits
         for field, name in zip((f for f, _ in HdApi._fields_), API_SYMBOLS):

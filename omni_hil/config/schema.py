@@ -462,6 +462,10 @@ class BridgeConfig(_Cfg):
     disable_device_on_exit: Literal["auto", "always", "never"] = Field(description=(
         "hdDisableDevice at exit; auto: not on FireWire models (a model name with 'Omni'), where public drivers "
         "report that it crashes"))
+    servo_cpus: list[Annotated[int, Field(ge=0, le=63)]] = Field(description=(
+        "CPUs the HD servo thread is pinned to, from its first tick; empty: where the library put it. The "
+        "bridge's other threads (main, publisher, Zenoh's) run on realtime.emulator_cpus, and only the servo "
+        "thread gets realtime.sched_fifo_priority"))
     devices: list[BridgeDeviceConfig] = Field(min_length=1, description="every Omni this bridge serves (one HD scheduler for all)")
 
 

@@ -293,3 +293,30 @@ def test_a_comm_error_a_calibration_update_could_swallow_ends_the_bridge(bridge_
     text = h.bridge_log.read_text()
     assert "HD error 0x0302" in text and h.bridge_report()["fatal"].startswith("HD error 0x0302")
     print(f"{raised_at}: zero from tick {first_zero - fired} after the error; the process exited after {exit_s:.3f} s")
+
+
+def test_the_servo_thread_alone_runs_at_the_real_time_priority_and_the_report_says(bridge_loop):
+    """realtime.sched_fifo_priority and bridge.servo_cpus go to the HD servo thread alone,
+    set from inside its first tick: the main thread, the publisher, Zenoh's threads stay at
+    normal scheduling (a process set to SCHED_FIFO before hdStartScheduler would give every
+    one of them the servo thread's priority). The exit report lists every thread."""
+    import os
+
+    cpu = min(os.sched_getaffinity(0))
+    h = bridge_loop(**{"realtime.sched_fifo_priority": 10, "bridge.servo_cpus": [cpu]})
+    h.fake.set_angles(Q0_HD, hold=True)
+    assert h.start_bridge("--duration", "2").wait(20) == 0
+    rep = h.bridge_report()["threads"]
+    rows = rep["threads"]
+    roles = [r["role"] for r in rows]
+    assert roles.count("servo") == 1 and roles.count("main") == 1 and roles.count("publisher") == 1, rows
+    assert len(rows) > 3                                # Zenoh's threads too
+    servo = next(r for r in rows if r["role"] == "servo")
+    if "refused" in rep["servo"]:
+        pytest.skip(f"the OS refused the servo thread's priority here: {rep['servo']}")
+    assert rep["servo"] == f"servo thread: SCHED_FIFO 10; CPUs [{cpu}]"
+    assert servo["policy"] == "SCHED_FIFO" and servo["priority"] == 10 and servo["cpus"] == [cpu]
+    others = [r for r in rows if r["role"] != "servo"]
+    assert all(r["policy"] not in ("SCHED_FIFO", "SCHED_RR") for r in others), others
+    assert rep["servo_above_others"] is True
+    assert "servo thread: SCHED_FIFO 10" in h.bridge_log.read_text()
