@@ -184,7 +184,7 @@ emulator:
 bridge:                                 # omni-bridge: a real Omni through OpenHaptics (docs/real-omni.md)
   library: null                         # null: libHD.so (Linux) or HD.dll (Windows) on the loader's path
   servo_rate_hz: 1000.0                 # the Omni's servo loop; a state every 1000 / loop.rate_hz ticks
-  calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose
+  calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose; encoder_reset only at start (--calibrate)
   check_pose_rate_hz: 5.0
   inkwell_theta_rad: [0.0, -0.26, -0.5]   # the paper's θ(0): the experiment starts from the inkwell
   stop_zero_ticks: 20                   # on stop: 20 ms of zero torque, then the scheduler stops

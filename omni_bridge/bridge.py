@@ -54,7 +54,7 @@ from omni_hil.runtime.lifecycle import Process
 from omni_hil.runtime.sdnotify import SdNotify
 
 from . import hd
-from .device import FATAL_ERRORS, FAULT_OF_ERROR, LOOP_END_ERRORS, DeviceOpenError, OmniDevice
+from .device import FATAL_ERRORS, FAULT_OF_ERROR, LOOP_END_ERRORS, RESET_POSE, DeviceOpenError, OmniDevice
 from .joint_fit import Geometry, pose_error_mm
 from .joint_map import JointMap
 from .servo import Servo
@@ -70,11 +70,12 @@ BRIDGE_FAILED = 0x10000
 class Served:
     """One device: its HD side, its protocol side, its keys and publisher, its slot in the tick."""
 
-    def __init__(self, cfg: OmniConfig, index: int, dcfg, lib: ctypes.CDLL):
+    def __init__(self, cfg: OmniConfig, index: int, dcfg, lib: ctypes.CDLL, calibrate_command: str):
         self.index = index
         self.device_id = dcfg.device_id or cfg.transport.device_id
         self.dev = OmniDevice(lib, self.device_id, dcfg.hd_device_name, joint_map(dcfg.joint_map),
-                              cfg.device.counts_per_rev, list(cfg.bridge.calibration_styles))
+                              cfg.device.counts_per_rev, list(cfg.bridge.calibration_styles), calibrate_command)
+        self.reset_needed_said = False     # "needs an encoder reset: run ...", said once
         self.frame_offset_mm = tuple(dcfg.joint_map.frame_offset_mm)
         self.keys = wire.keys(cfg.transport.key_prefix, self.device_id)
         self.side = DeviceSide(wire.Codec.from_config(cfg, self.device_id), cfg.watchdog_ns)
@@ -151,12 +152,17 @@ def clamp_limits(cfg: OmniConfig, s: Served) -> tuple[tuple, tuple, tuple]:
 
 
 class Bridge:
-    def __init__(self, cfg: OmniConfig, lib: ctypes.CDLL, notify: SdNotify | None = None, force: bool = True):
+    def __init__(self, cfg: OmniConfig, lib: ctypes.CDLL, notify: SdNotify | None = None, force: bool = True,
+                 confirm_reset: Callable[[OmniDevice], bool] | None = None,
+                 calibrate_command: str = "omni-bridge --calibrate"):
+        """``confirm_reset``: omni-bridge --calibrate's question to the operator before each
+        device's encoder reset (at open, before the servo loop); None: no encoder reset."""
         self.cfg = cfg
         self.lib = lib
         self.force = force
+        self.confirm_reset = confirm_reset
         self.notify = notify or SdNotify()
-        self.served = [Served(cfg, i, d, lib) for i, d in enumerate(cfg.bridge.devices)]
+        self.served = [Served(cfg, i, d, lib, calibrate_command) for i, d in enumerate(cfg.bridge.devices)]
         self.geometry = Geometry.from_kinematics(cfg.kinematics)
         self.servo_period_ns = round(1e9 / cfg.bridge.servo_rate_hz)
         self.ticks_per_state = cfg.servo_ticks_per_state
@@ -254,6 +260,12 @@ class Bridge:
         seq = r.tick // self.ticks_per_state
         if seq <= s.last_seq:
             return
+        if r.calibration != hd.HD_CALIBRATION_OK and s.dev.style == 0 and s.dev.offers_encoder_reset \
+                and not s.reset_needed_said:
+            s.reset_needed_said = True          # the tick never resets the encoders: say what to do, once
+            print(f"omni-bridge: {s.device_id}: the unit needs calibrating and offers only an encoder reset, which "
+                  f"the bridge never does while it serves: no torque. Stop the bridge and, with the arm at "
+                  f"{RESET_POSE}, run `{s.dev.calibrate_command}`", flush=True)
         theta = s.dev.jmap.to_paper(r.q_hd)
         faults = r.faults | (s.interlock.check(r.q_hd, r.position_mm, r.calibration) if s.interlock else 0)
         side = s.side
@@ -284,7 +296,7 @@ class Bridge:
         C tick at the highest priority, and the publisher."""
         lib = self.lib
         for s in self.served:
-            s.dev.open(self.force)
+            s.dev.open(self.force, self.confirm_reset)
             cont, peak, budget = clamp_limits(self.cfg, s) if self.force else ((0.0,) * 3,) * 3
             to_hd, to_paper = s.dev.torque_matrices()
             self.servo.add_device(s.dev.handle, self.cfg.watchdog_ns, to_hd, to_paper, cont, peak, budget,
@@ -425,7 +437,7 @@ def report(bridge: Bridge) -> dict:
             **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
             "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
             "daemon_resets_seen": s.resets_seen, "force_reenables": d.force_reenables,
-            "readings_given_up": s.readings_given_up,
+            "readings_given_up": s.readings_given_up, "encoder_reset_at_start": s.dev.encoder_reset_done,
             "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
             "pose_error_max_mm": round(lock.error_max_mm, 2) if lock else None, "pose_refused": lock.refused if lock else None,
             "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
@@ -436,11 +448,13 @@ def _mm(v) -> str:
     return "[" + ", ".join(f"{x:+.1f}" for x in v) + "]"
 
 
-def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> int:
+def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None,
+        confirm_reset: Callable[[OmniDevice], bool] | None = None, calibrate_command: str = "omni-bridge --calibrate") -> int:
     """omni-bridge: serve every configured device until SIGTERM/SIGINT (exit 0), a fatal
-    HD error (exit 1), or ``duration_s``."""
+    HD error (exit 1), or ``duration_s``; with ``confirm_reset`` (--calibrate) an encoder
+    reset at open of each device that offers one, once the operator confirmed."""
     login = security.login(cfg, "device")   # a bad password or certificate fails here, nothing open
-    bridge = Bridge(cfg, lib)
+    bridge = Bridge(cfg, lib, confirm_reset=confirm_reset, calibrate_command=calibrate_command)
     with Process("omni-bridge") as proc:
         proc.catch_signals(on_stop=bridge.wake.set)
         # CPUs and locked memory for the process, but not SCHED_FIFO: what is set here every

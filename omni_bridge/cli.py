@@ -9,11 +9,16 @@
   omni-bridge --fit-joint-map [--config FILE] [--duration S] [--out FILE]
       without force output: record a slow sweep moved by hand and fit the joint map (signs,
       offsets, elbow convention, the frame offset) to the device's own tip position
+  omni-bridge --calibrate [...]
+      with any of the above: before the servo loop, an encoder reset of each device that
+      offers one, once the operator has put the arm at its reset pose and typed yes (the
+      only encoder reset the bridge does: the servo tick never does one)
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -34,13 +39,39 @@ def _vec(v, scale: float = 1.0, fmt: str = "+.1f") -> str:
     return "[" + ", ".join(f"{x * scale:{fmt}}" for x in v) + "]"
 
 
-def _force_off(cfg: OmniConfig, lib, intro: str, body) -> int:
+def confirm_reset(dev) -> bool:
+    """--calibrate's question before a device's encoder reset, on the terminal: True only
+    for a typed yes (end of input, as under systemd: no)."""
+    from .device import RESET_POSE
+
+    print(f"{dev.device_id}: encoder reset: the encoders are set to the reset pose's angles wherever the arm is. "
+          f"Put the arm at {RESET_POSE}, then type yes and Enter (anything else: nothing is reset)", flush=True)
+    try:
+        answer = input()
+    except EOFError:
+        print(f"{dev.device_id}: no answer (no terminal): nothing is reset", flush=True)
+        return False
+    return answer.strip().lower() == "yes"
+
+
+def calibrate_command(args: argparse.Namespace) -> str:
+    """The command a unit that needs an encoder reset is told to run: this one's config,
+    with --calibrate."""
+    words = ["omni-bridge", "--calibrate"]
+    if args.config:
+        words += ["--config", args.config]
+    for o in args.overrides or []:
+        words += ["--set", o]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _force_off(cfg: OmniConfig, lib, intro: str, body, calibrate=None, command: str = "omni-bridge --calibrate") -> int:
     """A bridge with force output off (the servo tick only reads) in the process lifecycle:
     the intro printed, then ``body(bridge, proc)`` until it returns. 1 when the scheduler
     did not start or an HD error was fatal, else 0."""
     from .bridge import Bridge
 
-    bridge = Bridge(cfg, lib, force=False)
+    bridge = Bridge(cfg, lib, force=False, confirm_reset=calibrate, calibrate_command=command)
     with Process("omni-bridge") as proc:
         proc.catch_signals()
         print(intro, flush=True)
@@ -57,7 +88,7 @@ def _force_off(cfg: OmniConfig, lib, intro: str, body) -> int:
     return 0
 
 
-def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
+def check_pose(cfg: OmniConfig, lib, count: int | None, calibrate=None, command: str = "omni-bridge --calibrate") -> int:
     """One line per device and sample at bridge.check_pose_rate_hz."""
     k, pd = cfg.kinematics, cfg.controller.pd_gravity
 
@@ -84,10 +115,11 @@ def check_pose(cfg: OmniConfig, lib, count: int | None) -> int:
         "force output OFF. With the stylus in its inkwell θ should read the paper's θ(0) = "
         f"{list(cfg.bridge.inkwell_theta_rad)} rad; fix bridge.devices[].joint_map until it does (or run "
         "--fit-joint-map), then check two or three known poses: device_mm and x_mm + frame offset should "
-        f"agree within bridge.pose_tolerance_mm = {cfg.bridge.pose_tolerance_mm:g} mm."), body)
+        f"agree within bridge.pose_tolerance_mm = {cfg.bridge.pose_tolerance_mm:g} mm."), body, calibrate, command)
 
 
-def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> int:
+def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None, calibrate=None,
+                  command: str = "omni-bridge --calibrate") -> int:
     """Samples the HD angles and the device's tip position at bridge.check_pose_rate_hz × 10
     while the operator moves the stylus slowly through the workspace (every joint well over
     0.2 rad), then fits each device's joint map."""
@@ -109,7 +141,7 @@ def fit_joint_map(cfg: OmniConfig, lib, duration_s: float, out: Path | None) -> 
 
     code = _force_off(cfg, lib, (
         f"force output OFF. Move the stylus slowly through the workspace for {duration_s:g} s: turret, "
-        "shoulder and elbow each through most of their range."), body)
+        "shoulder and elbow each through most of their range."), body, calibrate, command)
     if code != 0:
         return code
     texts = []
@@ -138,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
         "on Zenoh until SIGTERM or Ctrl-C (or --duration S), then zero torque and the HD teardown; one "
         "JSON line of counters at exit. With force output off: --check-pose prints the pose live (--count "
         "N lines), --fit-joint-map fits the joint map to a sweep moved by hand for --duration (default 60 "
-        "s) and prints it or writes --out FILE."))
+        "s) and prints it or writes --out FILE. --calibrate: an encoder reset at start, once you confirm the "
+        "arm's pose (the only one the bridge does)."))
     cli_args.add_version_arg(parser)
     add_config_args(parser)
     parser.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds")
@@ -147,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fit-joint-map", action="store_true",
                         help="force output off: record a hand-moved sweep for --duration S (default 60) and fit the joint map")
     parser.add_argument("--out", type=Path, metavar="FILE", help="with --fit-joint-map: write the fitted joint_map blocks here")
+    parser.add_argument("--calibrate", action="store_true",
+                        help="before the servo loop: an encoder reset of each device that offers one, after you put the "
+                             "arm at its reset pose and type yes")
     return parser
 
 
@@ -160,14 +196,15 @@ def main(argv: list[str] | None = None) -> int:
     except hd.HDLibraryError as exc:
         print(f"omni-bridge: {exc}", file=sys.stderr)
         return 1
+    calibrate, command = (confirm_reset if args.calibrate else None), calibrate_command(args)
     if args.check_pose:
-        return check_pose(cfg, lib, args.count)
+        return check_pose(cfg, lib, args.count, calibrate, command)
     if args.fit_joint_map:
-        return fit_joint_map(cfg, lib, args.duration or 60.0, args.out)
+        return fit_joint_map(cfg, lib, args.duration or 60.0, args.out, calibrate, command)
     from . import bridge
 
     try:
-        return cli_args.serve("omni-bridge", lambda: bridge.run(cfg, lib, args.duration))
+        return cli_args.serve("omni-bridge", lambda: bridge.run(cfg, lib, args.duration, calibrate, command))
     except Exception as exc:   # the bridge has zeroed and closed the devices on its way out
         print(f"omni-bridge: {exc.__class__.__name__}: {exc}", file=sys.stderr)
         return 1

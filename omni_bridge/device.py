@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -58,27 +58,45 @@ class Rating(NamedTuple):
     continuous_n: float
 
 
+# What the operator is asked before an encoder reset (omni-bridge --calibrate), and told
+# when a unit needs one: the encoders are zeroed wherever the arm is, and nothing the bridge
+# checks later can see an offset that leaves (HD_CURRENT_POSITION comes from the same
+# encoders), so it is done only at start, with the arm held at the unit's reset pose.
+RESET_POSE = ("the unit's reset pose, as its manual gives it (the vendor's calibration example: the links "
+              "orthogonal), held still")
+
+
 class OmniDevice:
     def __init__(self, lib: ctypes.CDLL, device_id: str, hd_name: str | None, jmap: JointMap,
-                 counts_per_rev: int, calibration_styles: list[str]):
+                 counts_per_rev: int, calibration_styles: list[str], calibrate_command: str = "omni-bridge --calibrate"):
         self.lib = lib
         self.device_id = device_id
         self.hd_name = hd_name
         self.jmap = jmap
         self.counts_per_rad = counts_per_rev / (2.0 * math.pi)
         self.styles = [hd.CALIBRATION_STYLES[s] for s in calibration_styles]
+        self.calibrate_command = calibrate_command    # what to run for an encoder reset (in messages)
         self.handle = hd.HD_INVALID_HANDLE
-        self.style = 0
+        self.style = 0                         # the style the tick may update with: auto or inkwell, never a reset
+        self.offers_encoder_reset = False      # the unit offers it and bridge.calibration_styles allows it
+        self.encoder_reset_done = False
         self.model = ""
         self.rating = Rating(0.0, 0.0)
         self.reports_temperature = False
         self.errors: list[str] = []        # HD errors seen, as text (bounded)
 
     # ------------------------------------------------------------ lifecycle
-    def open(self, force: bool) -> None:
+    def open(self, force: bool, confirm_reset: Callable[["OmniDevice"], bool] | None = None) -> None:
         """hdInitDevice by name, the model and its rated forces, whether it reports motor
         temperatures, the calibration style, force output (unless ``force`` is off:
-        --check-pose, --fit-joint-map). Called before the scheduler starts."""
+        --check-pose, --fit-joint-map). Called before the scheduler starts.
+
+        Calibration: the tick updates it with the first of bridge.calibration_styles the unit
+        offers among auto and inkwell, never with an encoder reset. An encoder reset is done
+        here only, before the servo loop, and only with ``confirm_reset`` (omni-bridge
+        --calibrate): it is called first and must return True (the operator confirmed the
+        pose). A unit that needs calibrating and offers only an encoder reset is refused
+        without it, with the command to run."""
         lib = self.lib
         name = None if self.hd_name is None else self.hd_name.encode("utf-8")
         h = lib.hdInitDevice(name)
@@ -99,13 +117,36 @@ class OmniDevice:
         self.reports_temperature = not hd.drain_errors(lib)     # a library without it: not read each tick
         supported = hd.HDint(0)
         lib.hdGetIntegerv(hd.HD_CALIBRATION_STYLE, ctypes.byref(supported))
-        self.style = next((s for s in self.styles if supported.value & s), 0)
+        reset = hd.HD_CALIBRATION_ENCODER_RESET
+        self.style = next((s for s in self.styles if s != reset and supported.value & s), 0)
+        self.offers_encoder_reset = reset in self.styles and bool(supported.value & reset)
+        calibration = lib.hdCheckCalibration()
+        if confirm_reset is not None and self.offers_encoder_reset:
+            self._encoder_reset(confirm_reset)
+        elif calibration != hd.HD_CALIBRATION_OK and self.style == 0 and self.offers_encoder_reset:
+            raise DeviceOpenError(
+                f"{self.device_id}: the unit is not calibrated (hdCheckCalibration 0x{calibration:04x}) and offers "
+                "only an encoder reset, which the bridge never does while it serves: with the arm at "
+                f"{RESET_POSE}, run `{self.calibrate_command}`")
         if force:
             lib.hdEnable(hd.HD_FORCE_OUTPUT)
         errs = hd.drain_errors(lib)
         if errs:
             raise DeviceOpenError(f"{self.device_id}: setting up the device failed: "
                                   + "; ".join(hd.error_text(lib, e) for e in errs))
+
+    def _encoder_reset(self, confirm: Callable[["OmniDevice"], bool]) -> None:
+        """The encoder reset of omni-bridge --calibrate, once the operator confirmed the pose."""
+        lib = self.lib
+        if not confirm(self):
+            raise DeviceOpenError(f"{self.device_id}: the encoder reset was not confirmed: nothing was reset")
+        lib.hdUpdateCalibration(hd.HD_CALIBRATION_ENCODER_RESET)
+        errs = hd.drain_errors(lib)
+        calibration = lib.hdCheckCalibration()
+        if errs or calibration != hd.HD_CALIBRATION_OK:
+            what = "; ".join(hd.error_text(lib, e) for e in errs) or f"hdCheckCalibration 0x{calibration:04x} after it"
+            raise DeviceOpenError(f"{self.device_id}: the encoder reset failed: {what}")
+        self.encoder_reset_done = True
 
     def _get_double(self, what: int) -> float:
         out = (hd.HDdouble * 8)()

@@ -40,8 +40,10 @@
  * frame (force_off_next), an error from a calibration call (calibration_error), a unit that
  * needs an update at every tick (calibration_update_sticks), an error raised from a frame's
  * begin, its calibration check or its end (inject_error, inject_error_check_calibration,
- * inject_error_end_frame; the tick it fired at: inject_fired_tick), a stuck scheduler
- * (freeze), and late servo ticks counted (missed_slots). */
+ * inject_error_end_frame; the tick it fired at: inject_fired_tick), the calibration styles
+ * a unit offers (calibration_styles; an encoder reset counted, and counted apart when the
+ * scheduler runs: encoder_resets, encoder_resets_running), a stuck scheduler (freeze), and
+ * late servo ticks counted (missed_slots). */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
@@ -141,6 +143,10 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     int32_t calibration_error;  /* an HD error hdUpdateCalibration pushes (and fails) once, then cleared */
     int32_t hand;               /* 1: while force output is off the hand moves the stylus through its sweep */
     int32_t calibration_update_sticks; /* 1: hdUpdateCalibration succeeds but the device still needs one */
+    int32_t calibration_styles; /* HD_CALIBRATION_STYLE: the styles it offers (HD_CALIBRATION_* bits) */
+    int32_t encoder_resets;     /* hdUpdateCalibration(HD_CALIBRATION_ENCODER_RESET) calls that reset it */
+    int32_t encoder_resets_running; /* ... of them while the scheduler ran (the servo loop's: never wanted) */
+    int32_t spare;              /* keeps the layout free of padding */
     char name[32];
     char model[32];             /* hdGetString(HD_DEVICE_MODEL_TYPE); NUL-terminated unless all 32 are used */
 };
@@ -181,6 +187,7 @@ static int pending_set[FAKE_MAX_DEV];
 static HDErrorInfo errors[16];
 static int nerrors;
 static struct timespec tick_start;
+static volatile int running;        /* the scheduler thread runs */
 
 static void push_error(HDerror code, HHD h) {
     pthread_mutex_lock(&lock);
@@ -205,6 +212,7 @@ static void defaults(struct fake_control *c) {
     for (int i = 0; i < FAKE_MAX_DEV; i++) {
         struct fake_dev *d = &c->dev[i];
         d->calibration = HD_CALIBRATION_OK;
+        d->calibration_styles = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET;
         /* the bridge's default joint map and the kinematics' geometry: a default bridge
          * sees a position consistent with its angles */
         d->true_sign[0] = -1; d->true_sign[1] = 1; d->true_sign[2] = 1;
@@ -423,7 +431,7 @@ void hdGetDoublev(HDenum what, HDdouble *out) {
 void hdGetIntegerv(HDenum what, HDint *out) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
     if (what == HD_CURRENT_BUTTONS) *out = C->dev[current].buttons;
-    else if (what == HD_CALIBRATION_STYLE) *out = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET;
+    else if (what == HD_CALIBRATION_STYLE) *out = C->dev[current].calibration_styles;
     else push_error(HD_INVALID_ENUM, current);
 }
 void hdSetDoublev(HDenum what, const HDdouble *in) {
@@ -455,10 +463,20 @@ void hdUpdateCalibration(HDenum style) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
     int err = __atomic_exchange_n(&C->dev[current].calibration_error, 0, __ATOMIC_SEQ_CST);
     if (err) { push_error((HDerror)err, current); return; }   /* the call fails: nothing updated */
-    if (!(style & (HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET))) { push_error(HD_INVALID_VALUE, current); return; }
-    C->dev[current].calibration_updates++;
-    if (C->dev[current].calibration == HD_CALIBRATION_NEEDS_UPDATE && !C->dev[current].calibration_update_sticks)
-        C->dev[current].calibration = HD_CALIBRATION_OK;
+    struct fake_dev *d = &C->dev[current];
+    /* one style, one the unit offers */
+    if (style == 0 || (style & (style - 1)) || !(style & (HDenum)d->calibration_styles)) {
+        push_error(HD_INVALID_VALUE, current);
+        return;
+    }
+    d->calibration_updates++;
+    if (style == HD_CALIBRATION_ENCODER_RESET) {    /* the encoders zeroed wherever the arm is: calibrated */
+        d->encoder_resets++;
+        if (running) d->encoder_resets_running++;
+        d->calibration = HD_CALIBRATION_OK;
+    } else if (d->calibration == HD_CALIBRATION_NEEDS_UPDATE && !d->calibration_update_sticks) {
+        d->calibration = HD_CALIBRATION_OK;
+    }
 }
 
 /* --------------------------------------------------------------- scheduler */
@@ -466,7 +484,6 @@ struct sched { HDSchedulerCallback cb; void *data; HDSchedulerHandle handle; int
 static struct sched slots[8];
 static HDSchedulerHandle next_handle = 1;
 static pthread_t thread;
-static volatile int running;
 
 /* the hand: θ(t) on its sweep, into HD angles through the true map (q = (S A)⁻¹ (θ − o)) */
 static void step_hand(struct fake_dev *d, double dt) {

@@ -47,6 +47,7 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define HD_FORCE_OUTPUT 0x4000
 #define HD_CALIBRATION_OK 0x5000
 #define HD_CALIBRATION_NEEDS_UPDATE 0x5001
+#define HD_CALIBRATION_ENCODER_RESET 1
 
 /* omni_hil/protocol/wire.py */
 #define FLAG_WATCHDOG (1 << 0)
@@ -102,7 +103,7 @@ struct servo_dev {
     int64_t handle;
     int64_t watchdog_ns;
     int64_t base_flags;
-    int64_t calibration_style;      /* 0: none supported */
+    int64_t calibration_style;      /* the tick's update style (auto, inkwell); 0: none. Never an encoder reset */
     int64_t torque_allowed;         /* 0: torque refused (the pose interlock), the rest runs */
     int64_t read_temperature;       /* 0: the library has no HD_MOTOR_TEMPERATURE (probed at open) */
     double to_hd[9];                /* τ_hd [mN·m] = to_hd · τ [N·m], row-major (1000 Lᵀ) */
@@ -342,13 +343,16 @@ static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uin
     uint64_t noted = 0;
     if (cal != HD_CALIBRATION_OK) {
         noted |= FAULT_CALIBRATION;             /* no torque until calibrated (the stylus in its inkwell) */
-        if (cal == HD_CALIBRATION_NEEDS_UPDATE && d->calibration_style) {
+        /* never an encoder reset here: it zeroes the encoders wherever the arm is (at start
+         * only, omni-bridge --calibrate, with the arm at its reset pose) */
+        int64_t style = d->calibration_style & ~(int64_t)HD_CALIBRATION_ENCODER_RESET;
+        if (cal == HD_CALIBRATION_NEEDS_UPDATE && style) {
             /* what is queued now is not the update's (this frame's calls, an earlier device's
              * hdEndFrame): into the fatal check first, so that the update's drain cannot lose it */
             drain_errors(s, tick, bits, FATAL_ANY);
             if (!s->fatal) {
                 uint32_t own[SERVO_MAX_DEV] = {0};
-                hd->update_calibration((HDenum)d->calibration_style);
+                hd->update_calibration((HDenum)style);
                 /* the update's own errors: recorded; fatal only if they end the servo loop
                  * (a lost link), never for a harmless HD_INVALID_* of the call */
                 drain_errors(s, tick, own, FATAL_LOOP_END);

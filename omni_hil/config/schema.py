@@ -439,7 +439,8 @@ class BridgeConfig(_Cfg):
     servo_rate_hz: Annotated[float, Field(ge=100.0, le=2000.0, description=(
         "HD scheduler rate, one servo callback per tick; a multiple of loop.rate_hz: a state every servo_rate/loop_rate ticks [Hz]"))]
     calibration_styles: list[Literal["auto", "inkwell", "encoder_reset"]] = Field(min_length=1, description=(
-        "calibration styles in order of preference; the first the device supports is used for hdUpdateCalibration"))
+        "calibration styles in order of preference: the servo tick updates with the first of auto and inkwell the "
+        "device supports; encoder_reset (listed: allowed) only at start, through omni-bridge --calibrate"))
     check_pose_rate_hz: Annotated[float, Field(gt=0.0, le=100.0, description="lines per second printed by omni-bridge --check-pose [Hz]")]
     inkwell_theta_rad: Vec3 = Field(description=(
         "θ in the paper's frame with the stylus in its inkwell, what --check-pose compares against (the paper's θ(0)) [rad]"))

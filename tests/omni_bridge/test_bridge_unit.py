@@ -320,3 +320,48 @@ def test_the_servo_thread_alone_runs_at_the_real_time_priority_and_the_report_sa
     assert all(r["policy"] not in ("SCHED_FIFO", "SCHED_RR") for r in others), others
     assert rep["servo_above_others"] is True
     assert "servo thread: SCHED_FIFO 10" in h.bridge_log.read_text()
+
+
+def test_an_encoder_reset_only_at_start_with_calibrate_after_the_operator_confirms(bridge_loop):
+    """A unit that offers only an encoder reset and is not calibrated: refused without
+    --calibrate, naming the command; --calibrate with anything but yes resets nothing; with
+    yes it resets once, before the servo loop, and serves."""
+    h = bridge_loop()
+    d = h.fake.dev(0)
+    d.calibration_styles, d.calibration = fakehd.HD_CALIBRATION_ENCODER_RESET, fakehd.HD_CALIBRATION_NEEDS_MANUAL_INPUT
+    h.fake.set_angles(Q0_HD, hold=True)
+    assert h.start_bridge("--duration", "5").wait(20) == 1
+    text = h.bridge_log.read_text()
+    assert "offers only an encoder reset" in text and f"run `omni-bridge --calibrate --config {h.cfg_path}`" in text, text
+    assert "Traceback" not in text and d.encoder_resets == 0 and d.torque_sets == 0
+    assert h.start_bridge("--calibrate", "--duration", "5", stdin="no\n").wait(20) == 1
+    assert "the encoder reset was not confirmed: nothing was reset" in h.bridge_log.read_text()
+    assert d.encoder_resets == 0 and d.calibration == fakehd.HD_CALIBRATION_NEEDS_MANUAL_INPUT
+    assert h.start_bridge("--calibrate", "--duration", "2", stdin="yes\n").wait(20) == 0
+    assert d.encoder_resets == 1 and d.encoder_resets_running == 0 and d.calibration == fakehd.HD_CALIBRATION_OK
+    assert "Put the arm at the unit's reset pose" in h.bridge_log.read_text()
+    assert h.bridge_report()["devices"]["omni0"]["encoder_reset_at_start"] is True
+
+
+def test_no_encoder_reset_inside_a_tick(bridge_loop, answerer):
+    """The same unit, calibrated at start, needing calibration again while it serves: the
+    tick never resets the encoders (wherever the arm is, that would leave an offset nothing
+    sees): calibration fault, no torque, and the bridge says what to run."""
+    h = bridge_loop()
+    d = h.fake.dev(0)
+    d.calibration_styles = fakehd.HD_CALIBRATION_ENCODER_RESET
+    h.fake.set_angles(Q0_HD, hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.0, 0.05, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+    d.calibration = fakehd.HD_CALIBRATION_NEEDS_UPDATE
+    a.wait(lambda m: m.faults & wire.FAULT_CALIBRATION, what="with the calibration fault")
+    n = h.fake.c.log_n
+    time.sleep(0.3)
+    assert all(t == (0.0, 0.0, 0.0) for *_, t in h.fake.torques(since=n))
+    assert d.calibration_updates == 0 and d.encoder_resets == 0 and d.calibration == fakehd.HD_CALIBRATION_NEEDS_UPDATE
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    text = h.bridge_log.read_text()
+    assert "offers only an encoder reset, which the bridge never does while it serves: no torque" in text, text
+    assert "omni-bridge --calibrate" in text

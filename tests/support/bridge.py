@@ -19,11 +19,15 @@ class BridgeHarness(LoopHarness):
         self.fake = Control(tmp_path / "fakehd.ctl")
         self.bridge_log = tmp_path / "bridge.log"
 
-    def start_bridge(self, *args: str, env: dict | None = None) -> subprocess.Popen:
+    def start_bridge(self, *args: str, env: dict | None = None, stdin: str | None = None) -> subprocess.Popen:
+        """omni-bridge with this config; ``stdin``: what the operator types (then end of
+        input), else nothing (end of input at once)."""
         log = open(self.bridge_log, "a")
         p = subprocess.Popen([sys.executable, "-m", "omni_bridge.cli", "--config", str(self.cfg_path), *args],
                              env=self._env({"FAKEHD_CONTROL": str(self.fake.path), **(env or {})}), stdout=log,
-                             stderr=subprocess.STDOUT)
+                             stderr=subprocess.STDOUT, stdin=subprocess.PIPE)
+        p.stdin.write((stdin or "").encode())
+        p.stdin.close()
         self.procs.append(p)
         return p
 

@@ -14,6 +14,8 @@ MAGIC = 0x44484B46
 MAX_DEV, LOG, NTEMP = 2, 8192, 6
 
 HD_CALIBRATION_OK, HD_CALIBRATION_NEEDS_UPDATE, HD_CALIBRATION_NEEDS_MANUAL_INPUT = 0x5000, 0x5001, 0x5002
+HD_CALIBRATION_ENCODER_RESET, HD_CALIBRATION_AUTO, HD_CALIBRATION_INKWELL = 1, 2, 4
+DEFAULT_CALIBRATION_STYLES = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET
 HD_EXCEEDED_MAX_FORCE, HD_EXCEEDED_MAX_VELOCITY, HD_WARM_MOTORS = 0x201, 0x203, 0x200
 HD_COMM_ERROR, HD_COMM_CONFIG_ERROR, HD_TIMER_ERROR = 0x302, 0x303, 0x304
 HD_INVALID_VALUE = 0x101
@@ -51,6 +53,8 @@ class FakeDev(ctypes.Structure):
                 ("true_sign", ctypes.c_int32 * 3), ("true_elbow_relative", ctypes.c_int32),
                 ("force_off_next", ctypes.c_int32), ("calibration_error", ctypes.c_int32),
                 ("hand", ctypes.c_int32), ("calibration_update_sticks", ctypes.c_int32),
+                ("calibration_styles", ctypes.c_int32), ("encoder_resets", ctypes.c_int32),
+                ("encoder_resets_running", ctypes.c_int32), ("spare", ctypes.c_int32),
                 ("name", ctypes.c_char * 32), ("model", ctypes.c_char * 32)]
 
 
@@ -86,6 +90,7 @@ class Control:
         for i, name in enumerate((b"Default Device", b"Omni2")):
             d = self.c.dev[i]
             d.calibration = HD_CALIBRATION_OK
+            d.calibration_styles = DEFAULT_CALIBRATION_STYLES
             d.name = name
             d.model = DEFAULT_MODEL
             d.true_sign[:] = DEFAULT_TRUE_SIGN
