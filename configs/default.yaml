@@ -184,7 +184,7 @@ emulator:
 bridge:                                 # omni-bridge: a real Omni through OpenHaptics (docs/real-omni.md)
   library: null                         # null: libHD.so (Linux) or HD.dll (Windows) on the loader's path
   servo_rate_hz: 1000.0                 # the Omni's servo loop; a state every 1000 / loop.rate_hz ticks
-  calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose
+  calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose; encoder_reset only at start (--calibrate)
   check_pose_rate_hz: 5.0
   inkwell_theta_rad: [0.0, -0.26, -0.5]   # the paper's θ(0): the experiment starts from the inkwell
   stop_zero_ticks: 20                   # on stop: 20 ms of zero torque, then the scheduler stops
@@ -198,6 +198,7 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   motor_warm_fraction: 0.8              # normalised temperature: the warm-motors bit before the library's
   pose_tolerance_mm: 5.0                # the position interlock (docs/real-omni.md)
   disable_device_on_exit: auto          # skipped on FireWire models, where it crashes
+  servo_cpus: []                        # the HD servo thread's CPUs, set from its first tick; []: left as it is
   devices:
     - device_id: null                   # null: transport.device_id
       hd_device_name: null              # null: HD_DEFAULT_DEVICE

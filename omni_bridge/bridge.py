@@ -1,7 +1,9 @@
 """omni-bridge: every configured Omni on one HD scheduler, each behind the shared device
 side (omni_hil.protocol.device_side) and on its own keys over Zenoh.
 
-Three threads, and only the first is real-time:
+Three kinds of thread, and only the first is real-time (realtime.sched_fifo_priority and
+bridge.servo_cpus are set on it alone, from inside its first tick: the process keeps
+normal scheduling, so nothing else inherits them; ``threads`` reports every thread):
 - the HD scheduler's thread runs the servo tick, in C (servo.c, no Python, no GIL), once
   per tick (``bridge.servo_rate_hz``): for each device its frame, the joints, buttons,
   tip position and motor temperatures, the calibration check, force output checked on,
@@ -13,7 +15,10 @@ Three threads, and only the first is real-time:
   interlock, and encodes and puts the state (seq +1 per state). It never holds up a tick:
   the tick only writes to an eventfd (a non-blocking pipe where there is none).
 - Zenoh's threads run the intake (``on_command``: decode, order, counts, in the shared
-  device side) and hand the newest command to the tick through a seqlock.
+  device side, one command at a time under the device's intake lock) and hand the newest
+  command to the tick through a seqlock (its writers serialised by servo.c's writer lock).
+- Zenoh's threads also bring the daemon's status (``on_status``): the daemon leaving FAULT
+  (the operator's reset) is the one thing that turns force output on again.
 
 Seq and device time come from the tick: tick = the servo periods elapsed on the monotonic
 clock since the start; seq = tick // ticks_per_state; device time = seq × loop period. A
@@ -49,7 +54,7 @@ from omni_hil.runtime.lifecycle import Process
 from omni_hil.runtime.sdnotify import SdNotify
 
 from . import hd
-from .device import FATAL_ERRORS, FAULT_OF_ERROR, DeviceOpenError, OmniDevice
+from .device import FATAL_ERRORS, FAULT_OF_ERROR, LOOP_END_ERRORS, RESET_POSE, DeviceOpenError, OmniDevice
 from .joint_fit import Geometry, pose_error_mm
 from .joint_map import JointMap
 from .servo import Servo
@@ -65,16 +70,25 @@ BRIDGE_FAILED = 0x10000
 class Served:
     """One device: its HD side, its protocol side, its keys and publisher, its slot in the tick."""
 
-    def __init__(self, cfg: OmniConfig, index: int, dcfg, lib: ctypes.CDLL):
+    def __init__(self, cfg: OmniConfig, index: int, dcfg, lib: ctypes.CDLL, calibrate_command: str):
         self.index = index
         self.device_id = dcfg.device_id or cfg.transport.device_id
         self.dev = OmniDevice(lib, self.device_id, dcfg.hd_device_name, joint_map(dcfg.joint_map),
-                              cfg.device.counts_per_rev, list(cfg.bridge.calibration_styles))
+                              cfg.device.counts_per_rev, list(cfg.bridge.calibration_styles), calibrate_command)
+        self.reset_needed_said = False     # "needs an encoder reset: run ...", said once
         self.frame_offset_mm = tuple(dcfg.joint_map.frame_offset_mm)
         self.keys = wire.keys(cfg.transport.key_prefix, self.device_id)
         self.side = DeviceSide(wire.Codec.from_config(cfg, self.device_id), cfg.watchdog_ns)
         self.put: Callable[[bytes], None] = lambda data: None
+        self.intake = threading.Lock()     # one command at a time: Zenoh may call on_command from several threads
         self.last_seq = -1
+        # the daemon's mode from its status channel: leaving FAULT is the operator's reset
+        self.status_lock = threading.Lock()
+        self.daemon_mode: str | None = None
+        self.daemon_uptime_s = -1.0
+        self.resets_seen = 0
+        self.reenables_said = 0
+        self.readings_given_up = 0         # reads of the tick's reading that gave up (no state sent from them)
         self.interlock: PoseInterlock | None = None     # set by the bridge when force output is on
 
 
@@ -138,12 +152,17 @@ def clamp_limits(cfg: OmniConfig, s: Served) -> tuple[tuple, tuple, tuple]:
 
 
 class Bridge:
-    def __init__(self, cfg: OmniConfig, lib: ctypes.CDLL, notify: SdNotify | None = None, force: bool = True):
+    def __init__(self, cfg: OmniConfig, lib: ctypes.CDLL, notify: SdNotify | None = None, force: bool = True,
+                 confirm_reset: Callable[[OmniDevice], bool] | None = None,
+                 calibrate_command: str = "omni-bridge --calibrate"):
+        """``confirm_reset``: omni-bridge --calibrate's question to the operator before each
+        device's encoder reset (at open, before the servo loop); None: no encoder reset."""
         self.cfg = cfg
         self.lib = lib
         self.force = force
+        self.confirm_reset = confirm_reset
         self.notify = notify or SdNotify()
-        self.served = [Served(cfg, i, d, lib) for i, d in enumerate(cfg.bridge.devices)]
+        self.served = [Served(cfg, i, d, lib, calibrate_command) for i, d in enumerate(cfg.bridge.devices)]
         self.geometry = Geometry.from_kinematics(cfg.kinematics)
         self.servo_period_ns = round(1e9 / cfg.bridge.servo_rate_hz)
         self.ticks_per_state = cfg.servo_ticks_per_state
@@ -155,7 +174,9 @@ class Bridge:
             self._wake_r, self._wake_w = os.pipe()
             os.set_blocking(self._wake_w, False)
         self.servo = Servo(lib, self.servo_period_ns, self.ticks_per_state, force, sorted(FATAL_ERRORS),
-                           FAULT_OF_ERROR, self._wake_w)
+                           FAULT_OF_ERROR, self._wake_w, sorted(LOOP_END_ERRORS),
+                           cfg.realtime.sched_fifo_priority, list(cfg.bridge.servo_cpus))
+        self.threads: dict | None = None        # the threads and their priorities, taken before the way out
         self.states = 0
         self.fatal: str | None = None
         self.fatal_published = False
@@ -173,13 +194,36 @@ class Bridge:
 
     # ------------------------------------------------------------ the intake (Zenoh's threads)
     def on_command(self, s: Served, payload: bytes) -> None:
-        msg = s.side.on_command(payload, time.monotonic_ns())
-        if msg is None:
+        # Zenoh may run this on several threads at once: the ordering of the device side and
+        # the hand-over to the tick under one lock, so that an older command cannot overtake
+        # a newer one on its way to the tick (servo.c's writer lock keeps the seqlock whole)
+        with s.intake:
+            msg = s.side.on_command(payload, time.monotonic_ns())
+            if msg is None:
+                return
+            newest = s.side.newest
+            self.servo.set_command(s.index, msg.answers_seq, newest.tx_ns if newest else 0, msg.enable, msg.torque_nm)
+            if not msg.enable:
+                self.servo.clear_faults(s.index)    # the controller has seen the faults and stopped: the latch clears
+
+    def on_status(self, s: Served, payload: bytes) -> None:
+        """The daemon's status (Zenoh's threads). The daemon leaves FAULT only through a
+        reset (the operator's ``omni-hil ctl reset``): then, and only then, the tick turns
+        force output on again if the library had turned it off. A status whose uptime went
+        back is a new daemon: no reset is inferred from it."""
+        try:
+            st = json.loads(payload)
+            mode, uptime_s = str(st["mode"]), float(st["uptime_s"])
+        except (ValueError, KeyError, TypeError):
             return
-        newest = s.side.newest
-        self.servo.set_command(s.index, msg.answers_seq, newest.tx_ns if newest else 0, msg.enable, msg.torque_nm)
-        if not msg.enable:
-            self.servo.clear_faults(s.index)    # the controller has seen the faults and stopped: the latch clears
+        with s.status_lock:
+            prev = s.daemon_mode if uptime_s >= s.daemon_uptime_s else None
+            s.daemon_mode, s.daemon_uptime_s = mode, uptime_s
+            reset = prev == "FAULT" and mode != "FAULT"
+            if reset:
+                s.resets_seen += 1
+        if reset and self.force:
+            self.servo.reenable_force(s.index)
 
     # ------------------------------------------------------------ the publisher's thread
     def _publish_loop(self) -> None:
@@ -204,10 +248,24 @@ class Bridge:
         self.wake.set()
 
     def _publish(self, s: Served) -> None:
+        d = self.servo.dev(s.index)
+        if d.force_reenables > s.reenables_said:
+            s.reenables_said = d.force_reenables
+            print(f"omni-bridge: {s.device_id}: force output was off; on again after the daemon's reset (hdEnable)",
+                  flush=True)
         r = self.servo.reading(s.index)
+        if r is None:                           # the tick stopped mid-write: no state from half of it
+            s.readings_given_up += 1
+            return
         seq = r.tick // self.ticks_per_state
         if seq <= s.last_seq:
             return
+        if r.calibration != hd.HD_CALIBRATION_OK and s.dev.style == 0 and s.dev.offers_encoder_reset \
+                and not s.reset_needed_said:
+            s.reset_needed_said = True          # the tick never resets the encoders: say what to do, once
+            print(f"omni-bridge: {s.device_id}: the unit needs calibrating and offers only an encoder reset, which "
+                  f"the bridge never does while it serves: no torque. Stop the bridge and, with the arm at "
+                  f"{RESET_POSE}, run `{s.dev.calibrate_command}`", flush=True)
         theta = s.dev.jmap.to_paper(r.q_hd)
         faults = r.faults | (s.interlock.check(r.q_hd, r.position_mm, r.calibration) if s.interlock else 0)
         side = s.side
@@ -238,7 +296,7 @@ class Bridge:
         C tick at the highest priority, and the publisher."""
         lib = self.lib
         for s in self.served:
-            s.dev.open(self.force)
+            s.dev.open(self.force, self.confirm_reset)
             cont, peak, budget = clamp_limits(self.cfg, s) if self.force else ((0.0,) * 3,) * 3
             to_hd, to_paper = s.dev.torque_matrices()
             self.servo.add_device(s.dev.handle, self.cfg.watchdog_ns, to_hd, to_paper, cont, peak, budget,
@@ -258,9 +316,12 @@ class Bridge:
         self.scheduled = True
         self.notify.ready(status="servo loop running")
 
-    def pose(self, s: Served) -> tuple[tuple, tuple, tuple, int]:
-        """(HD angles, θ, the device's tip position [mm], calibration) of the last tick."""
+    def pose(self, s: Served) -> tuple[tuple, tuple, tuple, int] | None:
+        """(HD angles, θ, the device's tip position [mm], calibration) of the last tick, all
+        of one tick; None if the read gave up."""
         r = self.servo.reading(s.index)
+        if r is None:
+            return None
         return r.q_hd, s.dev.jmap.to_paper(r.q_hd), r.position_mm, r.calibration
 
     @property
@@ -302,6 +363,61 @@ class Bridge:
         return report(self)
 
 
+_POLICIES = {getattr(os, n): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")
+             if hasattr(os, n)}
+
+
+def servo_thread_note(bridge: Bridge) -> str | None:
+    """What the servo thread got of realtime.sched_fifo_priority and bridge.servo_cpus, once
+    its first tick ran (None before)."""
+    sh = bridge.servo.shared
+    if sh.servo_tid == 0:
+        return None
+    rt, cpus = bridge.cfg.realtime.sched_fifo_priority, list(bridge.cfg.bridge.servo_cpus)
+    notes = []
+    if rt > 0:
+        notes.append(f"SCHED_FIFO {rt}" if sh.rt_priority_errno == 0 else
+                     f"SCHED_FIFO {rt} refused ({os.strerror(sh.rt_priority_errno)}: needs CAP_SYS_NICE or "
+                     "LimitRTPRIO in the unit)")
+    if cpus:
+        notes.append(f"CPUs {cpus}" if sh.rt_cpus_errno == 0 else
+                     f"CPUs {cpus} refused ({os.strerror(sh.rt_cpus_errno)}: check them against nproc)")
+    return "servo thread: " + ("; ".join(notes) if notes else "as the HD library set it (realtime.sched_fifo_priority: 0)")
+
+
+def threads(bridge: Bridge) -> dict | None:
+    """Every thread of the bridge with its scheduling policy, priority and CPUs, the servo
+    thread, the main thread and the publisher named (the rest: Zenoh's and the library's),
+    and whether the servo thread is above every other. None where the OS has no
+    /proc/self/task."""
+    task = "/proc/self/task"
+    if not os.path.isdir(task):
+        return None
+    pub = bridge._publisher
+    roles = {bridge.servo.shared.servo_tid: "servo", threading.main_thread().native_id: "main"}
+    if pub is not None and pub.native_id is not None:
+        roles[pub.native_id] = "publisher"
+    rows = []
+    for tid in sorted(int(t) for t in os.listdir(task)):
+        try:
+            policy, prio = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+            cpus = sorted(os.sched_getaffinity(tid))
+            with open(f"{task}/{tid}/comm", encoding="utf-8", errors="replace") as f:
+                name = f.read().strip()
+        except OSError:                          # it ended meanwhile
+            continue
+        rows.append({"tid": tid, "role": roles.get(tid, "other"), "name": name,
+                     "policy": _POLICIES.get(policy, str(policy)), "priority": prio, "cpus": cpus})
+
+    def rank(r: dict) -> int:                    # a real-time priority is above any normal one
+        return r["priority"] if r["policy"] in ("SCHED_FIFO", "SCHED_RR") else 0
+
+    servo = [r for r in rows if r["role"] == "servo"]
+    others = [rank(r) for r in rows if r["role"] != "servo"]
+    above = bool(servo) and rank(servo[0]) > max(others, default=-1)
+    return {"servo_above_others": above, "servo": servo_thread_note(bridge), "threads": rows}
+
+
 def report(bridge: Bridge) -> dict:
     """The JSON line printed at exit: the tick's timing, and per device its model, ratings,
     the protocol counters and what the tick and the interlock saw."""
@@ -309,8 +425,10 @@ def report(bridge: Bridge) -> dict:
     timing = bridge.servo.callback_us()      # one snapshot: the tick still runs (the HD teardown comes after)
     out = {
         "servo_rate_hz": bridge.cfg.bridge.servo_rate_hz, "callbacks": timing["count"], "states": bridge.states,
-        "callback_overruns": sh.overruns, "callback_us": timing, "tick": "C (servo.c)",
-        "fatal": bridge.fatal, "devices": {},
+        "callback_overruns": sh.overruns, "callback_us": timing, "servo_measured": bridge.servo.measured_rate(),
+        "tick": "C (servo.c)",
+        "fatal": bridge.fatal, "threads": bridge.threads if bridge.threads is not None else threads(bridge),
+        "devices": {},
     }
     for s in bridge.served:
         d, lock = bridge.servo.dev(s.index), s.interlock
@@ -318,6 +436,8 @@ def report(bridge: Bridge) -> dict:
             "model": s.dev.model, "rated_force_n": {"peak": s.dev.rating.peak_n, "continuous": s.dev.rating.continuous_n},
             **s.side.report(), "watchdog_ticks": d.watchdog_ticks, "clamped_ticks": d.clamped_ticks,
             "peak_budget_spent_ticks": d.budget_limited_ticks, "force_off_ticks": d.force_off_ticks,
+            "daemon_resets_seen": s.resets_seen, "force_reenables": d.force_reenables,
+            "readings_given_up": s.readings_given_up, "encoder_reset_at_start": s.dev.encoder_reset_done,
             "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
             "pose_error_max_mm": round(lock.error_max_mm, 2) if lock else None, "pose_refused": lock.refused if lock else None,
             "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
@@ -328,14 +448,20 @@ def _mm(v) -> str:
     return "[" + ", ".join(f"{x:+.1f}" for x in v) + "]"
 
 
-def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> int:
+def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None,
+        confirm_reset: Callable[[OmniDevice], bool] | None = None, calibrate_command: str = "omni-bridge --calibrate") -> int:
     """omni-bridge: serve every configured device until SIGTERM/SIGINT (exit 0), a fatal
-    HD error (exit 1), or ``duration_s``."""
+    HD error (exit 1), or ``duration_s``; with ``confirm_reset`` (--calibrate) an encoder
+    reset at open of each device that offers one, once the operator confirmed."""
     login = security.login(cfg, "device")   # a bad password or certificate fails here, nothing open
-    bridge = Bridge(cfg, lib)
+    bridge = Bridge(cfg, lib, confirm_reset=confirm_reset, calibrate_command=calibrate_command)
     with Process("omni-bridge") as proc:
         proc.catch_signals(on_stop=bridge.wake.set)
-        proc.os_settings(cfg, cfg.realtime.emulator_cpus)
+        # CPUs and locked memory for the process, but not SCHED_FIFO: what is set here every
+        # thread inherits (the HD library's, the publisher, Zenoh's). Only the servo thread
+        # gets the real-time priority, from inside its first tick (servo.c).
+        rt = cfg.realtime
+        realtime.apply_os_settings(rt.model_copy(update={"sched_fifo_priority": 0}), rt.emulator_cpus, proc.prog)
         proc.on_exit(bridge.teardown)       # undone last: the HD side after the report and Zenoh
         link = proc.link(cfg.transport, "device", login)
         proc.on_exit(lambda: print(json.dumps(bridge.report()), flush=True))
@@ -343,6 +469,7 @@ def run(cfg: OmniConfig, lib: ctypes.CDLL, duration_s: float | None = None) -> i
         for s in bridge.served:
             s.put = link.publisher(s.keys.state)
             link.subscribe(s.keys.command, lambda payload, s=s: bridge.on_command(s, payload))
+            link.subscribe(s.keys.status, lambda payload, s=s: bridge.on_status(s, payload))
             link.token(s.keys.alive_device)
         code = 1
         try:
@@ -366,6 +493,7 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         return 1
     end = None if duration_s is None else time.monotonic() + duration_s
     last_callbacks = -1
+    said_servo = False
     while not proc.stop.is_set() and not bridge.fatal_published and not bridge.publisher_failed:
         timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
         bridge.wake.wait(timeout)
@@ -375,6 +503,10 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         if bridge.callbacks != last_callbacks:   # the servo loop runs: tell systemd's watchdog
             last_callbacks = bridge.callbacks
             bridge.notify.watchdog()
+        if not said_servo and (note := servo_thread_note(bridge)) is not None:
+            said_servo = True
+            proc.say(note)
+    bridge.threads = threads(bridge)            # every thread still there: for the exit report
     if bridge.fatal is not None:
         proc.say(f"{bridge.fatal}: zero torque, stopping")
         return 1

@@ -37,8 +37,13 @@
  * as omni_bridge/joint_map.py's to_paper) and the paper's Eq. 40 with the true geometry,
  * plus a frame offset, in mm; the nominal forces and the motor temperatures; the model
  * string. And what a real library does on its own: force output turned off at the next
- * frame (force_off_next), an error from a calibration call (calibration_error), a stuck
- * scheduler (freeze), and late servo ticks counted (missed_slots). */
+ * frame (force_off_next), an error from a calibration call (calibration_error), a unit that
+ * needs an update at every tick (calibration_update_sticks), an error raised from a frame's
+ * begin, its calibration check or its end (inject_error, inject_error_check_calibration,
+ * inject_error_end_frame; the tick it fired at: inject_fired_tick), the calibration styles
+ * a unit offers (calibration_styles; an encoder reset counted, and counted apart when the
+ * scheduler runs: encoder_resets, encoder_resets_running), a stuck scheduler (freeze), and
+ * late servo ticks counted (missed_slots). */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
@@ -121,9 +126,12 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     double hand_t_s;            /* t: the seconds the hand has moved the stylus */
     uint64_t torque_sets;       /* frames that set HD_CURRENT_JOINT_TORQUE */
     uint64_t nonzero_while_disabled; /* nonzero torque set after hdDisableDevice or with force off */
+    uint64_t inject_fired_tick; /* the scheduler's tick count when an injected error last fired */
     int32_t hold;               /* 1: the test sets angles_rad, the arm does not move */
     int32_t calibration;        /* HD_CALIBRATION_* */
     int32_t inject_error;       /* raised at the next hdBeginFrame of this device, then cleared */
+    int32_t inject_error_check_calibration; /* raised at its next hdCheckCalibration, then cleared */
+    int32_t inject_error_end_frame; /* raised at its next hdEndFrame, then cleared */
     int32_t buttons;
     int32_t initialized;
     int32_t force_enabled;
@@ -134,12 +142,16 @@ struct fake_dev {               /* 8-byte fields first: no padding anywhere */
     int32_t force_off_next;     /* at the next hdBeginFrame of this device force output goes off, then cleared */
     int32_t calibration_error;  /* an HD error hdUpdateCalibration pushes (and fails) once, then cleared */
     int32_t hand;               /* 1: while force output is off the hand moves the stylus through its sweep */
+    int32_t calibration_update_sticks; /* 1: hdUpdateCalibration succeeds but the device still needs one */
+    int32_t calibration_styles; /* HD_CALIBRATION_STYLE: the styles it offers (HD_CALIBRATION_* bits) */
+    int32_t encoder_resets;     /* hdUpdateCalibration(HD_CALIBRATION_ENCODER_RESET) calls that reset it */
+    int32_t encoder_resets_running; /* ... of them while the scheduler ran (the servo loop's: never wanted) */
     int32_t spare;              /* keeps the layout free of padding */
     char name[32];
     char model[32];             /* hdGetString(HD_DEVICE_MODEL_TYPE); NUL-terminated unless all 32 are used */
 };
 
-struct fake_log { uint64_t tick; int32_t dev; int32_t force_enabled; double torque_mnm[3]; };
+struct fake_log { uint64_t tick; int32_t dev; int32_t force_enabled; double torque_mnm[3]; double t_s; };
 
 struct fake_control {
     uint32_t magic;
@@ -163,7 +175,7 @@ struct fake_control {
 /* the layout rule, checked: 8-byte fields first, no padding (the Python mirror has none) */
 _Static_assert(sizeof(struct fake_dev) == offsetof(struct fake_dev, model) + 32 && sizeof(struct fake_dev) % 8 == 0,
                "struct fake_dev is padded");
-_Static_assert(offsetof(struct fake_control, dev) == 72 && sizeof(struct fake_log) == 40,
+_Static_assert(offsetof(struct fake_control, dev) == 72 && sizeof(struct fake_log) == 48,
                "struct fake_control is padded");
 
 static struct fake_control *C;
@@ -175,11 +187,20 @@ static int pending_set[FAKE_MAX_DEV];
 static HDErrorInfo errors[16];
 static int nerrors;
 static struct timespec tick_start;
+static volatile int running;        /* the scheduler thread runs */
 
 static void push_error(HDerror code, HHD h) {
     pthread_mutex_lock(&lock);
     if (nerrors < 16) errors[nerrors++] = (HDErrorInfo){code, (int)code, h};
     pthread_mutex_unlock(&lock);
+}
+
+/* an injected error of device h, if one is set in *slot: raised once, its tick noted */
+static void fire(int32_t *slot, HHD h) {
+    int err = __atomic_exchange_n(slot, 0, __ATOMIC_SEQ_CST);
+    if (!err) return;
+    C->dev[h].inject_fired_tick = C->ticks;
+    push_error((HDerror)err, h);
 }
 
 /* what a fresh control file holds (tests/support/fakehd.py's Control writes the same) */
@@ -191,6 +212,7 @@ static void defaults(struct fake_control *c) {
     for (int i = 0; i < FAKE_MAX_DEV; i++) {
         struct fake_dev *d = &c->dev[i];
         d->calibration = HD_CALIBRATION_OK;
+        d->calibration_styles = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET;
         /* the bridge's default joint map and the kinematics' geometry: a default bridge
          * sees a position consistent with its angles */
         d->true_sign[0] = -1; d->true_sign[1] = 1; d->true_sign[2] = 1;
@@ -321,12 +343,12 @@ void hdBeginFrame(HHD h) {
     if (slow > 0) usleep((useconds_t)slow * 1000);
     if (__atomic_exchange_n(&C->dev[h].force_off_next, 0, __ATOMIC_SEQ_CST))
         C->dev[h].force_enabled = 0;   /* the library's own safety shutdown: the bridge must notice */
-    int err = __atomic_exchange_n(&C->dev[h].inject_error, 0, __ATOMIC_SEQ_CST);
-    if (err) push_error((HDerror)err, h);
+    fire(&C->dev[h].inject_error, h);
 }
 void hdEndFrame(HHD h) {
     if (in_frame != (int)h) { push_error(HD_ILLEGAL_END, h); return; }
     in_frame = -1;
+    fire(&C->dev[h].inject_error_end_frame, h);     /* the frame still ends: its torque is committed */
     struct fake_dev *d = &C->dev[h];
     if (!pending_set[h]) return;
     pending_set[h] = 0;
@@ -340,8 +362,11 @@ void hdEndFrame(HHD h) {
     d->torque_sets++;
     uint64_t n = __atomic_fetch_add(&C->log_n, 1, __ATOMIC_SEQ_CST);
     struct fake_log *l = &C->log[n % FAKE_LOG];
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
     l->tick = C->ticks; l->dev = (int32_t)h; l->force_enabled = on;
     memcpy(l->torque_mnm, t, sizeof l->torque_mnm);
+    l->t_s = (double)now.tv_sec + 1e-9 * (double)now.tv_nsec;    /* when the torque took effect */
 }
 
 HDErrorInfo hdGetError(void) {
@@ -406,7 +431,7 @@ void hdGetDoublev(HDenum what, HDdouble *out) {
 void hdGetIntegerv(HDenum what, HDint *out) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
     if (what == HD_CURRENT_BUTTONS) *out = C->dev[current].buttons;
-    else if (what == HD_CALIBRATION_STYLE) *out = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET;
+    else if (what == HD_CALIBRATION_STYLE) *out = C->dev[current].calibration_styles;
     else push_error(HD_INVALID_ENUM, current);
 }
 void hdSetDoublev(HDenum what, const HDdouble *in) {
@@ -431,15 +456,27 @@ HDstring hdGetString(HDenum what) {
 
 HDenum hdCheckCalibration(void) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return HD_CALIBRATION_NEEDS_MANUAL_INPUT; }
+    fire(&C->dev[current].inject_error_check_calibration, current);
     return (HDenum)C->dev[current].calibration;
 }
 void hdUpdateCalibration(HDenum style) {
     if (!valid(current)) { push_error(HD_BAD_HANDLE, current); return; }
     int err = __atomic_exchange_n(&C->dev[current].calibration_error, 0, __ATOMIC_SEQ_CST);
     if (err) { push_error((HDerror)err, current); return; }   /* the call fails: nothing updated */
-    if (!(style & (HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET))) { push_error(HD_INVALID_VALUE, current); return; }
-    C->dev[current].calibration_updates++;
-    if (C->dev[current].calibration == HD_CALIBRATION_NEEDS_UPDATE) C->dev[current].calibration = HD_CALIBRATION_OK;
+    struct fake_dev *d = &C->dev[current];
+    /* one style, one the unit offers */
+    if (style == 0 || (style & (style - 1)) || !(style & (HDenum)d->calibration_styles)) {
+        push_error(HD_INVALID_VALUE, current);
+        return;
+    }
+    d->calibration_updates++;
+    if (style == HD_CALIBRATION_ENCODER_RESET) {    /* the encoders zeroed wherever the arm is: calibrated */
+        d->encoder_resets++;
+        if (running) d->encoder_resets_running++;
+        d->calibration = HD_CALIBRATION_OK;
+    } else if (d->calibration == HD_CALIBRATION_NEEDS_UPDATE && !d->calibration_update_sticks) {
+        d->calibration = HD_CALIBRATION_OK;
+    }
 }
 
 /* --------------------------------------------------------------- scheduler */
@@ -447,7 +484,6 @@ struct sched { HDSchedulerCallback cb; void *data; HDSchedulerHandle handle; int
 static struct sched slots[8];
 static HDSchedulerHandle next_handle = 1;
 static pthread_t thread;
-static volatile int running;
 
 /* the hand: θ(t) on its sweep, into HD angles through the true map (q = (S A)⁻¹ (θ − o)) */
 static void step_hand(struct fake_dev *d, double dt) {
@@ -531,8 +567,9 @@ void hdStartScheduler(void) {
     C->scheduler_running = 1;
     C->stopped = 0;
     pthread_create(&thread, NULL, scheduler_main, NULL);
-    /* FAKEHD_SCHED_FIFO=N: the scheduler thread at SCHED_FIFO priority N, as the real library
-     * runs its servo thread (omni_bridge.loadbench asks for it; refused quietly without the right) */
+    /* FAKEHD_SCHED_FIFO=N: the scheduler thread at SCHED_FIFO priority N, as a library that
+     * raises its own servo thread would (omni_bridge.loadbench asks for it; refused quietly
+     * without the right) */
     const char *fifo = getenv("FAKEHD_SCHED_FIFO");
     if (fifo && atoi(fifo) > 0) {
         struct sched_param sp = {.sched_priority = atoi(fifo)};

@@ -3,12 +3,15 @@
  * other Python thread: milliseconds, and a servo loop that runs late disables the device).
  *
  * Each tick, for every device, inside its frame: the joints, buttons, the device's own tip
- * position and motor temperatures, the calibration check, force output checked on, the
+ * position and motor temperatures, the calibration check, force output checked on (and
+ * turned on again only when an explicit reset asks, servo_reenable_force), the
  * torque of the newest fresh enabled command (or zero) through the dual joint map,
  * clamped to the unit's continuous rating with a peak allowed for a bounded time (an i²t
- * budget per joint), and HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
- * tick are drained and classified first. Every servo_rate / loop_rate ticks a byte on
- * wake_fd tells the Python side to publish a state.
+ * budget per joint, charged over the measured interval between ticks), and
+ * HD_CURRENT_JOINT_TORQUE. The HD errors queued since the last
+ * tick are drained and classified first, and again before a calibration update, so that
+ * the update's own drain never takes an error it did not raise. Every servo_rate /
+ * loop_rate ticks a byte on wake_fd tells the Python side to publish a state.
  *
  * The Python side (omni_bridge/servo.py, bridge.py) does the protocol: the intake decodes
  * and orders commands (omni_hil.protocol.device_side) and hands the newest to this tick
@@ -20,10 +23,13 @@
  * Layout: every field 8 bytes (no padding); omni_bridge/servo.py mirrors it and checks
  * servo_sizeof(). Built by setuptools at install (an ext-module loaded by ctypes, not a
  * Python module: no Python API is used). */
+#define _GNU_SOURCE                 /* cpu_set_t, sched_setaffinity: the servo thread's CPUs */
 #include <errno.h>
 #include <math.h>
+#include <sched.h>
 #include <stdint.h>
 #include <string.h>
+#include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -41,6 +47,7 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define HD_FORCE_OUTPUT 0x4000
 #define HD_CALIBRATION_OK 0x5000
 #define HD_CALIBRATION_NEEDS_UPDATE 0x5001
+#define HD_CALIBRATION_ENCODER_RESET 1
 
 /* omni_hil/protocol/wire.py */
 #define FLAG_WATCHDOG (1 << 0)
@@ -67,6 +74,7 @@ struct hd_api {                     /* the HD functions the tick calls, from the
     void (*update_calibration)(HDenum);
     HDErrorInfo (*get_error)(void);
     HDboolean (*is_enabled)(HDenum);
+    void (*enable)(HDenum);
 };
 
 struct servo_command {              /* the newest command, from the intake (seqlock) */
@@ -95,7 +103,7 @@ struct servo_dev {
     int64_t handle;
     int64_t watchdog_ns;
     int64_t base_flags;
-    int64_t calibration_style;      /* 0: none supported */
+    int64_t calibration_style;      /* the tick's update style (auto, inkwell); 0: none. Never an encoder reset */
     int64_t torque_allowed;         /* 0: torque refused (the pose interlock), the rest runs */
     int64_t read_temperature;       /* 0: the library has no HD_MOTOR_TEMPERATURE (probed at open) */
     double to_hd[9];                /* τ_hd [mN·m] = to_hd · τ [N·m], row-major (1000 Lᵀ) */
@@ -106,9 +114,13 @@ struct servo_dev {
     double warm_fraction;           /* a motor temperature at or above this: FAULT_MOTOR_TEMP */
     /* the tick's */
     uint64_t faults;                /* latched FAULT_* (servo_clear_faults clears it) */
+    uint64_t force_reenable;        /* 1: an explicit reset asks for force output on again (servo_reenable_force) */
+    uint64_t force_reenables;       /* the times the tick turned force output on again */
     uint64_t watchdog_ticks, clamped_ticks, budget_limited_ticks, force_off_ticks;
     double i2t_mnm2s[3];
+    double held_mnm[3];             /* the torque the last tick set, held until this one [mN·m] */
     double temperature_peak;
+    uint64_t cmd_writer;            /* the command's writer lock: 1 while one writer holds it */
     struct servo_command cmd;
     struct servo_command last_cmd;  /* the tick's own copy of the last consistent command */
     struct servo_reading reading;
@@ -122,14 +134,22 @@ struct servo {
     int64_t ndev;
     int64_t force;                  /* 0: never set a torque (--check-pose) */
     int64_t wake_fd;                /* a byte per state to publish, and on a fatal error; -1: none */
-    int64_t start_ns;
+    int64_t start_ns;               /* the first tick's start */
+    int64_t last_t0_ns;             /* the last tick's start */
+    int64_t interval_max_ns;        /* the longest interval between two ticks' starts */
     int64_t last_state_seq;
     int64_t zero_ticks_left;        /* -1: running; >0: stopping, ticks of zero to go; 0: stopped */
     int64_t fatal;                  /* the first fatal HD error code; 0: none */
+    int64_t rt_priority;            /* >0: the servo thread alone at SCHED_FIFO this, from its first tick */
+    uint64_t rt_cpus;               /* bit i: CPU i for the servo thread, from its first tick; 0: left as it is */
+    int64_t servo_tid;              /* the servo thread's id, once its first tick ran */
+    int64_t rt_priority_errno;      /* why SCHED_FIFO was refused; 0: set, or not asked */
+    int64_t rt_cpus_errno;          /* why the CPUs were refused; 0: set, or not asked */
     uint64_t callbacks, overruns, states;
     uint64_t errors_n;              /* errors recorded, the newest SERVO_ERRORS in the ring */
     uint64_t max_ns;
     uint64_t fatal_codes[16];       /* fatal HD error codes (0 ends the list): omni_bridge/device.py */
+    uint64_t loop_end_codes[8];     /* the fatal codes that end the loop even from a calibration call (0 ends) */
     uint64_t fault_map[32];         /* (HD error code, FAULT_* bits) pairs, 0 ends; others: FAULT_COMM */
     struct hd_api api;
     struct servo_error errors[SERVO_ERRORS];
@@ -159,20 +179,25 @@ int64_t servo_choose(const struct servo_command *c, int64_t now, int64_t watchdo
 }
 
 /* The clamp in the device's frame: the peak while the joint's i²t budget lasts, the
- * continuous rating once it is spent; the budget fills with (τ² − τ_cont²)·dt and drains
- * below the continuous rating, never below zero. Returns 1 when any joint was limited. */
+ * continuous rating once it is spent. The budget fills with (τ² − τ_cont²)·dt and drains
+ * below the continuous rating, never below zero, where τ is the torque the last tick set
+ * and dt how long it was held: the measured interval since that tick (a late callback
+ * holds its torque longer than a period; a scheduler measured at 1019 Hz for 1 kHz holds
+ * it shorter). Then this tick's torque is clamped and held. Returns 1 when any joint was
+ * limited. */
 int servo_clamp(struct servo_dev *d, const double tau_nm[3], double dt_s, double hd_mnm[3], double applied_nm[3]) {
     int clamped = 0;
     for (int j = 0; j < 3; j++) {
+        double cont = d->continuous_mnm[j], held = d->held_mnm[j];
+        double e = d->i2t_mnm2s[j] + (held * held - cont * cont) * dt_s;
+        d->i2t_mnm2s[j] = e > 0.0 ? e : 0.0;
         double v = d->to_hd[3 * j] * tau_nm[0] + d->to_hd[3 * j + 1] * tau_nm[1] + d->to_hd[3 * j + 2] * tau_nm[2];
-        double cont = d->continuous_mnm[j];
         double lim = d->i2t_mnm2s[j] < d->budget_mnm2s[j] ? d->peak_mnm[j] : cont;
         if (!isfinite(v)) { v = 0.0; clamped = 1; }
         else if (v > lim) { if (lim < d->peak_mnm[j] && v > cont) d->budget_limited_ticks++; v = lim; clamped = 1; }
         else if (v < -lim) { if (lim < d->peak_mnm[j] && -v > cont) d->budget_limited_ticks++; v = -lim; clamped = 1; }
         hd_mnm[j] = v;
-        double e = d->i2t_mnm2s[j] + (v * v - cont * cont) * dt_s;
-        d->i2t_mnm2s[j] = e > 0.0 ? e : 0.0;
+        d->held_mnm[j] = v;
     }
     if (!clamped) { memcpy(applied_nm, tau_nm, 3 * sizeof(double)); return 0; }
     for (int j = 0; j < 3; j++)
@@ -183,7 +208,10 @@ int servo_clamp(struct servo_dev *d, const double tau_nm[3], double dt_s, double
 /* ------------------------------------------------------------------------ seqlocks */
 /* The command and the reading are each a seqlock: a struct whose first field is a version,
  * odd while its one writer copies the rest in. A reader retries until it copied the whole
- * struct between two equal even versions, at most `tries` times (0: it gave up). */
+ * struct between two equal even versions, at most `tries` times (0: it gave up). A seqlock
+ * has one writer at a time: the reading's is the tick; the command's writers (Zenoh's
+ * callback threads, which ctypes runs without the GIL) take cmd_writer first, or two of
+ * them interleaved would leave the version odd for good, or even in the middle of a write. */
 static void seq_write(void *dst, const void *src, size_t n) {
     uint64_t *version = (uint64_t *)dst;
     uint64_t v = __atomic_load_n(version, __ATOMIC_RELAXED);
@@ -205,14 +233,30 @@ static int seq_read(const void *src, void *dst, size_t n, int tries) {
     return 0;
 }
 
+/* The writers' lock: a spin on a word that yields the CPU while another writer holds it
+ * (the writers are ordinary threads; the tick never takes it, it only reads). */
+static void writer_lock(uint64_t *lock) {
+    while (__atomic_exchange_n(lock, 1, __ATOMIC_ACQUIRE))
+        while (__atomic_load_n(lock, __ATOMIC_RELAXED)) sched_yield();
+}
+
+static void writer_unlock(uint64_t *lock) { __atomic_store_n(lock, 0, __ATOMIC_RELEASE); }
+
 /* ------------------------------------------------------------ the Python side's calls */
 void servo_set_command(struct servo_dev *d, int64_t answers_seq, int64_t answered_tx_ns, int64_t enable,
                        double t0, double t1, double t2) {
     struct servo_command c = {0, answers_seq, answered_tx_ns, enable, {t0, t1, t2}};
+    writer_lock(&d->cmd_writer);
     seq_write(&d->cmd, &c, sizeof c);
+    writer_unlock(&d->cmd_writer);
 }
 
 void servo_clear_faults(struct servo_dev *d) { __atomic_store_n(&d->faults, 0, __ATOMIC_SEQ_CST); }
+
+/* An explicit reset (the daemon's, after the operator's `ctl reset`): the device's next
+ * frame turns force output on again if the library had turned it off. Nothing else does:
+ * force output off after a safety event stays off until someone resets. */
+void servo_reenable_force(struct servo_dev *d) { __atomic_store_n(&d->force_reenable, 1, __ATOMIC_SEQ_CST); }
 
 /* The tick's read: a writer preempted mid-write gives up after 1000 tries (the caller keeps
  * its last copy); the publisher's may wait longer, the tick never stops mid-write. */
@@ -237,9 +281,20 @@ static uint32_t fault_bits(const struct servo *s, HDerror code) {
     return FAULT_COMM;
 }
 
+/* Which errors a drain may take as fatal: every fatal code, or (after a calibration call,
+ * whose own HD_INVALID_* is harmless) only those that end the servo loop. */
+enum { FATAL_ANY, FATAL_LOOP_END };
+
+static int ends_loop(const struct servo *s, HDerror code) {
+    for (int i = 0; i < 8 && s->loop_end_codes[i]; i++)
+        if (s->loop_end_codes[i] == code) return 1;
+    return 0;
+}
+
 /* Drain the queue; each error's bits go to its device (or to all, -1 index), a fatal one
- * is remembered (unless fatal_ok: errors from a calibration call are never fatal). */
-static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_DEV], int fatal_ok) {
+ * is remembered. The queue is shared by every device and call: a drain must never drop a
+ * fatal error, whoever raised it. */
+static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_DEV], int which) {
     for (int n = 0; n < 64; n++) {
         HDErrorInfo e = s->api.get_error();
         if (e.errorCode == HD_SUCCESS) break;
@@ -251,7 +306,8 @@ static void drain_errors(struct servo *s, int64_t tick, uint32_t bits[SERVO_MAX_
         for (int i = 0; i < s->ndev; i++)
             if (s->dev[i].handle == (int64_t)e.hHD) { bits[i] |= b; hit = 1; }
         if (!hit) for (int i = 0; i < s->ndev; i++) bits[i] |= b;
-        if (fatal_ok && is_fatal(s, e.errorCode) && s->fatal == 0) s->fatal = e.errorCode;
+        int fatal = which == FATAL_ANY ? is_fatal(s, e.errorCode) : ends_loop(s, e.errorCode);
+        if (fatal && s->fatal == 0) s->fatal = e.errorCode;
     }
 }
 
@@ -267,8 +323,11 @@ static void wake(struct servo *s) {
 }
 
 /* ---------------------------------------------------------------------------- a tick */
-static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int64_t now, uint32_t bits,
-                        int zero, double dt_s) {
+/* One device's frame. bits: the tick's fault bits per device, from the errors drained so
+ * far; a drain here adds to them (for a device ticked earlier they latch at the tick's end). */
+static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uint32_t bits[SERVO_MAX_DEV],
+                        int stopping, double dt_s) {
+    struct servo_dev *d = &s->dev[idx];
     const struct hd_api *hd = &s->api;
     HHD h = (HHD)d->handle;
     struct servo_reading r;
@@ -281,20 +340,35 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     hd->get_doublev(HD_CURRENT_POSITION, r.position_mm);
     if (d->read_temperature) hd->get_doublev(HD_MOTOR_TEMPERATURE, r.temperature);
     HDenum cal = hd->check_calibration();
-    uint64_t noted = bits;
-    if (s->fatal) noted |= FAULT_COMM;      /* a condition from the fatal error on: every state says it */
+    uint64_t noted = 0;
     if (cal != HD_CALIBRATION_OK) {
         noted |= FAULT_CALIBRATION;             /* no torque until calibrated (the stylus in its inkwell) */
-        if (cal == HD_CALIBRATION_NEEDS_UPDATE && d->calibration_style) {
-            uint32_t calib_bits[SERVO_MAX_DEV] = {0};
-            hd->update_calibration((HDenum)d->calibration_style);
-            drain_errors(s, tick, calib_bits, 0);   /* recorded, never fatal: a harmless HD_INVALID_* */
+        /* never an encoder reset here: it zeroes the encoders wherever the arm is (at start
+         * only, omni-bridge --calibrate, with the arm at its reset pose) */
+        int64_t style = d->calibration_style & ~(int64_t)HD_CALIBRATION_ENCODER_RESET;
+        if (cal == HD_CALIBRATION_NEEDS_UPDATE && style) {
+            /* what is queued now is not the update's (this frame's calls, an earlier device's
+             * hdEndFrame): into the fatal check first, so that the update's drain cannot lose it */
+            drain_errors(s, tick, bits, FATAL_ANY);
+            if (!s->fatal) {
+                uint32_t own[SERVO_MAX_DEV] = {0};
+                hd->update_calibration((HDenum)style);
+                /* the update's own errors: recorded; fatal only if they end the servo loop
+                 * (a lost link), never for a harmless HD_INVALID_* of the call */
+                drain_errors(s, tick, own, FATAL_LOOP_END);
+            }
         }
     }
+    noted |= bits[idx];
+    if (s->fatal) noted |= FAULT_COMM;      /* a condition from the fatal error on: every state says it */
     double tmax = 0.0;
     for (int i = 0; i < 6; i++) if (r.temperature[i] > tmax) tmax = r.temperature[i];
     if (tmax > d->temperature_peak) d->temperature_peak = tmax;
     if (tmax >= d->warm_fraction) noted |= FAULT_MOTOR_TEMP;    /* before the library's own HD_WARM_MOTORS */
+    if (s->force && __atomic_exchange_n(&d->force_reenable, 0, __ATOMIC_SEQ_CST) && !hd->is_enabled(HD_FORCE_OUTPUT)) {
+        hd->enable(HD_FORCE_OUTPUT);            /* only on an explicit reset, never on its own */
+        __atomic_add_fetch(&d->force_reenables, 1, __ATOMIC_RELEASE);
+    }
     if (s->force && !hd->is_enabled(HD_FORCE_OUTPUT)) { noted |= FAULT_FORCE_OFF; d->force_off_ticks++; }
     uint64_t faults = __atomic_or_fetch(&d->faults, noted, __ATOMIC_SEQ_CST);
 
@@ -304,7 +378,7 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     double wanted[3];
     int64_t flags = servo_choose(&c, now, d->watchdog_ns, faults, d->base_flags, wanted);
     if (flags & FLAG_WATCHDOG) d->watchdog_ticks++;
-    if (zero || !d->torque_allowed) {
+    if (stopping || s->fatal || !d->torque_allowed) {
         wanted[0] = wanted[1] = wanted[2] = 0.0;
         flags &= ~(int64_t)FLAG_TORQUE_ON;
     }
@@ -322,19 +396,49 @@ static void tick_device(struct servo *s, struct servo_dev *d, int64_t tick, int6
     seq_write(&d->reading, &r, sizeof r);
 }
 
+/* The servo thread alone at the real-time priority: set from inside its first tick, so
+ * that nothing else inherits it (the bridge's process stays at normal scheduling, and the
+ * publisher's and Zenoh's threads with it). On Linux both calls act on the calling thread. */
+static void raise_servo_thread(struct servo *s) {
+    if (s->rt_cpus) {
+        cpu_set_t set;
+        CPU_ZERO(&set);
+        for (int i = 0; i < 64; i++)
+            if ((s->rt_cpus >> i) & 1) CPU_SET(i, &set);
+        s->rt_cpus_errno = sched_setaffinity(0, sizeof set, &set) ? errno : 0;
+    }
+    if (s->rt_priority > 0) {
+        struct sched_param p;
+        memset(&p, 0, sizeof p);
+        p.sched_priority = (int)s->rt_priority;
+        s->rt_priority_errno = sched_setscheduler(0, SCHED_FIFO, &p) ? errno : 0;
+    }
+    __atomic_store_n(&s->servo_tid, (int64_t)syscall(SYS_gettid), __ATOMIC_RELEASE);
+}
+
 HDCallbackCode servo_tick(void *user) {
     struct servo *s = (struct servo *)user;
     int64_t t0 = now_ns();
-    if (s->start_ns == 0) s->start_ns = t0;
+    if (s->start_ns == 0) {
+        s->start_ns = t0;
+        raise_servo_thread(s);
+    }
     int64_t tick = (t0 - s->start_ns + s->servo_period_ns / 2) / s->servo_period_ns;
     int64_t seq = tick / s->ticks_per_state;
     uint32_t bits[SERVO_MAX_DEV] = {0};
     int was_fatal = s->fatal != 0;
-    drain_errors(s, tick, bits, 1);
+    drain_errors(s, tick, bits, FATAL_ANY);
     int stopping = s->zero_ticks_left >= 0;
-    int zero = stopping || s->fatal != 0;
-    double dt_s = (double)s->servo_period_ns * 1e-9;
-    for (int i = 0; i < s->ndev; i++) tick_device(s, &s->dev[i], tick, t0, bits[i], zero, dt_s);
+    /* how long the torque of the last tick was held: the measured interval, not a period */
+    int64_t interval = s->last_t0_ns ? t0 - s->last_t0_ns : 0;
+    if (interval > s->interval_max_ns) s->interval_max_ns = interval;
+    __atomic_store_n(&s->last_t0_ns, t0, __ATOMIC_RELEASE);
+    double dt_s = (double)interval * 1e-9;
+    for (int i = 0; i < s->ndev; i++) tick_device(s, i, tick, t0, bits, stopping, dt_s);
+    /* errors drained after a device's frame (at a later device's calibration update) latch
+     * on it now: its next state carries them */
+    for (int i = 0; i < s->ndev; i++)
+        if (bits[i]) __atomic_or_fetch(&s->dev[i].faults, (uint64_t)bits[i], __ATOMIC_SEQ_CST);
     if (seq > s->last_state_seq) {
         __atomic_store_n(&s->last_state_seq, seq, __ATOMIC_RELEASE);
         s->states++;
@@ -349,4 +453,56 @@ HDCallbackCode servo_tick(void *user) {
     if ((int64_t)dt > s->servo_period_ns) s->overruns++;
     __atomic_add_fetch(&s->callbacks, 1, __ATOMIC_RELEASE);
     return HD_CALLBACK_CONTINUE;
+}
+
+/* ------------------------------------------------------------- test entry points only */
+/* tests/omni_bridge/test_servo.py: writers and a reader of the command seqlock at full
+ * speed, from threads of the test (ctypes runs each call without the GIL). Writer w's
+ * k-th command is v = w·n + k: answers_seq v, enable v & 1, torque (v, −v, v/2), so a
+ * command copied from two writes is seen. The writers meet at a barrier (*ready counts
+ * them in), so that they overlap. */
+int64_t servo_test_write_commands(struct servo_dev *d, int64_t writer, int64_t n, int64_t answered_tx_ns,
+                                  int64_t *ready, int64_t writers) {
+    __atomic_add_fetch(ready, 1, __ATOMIC_ACQ_REL);           /* a barrier: every writer starts at once */
+    while (__atomic_load_n(ready, __ATOMIC_ACQUIRE) < writers) {}
+    for (int64_t k = 0; k < n; k++) {
+        int64_t v = writer * n + k;
+        servo_set_command(d, v, answered_tx_ns, v & 1, (double)v, -(double)v, 0.5 * (double)v);
+    }
+    return n;
+}
+
+/* Reads until *stop is nonzero (and once after), as the tick does (1000 tries); out: the
+ * reads that got a command, those whose fields came from two writes (torn), and those
+ * that gave up. */
+void servo_test_read_commands(struct servo_dev *d, const int64_t *stop, int64_t out[3]) {
+    out[0] = out[1] = out[2] = 0;
+    int last = 0;
+    while (!last) {
+        last = __atomic_load_n(stop, __ATOMIC_ACQUIRE) != 0;
+        struct servo_command c;
+        if (!read_command(d, &c)) { out[2]++; continue; }
+        if (c.answers_seq < 0) continue;            /* none written yet */
+        out[0]++;
+        double v = (double)c.answers_seq;
+        if (c.enable != (c.answers_seq & 1) || c.torque_nm[0] != v || c.torque_nm[1] != -v || c.torque_nm[2] != 0.5 * v)
+            out[1]++;
+    }
+}
+
+/* Writes readings, as the tick does, until *stop is nonzero: the k-th has tick k and every
+ * number of it k, so a reading copied from two writes is seen. Returns the count. */
+int64_t servo_test_write_readings(struct servo_dev *d, const int64_t *stop) {
+    int64_t k = 0;
+    while (!__atomic_load_n(stop, __ATOMIC_ACQUIRE)) {
+        struct servo_reading r;
+        double v = (double)++k;
+        r.version = 0;
+        r.tick = r.buttons = r.calibration = r.flags = r.faults = k;
+        for (int i = 0; i < 3; i++) r.q_hd[i] = r.position_mm[i] = r.applied_nm[i] = v;
+        for (int i = 0; i < SERVO_TEMPS; i++) r.temperature[i] = v;
+        seq_write(&d->reading, &r, sizeof r);
+        sched_yield();                                  /* a tick writes once a period, not back to back */
+    }
+    return k;
 }

@@ -2,7 +2,8 @@
 library found beside this module (built at install), and the calls the Python side makes.
 
 The tick runs on the HD scheduler's thread without the GIL. Python hands it the newest
-command (``set_command``), clears the fault latch (``clear_faults``), and reads each
+command (``set_command``), clears the fault latch (``clear_faults``), asks for force output
+on again after an explicit reset (``reenable_force``), and reads each
 device's last reading (``reading``) to publish a state; everything else of the tick is
 set once before the scheduler starts."""
 
@@ -29,11 +30,11 @@ _I, _U, _D = ctypes.c_int64, ctypes.c_uint64, ctypes.c_double
 class HdApi(ctypes.Structure):
     _fields_ = [(n, ctypes.c_void_p) for n in (
         "make_current", "begin_frame", "end_frame", "get_doublev", "get_integerv", "set_doublev",
-        "check_calibration", "update_calibration", "get_error", "is_enabled")]
+        "check_calibration", "update_calibration", "get_error", "is_enabled", "enable")]
 
 
 API_SYMBOLS = ("hdMakeCurrentDevice", "hdBeginFrame", "hdEndFrame", "hdGetDoublev", "hdGetIntegerv", "hdSetDoublev",
-               "hdCheckCalibration", "hdUpdateCalibration", "hdGetError", "hdIsEnabled")
+               "hdCheckCalibration", "hdUpdateCalibration", "hdGetError", "hdIsEnabled", "hdEnable")
 
 
 class Command(ctypes.Structure):
@@ -50,9 +51,9 @@ class Dev(ctypes.Structure):
                 ("torque_allowed", _I), ("read_temperature", _I),
                 ("to_hd", _D * 9), ("to_paper", _D * 9), ("continuous_mnm", _D * 3), ("peak_mnm", _D * 3),
                 ("budget_mnm2s", _D * 3), ("warm_fraction", _D),
-                ("faults", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
-                ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("temperature_peak", _D),
-                ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
+                ("faults", _U), ("force_reenable", _U), ("force_reenables", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
+                ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("held_mnm", _D * 3), ("temperature_peak", _D),
+                ("cmd_writer", _U), ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
 
 
 class Error(ctypes.Structure):
@@ -61,9 +62,10 @@ class Error(ctypes.Structure):
 
 class Shared(ctypes.Structure):
     _fields_ = [("servo_period_ns", _I), ("ticks_per_state", _I), ("ndev", _I), ("force", _I), ("wake_fd", _I),
-                ("start_ns", _I), ("last_state_seq", _I), ("zero_ticks_left", _I), ("fatal", _I),
+                ("start_ns", _I), ("last_t0_ns", _I), ("interval_max_ns", _I), ("last_state_seq", _I), ("zero_ticks_left", _I), ("fatal", _I),
+                ("rt_priority", _I), ("rt_cpus", _U), ("servo_tid", _I), ("rt_priority_errno", _I), ("rt_cpus_errno", _I),
                 ("callbacks", _U), ("overruns", _U), ("states", _U), ("errors_n", _U), ("max_ns", _U),
-                ("fatal_codes", _U * 16), ("fault_map", _U * 32), ("api", HdApi), ("errors", Error * ERRORS), ("hist", _U * HIST),
+                ("fatal_codes", _U * 16), ("loop_end_codes", _U * 8), ("fault_map", _U * 32), ("api", HdApi), ("errors", Error * ERRORS), ("hist", _U * HIST),
                 ("dev", Dev * MAX_DEV)]
 
 
@@ -108,12 +110,21 @@ def load() -> ctypes.CDLL:
     lib.servo_set_command.argtypes = [ctypes.POINTER(Dev), _I, _I, _I, _D, _D, _D]
     lib.servo_clear_faults.restype = None
     lib.servo_clear_faults.argtypes = [ctypes.POINTER(Dev)]
+    lib.servo_reenable_force.restype = None
+    lib.servo_reenable_force.argtypes = [ctypes.POINTER(Dev)]
     lib.servo_get_reading.restype = ctypes.c_int
     lib.servo_get_reading.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(RawReading)]
     lib.servo_choose.restype = _I
     lib.servo_choose.argtypes = [ctypes.POINTER(Command), _I, _I, _U, _I, ctypes.POINTER(_D)]
     lib.servo_clamp.restype = ctypes.c_int
     lib.servo_clamp.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_D), _D, ctypes.POINTER(_D), ctypes.POINTER(_D)]
+    # test entry points only (tests/omni_bridge/test_servo.py)
+    lib.servo_test_write_commands.restype = _I
+    lib.servo_test_write_commands.argtypes = [ctypes.POINTER(Dev), _I, _I, _I, ctypes.POINTER(_I), _I]
+    lib.servo_test_read_commands.restype = None
+    lib.servo_test_read_commands.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_I), ctypes.POINTER(_I)]
+    lib.servo_test_write_readings.restype = _I
+    lib.servo_test_write_readings.argtypes = [ctypes.POINTER(Dev), ctypes.POINTER(_I)]
     return lib
 
 
@@ -125,16 +136,22 @@ class Servo:
     """The shared structure and the tick's entry point, for one HD library."""
 
     def __init__(self, hd_lib: ctypes.CDLL, servo_period_ns: int, ticks_per_state: int, force: bool,
-                 fatal_codes: list[int], fault_of_error: dict[int, int], wake_fd: int = -1):
+                 fatal_codes: list[int], fault_of_error: dict[int, int], wake_fd: int = -1,
+                 loop_end_codes: list[int] = (), rt_priority: int = 0, rt_cpus: list[int] = ()):
         self.lib = load()
         self.shared = Shared()
         s = self.shared
         s.servo_period_ns, s.ticks_per_state, s.force, s.wake_fd = servo_period_ns, ticks_per_state, int(force), wake_fd
         s.last_state_seq, s.zero_ticks_left = -1, -1
-        if len(fatal_codes) > 15 or len(fault_of_error) > 15:
-            raise ValueError("servo.c holds at most 15 fatal codes and 15 fault mappings")
+        if len(fatal_codes) > 15 or len(fault_of_error) > 15 or len(loop_end_codes) > 7:
+            raise ValueError("servo.c holds at most 15 fatal codes, 7 loop-end codes and 15 fault mappings")
         for i, code in enumerate(fatal_codes):
             s.fatal_codes[i] = code
+        for i, code in enumerate(loop_end_codes):     # fatal even from a calibration call
+            s.loop_end_codes[i] = code
+        # the servo thread alone: SCHED_FIFO and its CPUs, from inside its first tick
+        s.rt_priority = rt_priority
+        s.rt_cpus = sum(1 << c for c in set(rt_cpus))
         for i, (code, bits) in enumerate(fault_of_error.items()):
             s.fault_map[2 * i], s.fault_map[2 * i + 1] = code, bits
         for field, name in zip((f for f, _ in HdApi._fields_), API_SYMBOLS):
@@ -142,7 +159,6 @@ class Servo:
         # the tick itself, as the HD library will call it: a C function, no Python on that thread
         self.callback = hd.CALLBACK(_addr(self.lib.servo_tick))
         self.user_data = ctypes.c_void_p(ctypes.addressof(s))
-        self._raw = RawReading()
 
     def add_device(self, handle: int, watchdog_ns: int, to_hd: list[list[float]], to_paper: list[list[float]],
                    continuous_mnm: Vec3, peak_mnm: Vec3, budget_mnm2s: Vec3, warm_fraction: float,
@@ -173,9 +189,18 @@ class Servo:
     def clear_faults(self, i: int) -> None:
         self.lib.servo_clear_faults(ctypes.byref(self.shared.dev[i]))
 
-    def reading(self, i: int) -> Reading:
-        r = self._raw
-        self.lib.servo_get_reading(ctypes.byref(self.shared.dev[i]), ctypes.byref(r))
+    def reenable_force(self, i: int) -> None:
+        """An explicit reset: the device's next frame turns force output on if it is off."""
+        self.lib.servo_reenable_force(ctypes.byref(self.shared.dev[i]))
+
+    def reading(self, i: int) -> Reading | None:
+        """Device i's last tick, whole: None if the read gave up (the tick stopped in the
+        middle of a write: never the fields of two ticks). Each call copies into a buffer of
+        its own, so the publisher and the main thread (--check-pose, --fit-joint-map) never
+        fill one another's."""
+        r = RawReading()
+        if not self.lib.servo_get_reading(ctypes.byref(self.shared.dev[i]), ctypes.byref(r)):
+            return None
         return Reading(r.tick, tuple(r.q_hd), tuple(r.position_mm), tuple(r.applied_nm), r.buttons & 0xFFFF_FFFF,
                        r.calibration, r.flags, r.faults, tuple(r.temperature[:6]))
 
@@ -203,3 +228,11 @@ class Servo:
             return float(HIST)
 
         return {"count": n, "p50": pct(0.5), "p99": pct(0.99), "max": round(s.max_ns / 1000, 1)}
+
+    def measured_rate(self) -> dict:
+        """The servo loop as it ran: its mean rate over the run [Hz] and the longest
+        interval between two ticks [µs] (what the i²t budget is charged with)."""
+        s = self.shared
+        n, span_ns = s.callbacks, s.last_t0_ns - s.start_ns
+        rate = round((n - 1) / (span_ns * 1e-9), 2) if n > 1 and span_ns > 0 else None
+        return {"rate_hz": rate, "interval_max_us": round(s.interval_max_ns / 1000, 1)}

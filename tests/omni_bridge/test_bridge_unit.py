@@ -128,8 +128,8 @@ def test_a_torque_limit_above_the_units_rating_is_refused_naming_both(bridge_loo
 
 def test_the_peak_lasts_peak_time_s_then_the_clamp_is_the_continuous_rating(bridge_loop, answerer):
     """Asked for 0.3 N·m on the shoulder without end: the unit gives it while the i²t budget
-    lasts (the peak clamp for bridge.peak_time_s, longer below it), then its continuous
-    rating (0.88 N at 0.133 m), flagged CLAMPED."""
+    lasts (the peak clamp for bridge.peak_time_s, longer below it; charged over the time
+    each torque was held), then its continuous rating (0.88 N at 0.133 m), flagged CLAMPED."""
     h = bridge_loop(bridge__peak_time_s=0.5)
     h.fake.set_angles(Q0_HD, hold=True)
     bridge = h.start_bridge()
@@ -140,15 +140,22 @@ def test_the_peak_lasts_peak_time_s_then_the_clamp_is_the_continuous_rating(brid
     bridge.send_signal(signal.SIGTERM)
     assert bridge.wait(15) == 0
     log = [t[1] for *_, t in h.fake.torques(since=n0)]
-    first = next(i for i, v in enumerate(log) if v != 0.0)
-    last_peak = max(i for i, v in enumerate(log) if abs(v - 300.0) < 1e-6)
-    at_peak = sum(1 for v in log if abs(v - 300.0) < 1e-6)
-    # i²t: the budget (peak² − cont²)·peak_time_s with the shoulder's peak clamp of 350 mN·m,
-    # spent at (300² − cont²) a second; a tick of zero in between (no fresh command) gives some back
+    timed = h.fake.timed_torques(since=n0)
+    # i²t: the budget (peak² − cont²)·peak_time_s with the shoulder's peak clamp of 350
+    # mN·m, charged (τ² − cont²) for as long as each torque was held, on the fake's own
+    # clock (a late tick holds its torque longer and spends more; a tick of zero in between,
+    # no fresh command, gives some back): the clamp falls to continuous where it is spent
     c2 = CONTINUOUS_MNM ** 2
-    expected = (350.0 ** 2 - c2) * 0.5 / ((300.0 ** 2 - c2) * 1e-3)
-    zeros = sum(1 for v in log[first:last_peak] if v == 0.0)
-    assert expected - 3 <= at_peak <= expected + 3 + zeros * c2 / (300.0 ** 2 - c2), (at_peak, expected, zeros)
+    budget, spent, spent_at = (350.0 ** 2 - c2) * 0.5, 0.0, None
+    for k in range(1, len(timed)):
+        (t_prev, tau_prev), (t, _) = timed[k - 1], timed[k]
+        spent = max(0.0, spent + (tau_prev[1] ** 2 - c2) * (t - t_prev))
+        if spent >= budget:
+            spent_at = k
+            break
+    limited_at = next(k for k, v in enumerate(log) if abs(v - CONTINUOUS_MNM) < 1e-6)
+    assert spent_at is not None and abs(limited_at - spent_at) <= 2, (limited_at, spent_at)
+    assert all(abs(v - 300.0) < 1e-6 for v in log[:limited_at] if v != 0.0)
     shoulder = [v for v in log if v != 0.0]
     tail = shoulder[-500:]
     assert all(abs(v - CONTINUOUS_MNM) < 1e-6 for v in tail), tail[:5]
@@ -245,3 +252,116 @@ def test_a_failure_of_the_bridges_own_python_side_zeroes_and_exits_1(bridge_loop
     assert tuple(h.fake.dev(0).torque_mnm) == (0.0, 0.0, 0.0)
     text = h.bridge_log.read_text()
     assert "publisher: " in text and "Traceback" not in text, text
+
+
+DEFAULT_MAP = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute",
+               "frame_offset_mm": [0.0, 0.0, 0.0]}
+
+
+@pytest.mark.parametrize("raised_at", ["check_calibration", "end_frame"])
+def test_a_comm_error_a_calibration_update_could_swallow_ends_the_bridge(bridge_loop, answerer, raised_at):
+    """Two devices, the second one needing a calibration update at every tick. HD_COMM_ERROR
+    raised after the tick's first drain and before the update (from the second device's
+    calibration check, or from the first device's hdEndFrame in the same tick): the update's
+    own drain must not take it. The bridge zeroes every device from the next tick on and
+    exits 1."""
+    h = bridge_loop(**{"bridge.devices": [
+        {"device_id": "omni0", "hd_device_name": None, "joint_map": DEFAULT_MAP},
+        {"device_id": "omni1", "hd_device_name": "Omni2", "joint_map": DEFAULT_MAP}]})
+    for i in (0, 1):
+        h.fake.set_angles(Q0_HD, i, hold=True)
+    stuck = h.fake.dev(1)
+    stuck.calibration, stuck.calibration_update_sticks = fakehd.HD_CALIBRATION_NEEDS_UPDATE, 1
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.0, 0.05, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON on omni0")
+    h.fake.wait(lambda: stuck.calibration_updates > 20, what="updates of the stuck device")
+    target = stuck if raised_at == "check_calibration" else h.fake.dev(0)
+    t0 = time.monotonic()
+    setattr(target, f"inject_error_{raised_at}", fakehd.HD_COMM_ERROR)
+    assert bridge.wait(10) == 1
+    exit_s = time.monotonic() - t0
+    fired = target.inject_fired_tick
+    assert fired > 0
+    after = [(k, dev, t) for k, dev, _, t in h.fake.torques() if h.fake.c.log[k % fakehd.LOG].tick > fired]
+    assert after and {dev for _, dev, _ in after} == {0, 1}
+    assert all(t == (0.0, 0.0, 0.0) for *_, t in after), after[:3]
+    assert all(tuple(h.fake.dev(i).torque_mnm) == (0.0, 0.0, 0.0) for i in (0, 1))
+    # zero from the tick after the error on: 1 ms at 1 kHz, far inside 100 ms
+    first_zero = min(h.fake.c.log[k % fakehd.LOG].tick for k, *_ in after)
+    assert first_zero == fired + 1, (first_zero, fired)
+    text = h.bridge_log.read_text()
+    assert "HD error 0x0302" in text and h.bridge_report()["fatal"].startswith("HD error 0x0302")
+    print(f"{raised_at}: zero from tick {first_zero - fired} after the error; the process exited after {exit_s:.3f} s")
+
+
+def test_the_servo_thread_alone_runs_at_the_real_time_priority_and_the_report_says(bridge_loop):
+    """realtime.sched_fifo_priority and bridge.servo_cpus go to the HD servo thread alone,
+    set from inside its first tick: the main thread, the publisher, Zenoh's threads stay at
+    normal scheduling (a process set to SCHED_FIFO before hdStartScheduler would give every
+    one of them the servo thread's priority). The exit report lists every thread."""
+    import os
+
+    cpu = min(os.sched_getaffinity(0))
+    h = bridge_loop(**{"realtime.sched_fifo_priority": 10, "bridge.servo_cpus": [cpu]})
+    h.fake.set_angles(Q0_HD, hold=True)
+    assert h.start_bridge("--duration", "2").wait(20) == 0
+    rep = h.bridge_report()["threads"]
+    rows = rep["threads"]
+    roles = [r["role"] for r in rows]
+    assert roles.count("servo") == 1 and roles.count("main") == 1 and roles.count("publisher") == 1, rows
+    assert len(rows) > 3                                # Zenoh's threads too
+    servo = next(r for r in rows if r["role"] == "servo")
+    if "refused" in rep["servo"]:
+        pytest.skip(f"the OS refused the servo thread's priority here: {rep['servo']}")
+    assert rep["servo"] == f"servo thread: SCHED_FIFO 10; CPUs [{cpu}]"
+    assert servo["policy"] == "SCHED_FIFO" and servo["priority"] == 10 and servo["cpus"] == [cpu]
+    others = [r for r in rows if r["role"] != "servo"]
+    assert all(r["policy"] not in ("SCHED_FIFO", "SCHED_RR") for r in others), others
+    assert rep["servo_above_others"] is True
+    assert "servo thread: SCHED_FIFO 10" in h.bridge_log.read_text()
+
+
+def test_an_encoder_reset_only_at_start_with_calibrate_after_the_operator_confirms(bridge_loop):
+    """A unit that offers only an encoder reset and is not calibrated: refused without
+    --calibrate, naming the command; --calibrate with anything but yes resets nothing; with
+    yes it resets once, before the servo loop, and serves."""
+    h = bridge_loop()
+    d = h.fake.dev(0)
+    d.calibration_styles, d.calibration = fakehd.HD_CALIBRATION_ENCODER_RESET, fakehd.HD_CALIBRATION_NEEDS_MANUAL_INPUT
+    h.fake.set_angles(Q0_HD, hold=True)
+    assert h.start_bridge("--duration", "5").wait(20) == 1
+    text = h.bridge_log.read_text()
+    assert "offers only an encoder reset" in text and f"run `omni-bridge --calibrate --config {h.cfg_path}`" in text, text
+    assert "Traceback" not in text and d.encoder_resets == 0 and d.torque_sets == 0
+    assert h.start_bridge("--calibrate", "--duration", "5", stdin="no\n").wait(20) == 1
+    assert "the encoder reset was not confirmed: nothing was reset" in h.bridge_log.read_text()
+    assert d.encoder_resets == 0 and d.calibration == fakehd.HD_CALIBRATION_NEEDS_MANUAL_INPUT
+    assert h.start_bridge("--calibrate", "--duration", "2", stdin="yes\n").wait(20) == 0
+    assert d.encoder_resets == 1 and d.encoder_resets_running == 0 and d.calibration == fakehd.HD_CALIBRATION_OK
+    assert "Put the arm at the unit's reset pose" in h.bridge_log.read_text()
+    assert h.bridge_report()["devices"]["omni0"]["encoder_reset_at_start"] is True
+
+
+def test_no_encoder_reset_inside_a_tick(bridge_loop, answerer):
+    """The same unit, calibrated at start, needing calibration again while it serves: the
+    tick never resets the encoders (wherever the arm is, that would leave an offset nothing
+    sees): calibration fault, no torque, and the bridge says what to run."""
+    h = bridge_loop()
+    d = h.fake.dev(0)
+    d.calibration_styles = fakehd.HD_CALIBRATION_ENCODER_RESET
+    h.fake.set_angles(Q0_HD, hold=True)
+    bridge = h.start_bridge()
+    a = answerer(h.cfg, (0.0, 0.05, 0.0))
+    a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+    d.calibration = fakehd.HD_CALIBRATION_NEEDS_UPDATE
+    a.wait(lambda m: m.faults & wire.FAULT_CALIBRATION, what="with the calibration fault")
+    n = h.fake.c.log_n
+    time.sleep(0.3)
+    assert all(t == (0.0, 0.0, 0.0) for *_, t in h.fake.torques(since=n))
+    assert d.calibration_updates == 0 and d.encoder_resets == 0 and d.calibration == fakehd.HD_CALIBRATION_NEEDS_UPDATE
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(15) == 0
+    text = h.bridge_log.read_text()
+    assert "offers only an encoder reset, which the bridge never does while it serves: no torque" in text, text
+    assert "omni-bridge --calibrate" in text

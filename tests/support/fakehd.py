@@ -14,6 +14,8 @@ MAGIC = 0x44484B46
 MAX_DEV, LOG, NTEMP = 2, 8192, 6
 
 HD_CALIBRATION_OK, HD_CALIBRATION_NEEDS_UPDATE, HD_CALIBRATION_NEEDS_MANUAL_INPUT = 0x5000, 0x5001, 0x5002
+HD_CALIBRATION_ENCODER_RESET, HD_CALIBRATION_AUTO, HD_CALIBRATION_INKWELL = 1, 2, 4
+DEFAULT_CALIBRATION_STYLES = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET
 HD_EXCEEDED_MAX_FORCE, HD_EXCEEDED_MAX_VELOCITY, HD_WARM_MOTORS = 0x201, 0x203, 0x200
 HD_COMM_ERROR, HD_COMM_CONFIG_ERROR, HD_TIMER_ERROR = 0x302, 0x303, 0x304
 HD_INVALID_VALUE = 0x101
@@ -43,18 +45,22 @@ class FakeDev(ctypes.Structure):
                 ("hand_center_rad", ctypes.c_double * 3), ("hand_amplitude_rad", ctypes.c_double * 3),
                 ("hand_period_s", ctypes.c_double * 3), ("hand_t_s", ctypes.c_double),
                 ("torque_sets", ctypes.c_uint64), ("nonzero_while_disabled", ctypes.c_uint64),
+                ("inject_fired_tick", ctypes.c_uint64),
                 ("hold", ctypes.c_int32), ("calibration", ctypes.c_int32), ("inject_error", ctypes.c_int32),
+                ("inject_error_check_calibration", ctypes.c_int32), ("inject_error_end_frame", ctypes.c_int32),
                 ("buttons", ctypes.c_int32), ("initialized", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
                 ("disabled", ctypes.c_int32), ("calibration_updates", ctypes.c_int32),
                 ("true_sign", ctypes.c_int32 * 3), ("true_elbow_relative", ctypes.c_int32),
                 ("force_off_next", ctypes.c_int32), ("calibration_error", ctypes.c_int32),
-                ("hand", ctypes.c_int32), ("spare", ctypes.c_int32),
+                ("hand", ctypes.c_int32), ("calibration_update_sticks", ctypes.c_int32),
+                ("calibration_styles", ctypes.c_int32), ("encoder_resets", ctypes.c_int32),
+                ("encoder_resets_running", ctypes.c_int32), ("spare", ctypes.c_int32),
                 ("name", ctypes.c_char * 32), ("model", ctypes.c_char * 32)]
 
 
 class FakeLog(ctypes.Structure):
     _fields_ = [("tick", ctypes.c_uint64), ("dev", ctypes.c_int32), ("force_enabled", ctypes.c_int32),
-                ("torque_mnm", ctypes.c_double * 3)]
+                ("torque_mnm", ctypes.c_double * 3), ("t_s", ctypes.c_double)]
 
 
 class FakeControl(ctypes.Structure):
@@ -84,6 +90,7 @@ class Control:
         for i, name in enumerate((b"Default Device", b"Omni2")):
             d = self.c.dev[i]
             d.calibration = HD_CALIBRATION_OK
+            d.calibration_styles = DEFAULT_CALIBRATION_STYLES
             d.name = name
             d.model = DEFAULT_MODEL
             d.true_sign[:] = DEFAULT_TRUE_SIGN
@@ -113,6 +120,13 @@ class Control:
         d.true_sign[:] = tuple(sign)
         d.true_offset_rad[:] = tuple(offset_rad)
         d.true_elbow_relative = 1 if elbow_relative else 0
+
+    def timed_torques(self, since: int = 0, dev: int = 0) -> list[tuple[float, tuple[float, float, float]]]:
+        """(monotonic time [s], torque [mN·m]) of every frame of device `dev` that set a joint
+        torque since log index `since`: when each took effect."""
+        n = self.c.log_n
+        return [(e.t_s, tuple(e.torque_mnm)) for e in (self.c.log[k % LOG] for k in range(max(since, n - LOG), n))
+                if e.dev == dev]
 
     def torques(self, since: int = 0, dev: int | None = None) -> list[tuple[int, int, bool, tuple[float, float, float]]]:
         """(log index, device, force enabled, torque [mN·m]) of every frame that set a joint
