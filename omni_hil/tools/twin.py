@@ -123,11 +123,14 @@ def rerun(cfg: OmniConfig, logged: list, plant: dict[str, Any] | None,
             "sim_error_m_series": np.array([math.dist(a, b) for a, b in zip(xs, [d.x_ref_m for d in logged[:n]])])}
 
 
-def logged_tracking(cfg: OmniConfig, logged: list) -> float:
+def logged_tracking(cfg: OmniConfig, logged: list) -> tuple[float, bool]:
+    """The log's rms error against x_ref, and whether its law tracks x_ref at all
+    (``Law.tracks_reference``: an excitation's error against x_ref means nothing)."""
     acc = SummaryAccumulator(cfg)
     for d in logged:
         acc.add(d)
-    return acc.result()["rms_error_m"]
+    s = acc.result()
+    return s["rms_error_m"], s.get("tracks_reference", True)
 
 
 def compare(log: Path, plant_file: Path, progress: Callable[[int], None] | None = None,
@@ -138,8 +141,9 @@ def compare(log: Path, plant_file: Path, progress: Callable[[int], None] | None 
     plant = plant_sections(plant_file)
     twin = rerun(cfg, logged, plant, progress)
     nominal = rerun(cfg, logged, None, None if progress is None else (lambda done: progress(len(logged) + done)))
-    rms_log = logged_tracking(cfg, logged)
+    rms_log, tracks = logged_tracking(cfg, logged)
     out = {"log": str(log), "plant": str(plant_file), "cycles": len(logged), "logged_rms_error_m": rms_log,
+           "tracks_reference": tracks,
            "twin": twin, "nominal": nominal, "device_zeroed_periods": len(zeroed),
            "device_zeroed_first_s": zeroed[0] if zeroed else None}
     for k in ("twin", "nominal"):
@@ -154,6 +158,7 @@ def body(r: dict[str, Any]) -> dict[str, Any]:
     """twin.json: the figures without the series."""
     strip = lambda d: {k: v for k, v in d.items() if not k.endswith("_series")}   # noqa: E731
     return {"log": r["log"], "plant": r["plant"], "cycles": r["cycles"], "logged_rms_error_m": r["logged_rms_error_m"],
+            "tracks_reference": r["tracks_reference"],
             "device_zeroed_periods": r["device_zeroed_periods"], "device_zeroed_first_s": r["device_zeroed_first_s"],
             "twin": strip(r["twin"]), "nominal": strip(r["nominal"])}
 
@@ -162,11 +167,14 @@ def format_report(r: dict[str, Any]) -> str:
     rows = [("", "twin", "nominal emulator")]
     t, n = r["twin"], r["nominal"]
     mm = lambda v: f"{v * 1e3:.4f} mm"   # noqa: E731
-    rows += [("rms tracking error, log", mm(r["logged_rms_error_m"]), mm(r["logged_rms_error_m"])),
-             ("rms tracking error, sim", mm(t["sim_rms_error_m"]), mm(n["sim_rms_error_m"])),
-             ("  relative to the log", f"{t['tracking_rms_relative_difference'] * 100:+.1f} %",
-              f"{n['tracking_rms_relative_difference'] * 100:+.1f} %"),
-             ("rms θ difference", f"{t['rms_theta_difference_rad'] * 1e3:.3f} mrad",
+    if r.get("tracks_reference", True):
+        rows += [("rms tracking error, log", mm(r["logged_rms_error_m"]), mm(r["logged_rms_error_m"])),
+                 ("rms tracking error, sim", mm(t["sim_rms_error_m"]), mm(n["sim_rms_error_m"])),
+                 ("  relative to the log", f"{t['tracking_rms_relative_difference'] * 100:+.1f} %",
+                  f"{n['tracking_rms_relative_difference'] * 100:+.1f} %")]
+    else:   # the law tracks a reference of its own (an excitation): the θ and x rows are the gap
+        rows += [("rms tracking error", "—", "—")]
+    rows += [("rms θ difference", f"{t['rms_theta_difference_rad'] * 1e3:.3f} mrad",
               f"{n['rms_theta_difference_rad'] * 1e3:.3f} mrad"),
              ("rms x difference", mm(t["rms_x_difference_m"]), mm(n["rms_x_difference_m"])),
              ("max x difference", mm(t["max_x_difference_m"]), mm(n["max_x_difference_m"])),

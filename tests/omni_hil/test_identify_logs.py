@@ -142,3 +142,16 @@ def test_a_slow_log_is_refused_to_fit_but_validates_a_fit(excitation_log, paper_
     body = json.loads((out / "identification.json").read_text())
     assert body["validation"] is not None and len(body["validation"]["residual_rms_nm"]) == 3
     assert (out / "twin.yaml").is_file()
+
+
+def test_the_twin_of_an_excitation_reports_no_tracking_error(excitation_log, tmp_path, capsys):
+    """An excitation tracks a joint trajectory of its own: the twin's report shows the θ and
+    x gap, and a dash for the error against x_ref (it printed 113.7 mm, meaningless)."""
+    assert cli.main(["identify", str(excitation_log), "--out", str(tmp_path / "id")]) == 0
+    capsys.readouterr()
+    assert cli.main(["twin", str(excitation_log), "--plant", str(tmp_path / "id" / "twin.yaml"),
+                     "--out", str(tmp_path / "tw"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"rms tracking error\s+—\s+—", out) and "relative to the log" not in out, out
+    assert "rms θ difference" in out
+    assert json.loads((tmp_path / "tw" / "twin.json").read_text())["tracks_reference"] is False
