@@ -27,6 +27,7 @@ import numpy as np
 
 from omni_hil.config import OmniConfig
 from omni_hil.control.kinematics import forward
+from omni_hil.control.metrics import no_negative_zero
 from omni_hil.control.laws import pd_gravity
 from omni_hil.runtime import cli_args
 from omni_hil.runtime.cli_args import add_config_args, positive_seconds
@@ -36,7 +37,8 @@ from . import hd
 
 
 def _vec(v, scale: float = 1.0, fmt: str = "+.1f") -> str:
-    return "[" + ", ".join(f"{x * scale:{fmt}}" for x in v) + "]"
+    """[a, b, c] of v×scale; a negative value that rounds to zero shows as +0.0, not -0.0."""
+    return "[" + ", ".join(no_negative_zero(x * scale, "{:" + fmt + "}") for x in v) + "]"
 
 
 def confirm_reset(dev) -> bool:

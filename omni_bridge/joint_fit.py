@@ -34,6 +34,7 @@ from typing import Iterable, NamedTuple
 import numpy as np
 
 from omni_hil.control.kinematics import forward
+from omni_hil.control.metrics import no_negative_zero
 from omni_hil.types import Vec3
 
 from .joint_map import JointMap
@@ -221,8 +222,7 @@ def fit_to_yaml(fit: Fit) -> str:
     """The ``joint_map`` block for bridge.devices[].joint_map, with a comment line on the fit."""
 
     def vec(v, digits):
-        # round(...) + 0.0: a negative value that rounds to zero prints 0.000, not -0.000
-        return "[" + ", ".join(f"{round(float(x), digits) + 0.0:.{digits}f}" for x in v) + "]"
+        return "[" + ", ".join(no_negative_zero(float(x), f"{{:.{digits}f}}") for x in v) + "]"
 
     return (f"# fitted to n = {fit.n} samples: rms {fit.rms_mm:.3f} mm, max {fit.max_mm:.3f} mm; "
             f"next best map rms {fit.runner_up_rms_mm:.3f} mm\n"

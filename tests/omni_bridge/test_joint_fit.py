@@ -146,3 +146,12 @@ def test_the_yaml_block_prints_no_negative_zero():
     block = fit_to_yaml(fit)
     assert "-0.0" not in block, block
     assert "offset_rad: [0.000000, 0.250000, 0.000000]" in block and "frame_offset_mm: [0.000, 12.500, -3.250]" in block
+
+
+def test_the_fits_printed_line_shows_no_negative_zero():
+    """--fit-joint-map's summary line printed frame_offset_mm [-0.0, -0.0, -0.0] for a fit of
+    exactly zero (a rehearsal on the fake HD library)."""
+    from omni_bridge.cli import _vec
+
+    assert _vec([-0.0, -0.04, 1.26]) == "[+0.0, +0.0, +1.3]"
+    assert _vec([-0.06]) == "[-0.1]"
