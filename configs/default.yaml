@@ -202,8 +202,16 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   devices:
     - device_id: null                   # null: transport.device_id
       hd_device_name: null              # null: HD_DEFAULT_DEVICE
-      joint_map:                        # published conventions (ROS drivers); CHECK ON THE UNIT with --check-pose
-        sign: [-1, 1, 1]                # the ROS drivers negate the turret
+      joint_map:                        # from public sources (below); CHECK ON THE UNIT: --fit-joint-map, --check-pose
+        # sign: the HD position frame is the paper's, turret unsigned (s1 = +1):
+        #  - WPI-AIM ros_geomagic, device_node.cpp: publishes HD_CURRENT_POSITION unchanged, and its
+        #    pose at q = 0, (0, -110, -35) mm, is f(0) of Eq. 40 (ly 23 mm, lz 168 mm);
+        #  - Ubitrack, FWKinematicPhantom: x = -sin(q0) * reach, Eq. 40 with s1 = +1.
+        # The ROS drivers' negated turret (Geomagic_Touch_ROS_Drivers: waist = -j0) is their URDF's
+        # convention, not the HD frame's; the old default -1 came from it. The fit decides on the unit
+        # (the interlock cannot tell near θ1 = 0: docs/real-omni.md), and only a torque on the unit
+        # shows which way a joint's torque turns it.
+        sign: [1, 1, 1]
         offset_rad: [0.0, 0.0, 0.0]
         hd_elbow: absolute              # OpenHaptics reports θ3 absolute, like the paper (ROS: j2 − j1 is relative)
         frame_offset_mm: [0.0, 0.0, 0.0]  # HD_CURRENT_POSITION − 1000 f(θ): measure it with --fit-joint-map

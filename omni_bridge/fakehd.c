@@ -213,9 +213,10 @@ static void defaults(struct fake_control *c) {
         struct fake_dev *d = &c->dev[i];
         d->calibration = HD_CALIBRATION_OK;
         d->calibration_styles = HD_CALIBRATION_INKWELL | HD_CALIBRATION_ENCODER_RESET;
-        /* the bridge's default joint map and the kinematics' geometry: a default bridge
+        /* the bridge's default joint map (the HD frame as public drivers have it: Eq. 40 of
+         * the HD angles, turret unsigned) and the kinematics' geometry: a default bridge
          * sees a position consistent with its angles */
-        d->true_sign[0] = -1; d->true_sign[1] = 1; d->true_sign[2] = 1;
+        d->true_sign[0] = 1; d->true_sign[1] = 1; d->true_sign[2] = 1;
         d->l1_m = 0.133; d->l2_m = 0.133; d->ly_m = 0.023; d->lz_m = 0.168;
         d->nominal_max_force_n = 3.3;            /* the Omni's rating */
         d->nominal_max_continuous_force_n = 0.88;

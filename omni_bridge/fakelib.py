@@ -28,7 +28,7 @@ SETTINGS = {
     "FAKEHD_HAND_CENTER_RAD": "the sweep's centre per joint, paper frame (default 0,0.45,0.15) [rad]",
     "FAKEHD_HAND_AMPLITUDE_RAD": "its amplitude per joint (default 0.7,0.4,0.35) [rad]",
     "FAKEHD_HAND_PERIOD_S": "its period per joint (default 17,11,7) [s]",
-    "FAKEHD_TRUE_SIGN": "the unit's true joint map, θ = S·A·q + o: S (default -1,1,1, the bridge's default)",
+    "FAKEHD_TRUE_SIGN": "the unit's true joint map, θ = S·A·q + o: S (default 1,1,1, the bridge's default)",
     "FAKEHD_TRUE_OFFSET_RAD": "its o (default 0,0,0) [rad]",
     "FAKEHD_TRUE_ELBOW": "its A: absolute (the default) or relative",
     "FAKEHD_FRAME_OFFSET_MM": "added to the device's tip position, HD_CURRENT_POSITION (default 0,0,0) [mm]",

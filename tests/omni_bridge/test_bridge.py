@@ -54,11 +54,14 @@ def _start(h, *bridge_args):
 
 @pytest.mark.parametrize("rate", [100.0, 1000.0])
 def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the_clamp(bridge_loop, rate):
-    overrides = dict(TOLERANT)
+    # a unit whose turret turns the other way, and the config that says so: the torques
+    # must arrive through the map, not as sent
+    overrides = {**TOLERANT, "bridge.devices.0.joint_map.sign": [-1, 1, 1]}
     if rate == 1000.0:
         overrides.update({"loop__rate_hz": 1000.0, "estimator__stages": 2, "device__watchdog_periods": 50.0,
                           "daemon__stale_after_periods": 100.0})
     h = bridge_loop(**overrides)
+    h.fake.set_true_map(sign=(-1, 1, 1))
     bridge = _start(h)
     watcher = h.watch_states()
     h.running()
@@ -197,7 +200,7 @@ def test_a_5_ms_callback_shows_in_the_callback_timing(bridge_loop):
 
 def test_a_device_that_does_not_open_is_one_clear_line_and_exit_1(bridge_loop):
     h = bridge_loop(**{"bridge.devices": [{"device_id": None, "hd_device_name": "Default PHANToM",
-                                            "joint_map": {"sign": [-1, 1, 1], "offset_rad": [0, 0, 0],
+                                            "joint_map": {"sign": [1, 1, 1], "offset_rad": [0, 0, 0],
                                                           "hd_elbow": "absolute", "frame_offset_mm": [0, 0, 0]}}]})
     bridge = h.start_bridge("--duration", "5")
     assert bridge.wait(15) == 1
@@ -232,7 +235,7 @@ def test_one_bridge_serves_two_devices_each_under_its_own_id(bridge_loop, tmp_pa
     from omni_hil.config import with_overrides
     from omni_hil.tools.demo import write_config
 
-    dmap = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute", "frame_offset_mm": [0.0, 0.0, 0.0]}
+    dmap = {"sign": [1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute", "frame_offset_mm": [0.0, 0.0, 0.0]}
     h = bridge_loop(**TOLERANT, **{"bridge.devices": [
         {"device_id": "omni0", "hd_device_name": None, "joint_map": dmap},
         {"device_id": "omni1", "hd_device_name": "Omni2", "joint_map": dmap}]})

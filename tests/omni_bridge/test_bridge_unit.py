@@ -180,9 +180,9 @@ def test_force_output_turned_off_by_the_library_is_a_fault_and_zero_torque(bridg
 
 
 def test_a_wrong_turret_sign_refuses_torque_and_says_why(bridge_loop, answerer):
-    """The position interlock: the config's joint map says turret +1, the unit's is −1; with
+    """The position interlock: the config's joint map says turret −1, the unit's is +1; with
     the turret away from zero f(θ) and the device's own position disagree: no torque ever."""
-    h = bridge_loop(**{"bridge.devices.0.joint_map.sign": [1, 1, 1]})
+    h = bridge_loop(**{"bridge.devices.0.joint_map.sign": [-1, 1, 1]})
     h.fake.set_angles((0.3, -0.26, -0.5), hold=True)
     bridge = h.start_bridge()
     a = answerer(h.cfg, (0.05, 0.05, 0.05))
@@ -254,7 +254,7 @@ def test_a_failure_of_the_bridges_own_python_side_zeroes_and_exits_1(bridge_loop
     assert "publisher: " in text and "Traceback" not in text, text
 
 
-DEFAULT_MAP = {"sign": [-1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute",
+DEFAULT_MAP = {"sign": [1, 1, 1], "offset_rad": [0.0, 0.0, 0.0], "hd_elbow": "absolute",
                "frame_offset_mm": [0.0, 0.0, 0.0]}
 
 

@@ -63,7 +63,7 @@ def test_the_mirror_has_the_c_layout_and_a_fresh_file_the_same_defaults(fake_hd_
     with open(tmp_path / "fresh", "r+b") as f, mmap.mmap(f.fileno(), 0) as mm:
         c = FakeControl.from_buffer(mm)
         d = c.dev[1]
-        assert list(d.true_sign) == [-1, 1, 1] and (d.l1_m, d.l2_m, d.ly_m, d.lz_m) == (0.133, 0.133, 0.023, 0.168)
+        assert list(d.true_sign) == [1, 1, 1] and (d.l1_m, d.l2_m, d.ly_m, d.lz_m) == (0.133, 0.133, 0.023, 0.168)
         assert list(d.temperature) == [0.2] * 6 and d.model == b"PHANTOM Omni (fake)"
         del c, d
 

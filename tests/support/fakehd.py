@@ -24,7 +24,7 @@ HD_NOMINAL_MAX_FORCE, HD_NOMINAL_MAX_CONTINUOUS_FORCE, HD_MOTOR_TEMPERATURE = 0x
 
 # what a fresh control file holds per device (the C side's attach() sets the same): the
 # bridge's default joint map and the kinematics' geometry, the Omni's force rating
-DEFAULT_TRUE_SIGN = (-1, 1, 1)
+DEFAULT_TRUE_SIGN = (1, 1, 1)
 DEFAULT_GEOMETRY_M = (0.133, 0.133, 0.023, 0.168)          # l1, l2, ly, lz
 DEFAULT_NOMINAL_MAX_FORCE_N, DEFAULT_NOMINAL_MAX_CONTINUOUS_FORCE_N = 3.3, 0.88
 DEFAULT_TEMPERATURE = 0.2
