@@ -182,7 +182,7 @@ emulator:
     payload_kg: 0.0
 
 bridge:                                 # omni-bridge: a real Omni through OpenHaptics (docs/real-omni.md)
-  library: null                         # null: libHD.so (Linux) or HD.dll (Windows) on the loader's path
+  library: null                         # null: libHD.so on the loader's path (omni-bridge: Linux only)
   servo_rate_hz: 1000.0                 # the Omni's servo loop; a state every 1000 / loop.rate_hz ticks
   calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose; encoder_reset only at start (--calibrate)
   check_pose_rate_hz: 5.0

@@ -1,7 +1,10 @@
 """The OpenHaptics HD library over ctypes: every function omni-bridge calls is declared
 here, once, with its exact argument and return types (HD/hdDefines.h, hdDevice.h,
-hdScheduler.h of OpenHaptics 3.x on Linux x86-64 and Windows), so that no call site can
-truncate a handle or misread a struct. Nothing here decides anything."""
+hdScheduler.h of OpenHaptics 3.x on Linux x86-64), so that no call site can truncate a
+handle or misread a struct. Nothing here decides anything.
+
+Linux only: the servo tick (servo.c) uses POSIX clocks, Linux thread scheduling and GCC
+atomics, and is built and tested there alone; ``load`` refuses another platform."""
 
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ HDCallbackCode = ctypes.c_uint
 HDboolean = ctypes.c_ubyte
 HDushort = ctypes.c_ushort
 HDulong = ctypes.c_ulong
-HDSchedulerHandle = ctypes.c_ulong     # unsigned long: 8 bytes on Linux x86-64, 4 on Windows
+HDSchedulerHandle = ctypes.c_ulong     # unsigned long: 8 bytes on Linux x86-64
 HDlong = ctypes.c_long
 HDint = ctypes.c_int
 HDdouble = ctypes.c_double
@@ -31,9 +34,9 @@ class HDErrorInfo(ctypes.Structure):
     _fields_ = [("errorCode", HDerror), ("internalErrorCode", ctypes.c_int), ("hHD", HHD)]
 
 
-# The servo callback: HDCallbackCode (*)(void *userData). CFUNCTYPE (cdecl): the 64-bit
-# calling convention on Linux and Windows alike (load() refuses a 32-bit Python, where
-# HDCALLBACK would be __stdcall). The bridge passes the C tick (servo.c) through it.
+# The servo callback: HDCallbackCode (*)(void *userData). CFUNCTYPE: the C calling
+# convention of Linux x86-64 (load() refuses a 32-bit Python and other platforms). The
+# bridge passes the C tick (servo.c) through it.
 CALLBACK = ctypes.CFUNCTYPE(HDCallbackCode, ctypes.c_void_p)
 
 # --------------------------------------------------------------------- constants
@@ -122,16 +125,19 @@ class HDLibraryError(RuntimeError):
 
 
 def default_library_name() -> str:
-    return "HD.dll" if sys.platform == "win32" else "libHD.so"
+    return "libHD.so"
 
 
 def load(path: str | None = None) -> ctypes.CDLL:
     """The HD library with every symbol of SIGNATURES declared. ``path`` from
     ``bridge.library``; None finds it by name (the loader's search path, then
     ctypes.util.find_library("HD"))."""
+    if not sys.platform.startswith("linux"):
+        raise HDLibraryError(f"omni-bridge runs on Linux only, not {sys.platform}: its servo tick (omni_bridge/servo.c) "
+                             "uses POSIX clocks, Linux thread scheduling and GCC atomics, and nothing else is built "
+                             "or tested")
     if ctypes.sizeof(ctypes.c_void_p) != 8:
-        # On 32-bit builds the HD calls and callbacks are __stdcall (Windows) and the handle
-        # sizes differ: nothing here is declared or tested for that.
+        # the handle sizes differ on 32-bit builds: nothing here is declared or tested for that
         raise HDLibraryError("omni-bridge needs a 64-bit Python (the HD declarations are for 64-bit builds only)")
     candidates = [path] if path else [default_library_name(), ctypes.util.find_library("HD")]
     errors = []

@@ -435,7 +435,7 @@ class BridgeDeviceConfig(_Cfg):
 class BridgeConfig(_Cfg):
     """omni-bridge: the device side on a real Omni through the OpenHaptics HD library."""
 
-    library: str | None = Field(description="path of the HD library; null: found by name (libHD.so on Linux, HD.dll on Windows)")
+    library: str | None = Field(description="path of the HD library; null: libHD.so, found by name (omni-bridge runs on Linux only)")
     servo_rate_hz: Annotated[float, Field(ge=100.0, le=2000.0, description=(
         "HD scheduler rate, one servo callback per tick; a multiple of loop.rate_hz: a state every servo_rate/loop_rate ticks [Hz]"))]
     calibration_styles: list[Literal["auto", "inkwell", "encoder_reset"]] = Field(min_length=1, description=(

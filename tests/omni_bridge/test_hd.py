@@ -71,3 +71,13 @@ def test_hd_errors_map_to_the_protocols_fault_bits(code, bit, fatal):
     from omni_hil.protocol import wire
 
     assert classify([hd.HDErrorInfo(code, 0, 0)]) == (getattr(wire, bit), fatal)
+
+
+@pytest.mark.parametrize("platform", ["win32", "darwin"])
+def test_another_platform_than_linux_is_refused_in_one_line(monkeypatch, platform):
+    """The servo tick is built and tested on Linux alone: elsewhere the bridge says so
+    before it loads anything."""
+    monkeypatch.setattr(hd.sys, "platform", platform)
+    with pytest.raises(hd.HDLibraryError, match=f"omni-bridge runs on Linux only, not {platform}"):
+        hd.load("/nonexistent/libHD.so")
+    assert hd.default_library_name() == "libHD.so"
