@@ -196,6 +196,8 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   continuous_torque_nm: null            # null: the unit's continuous rating at the lever
   peak_time_s: 1.0                      # an assumption: no published i²t figure for the Omni
   motor_warm_fraction: 0.8              # normalised temperature: the warm-motors bit before the library's
+  motor_temperature_change_min: 1.0e-6  # a spread below this over the run: the temperature never changed
+  motor_temperature_flat_after_s: 10.0  # ... said once torque has been on this long (a USB Touch: flat at ~1e-10)
   pose_tolerance_mm: 5.0                # the position interlock (docs/real-omni.md)
   disable_device_on_exit: auto          # skipped on FireWire models, where it crashes
   servo_cpus: []                        # the HD servo thread's CPUs, set from its first tick; []: left as it is

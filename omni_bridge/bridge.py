@@ -89,6 +89,7 @@ class Served:
         self.resets_seen = 0
         self.reenables_said = 0
         self.readings_given_up = 0         # reads of the tick's reading that gave up (no state sent from them)
+        self.flat_said = False             # "motor temperature never changed", said once
         self.interlock: PoseInterlock | None = None     # set by the bridge when force output is on
 
 
@@ -363,6 +364,41 @@ class Bridge:
         return report(self)
 
 
+def thermal(bridge: Bridge, s: Served) -> dict:
+    """What guards the motors of one device: its temperature (HD_MOTOR_TEMPERATURE, if the
+    library has it and it changes) and the i²t budget. A temperature whose spread over the
+    run stays under bridge.motor_temperature_change_min on every motor, with torque on for
+    bridge.motor_temperature_flat_after_s, is not modelled by the unit (a USB Touch has been
+    reported flat at about 1e-10 under load): the budget is then the only guard."""
+    b, d = bridge.cfg.bridge, bridge.servo.dev(s.index)
+    on_s = round(d.torque_on_s, 3)
+    if not s.dev.reports_temperature:
+        return {"motor_temperature": None, "torque_on_s": on_s,
+                "thermal_guard": "the i²t budget only: the library has no motor temperature (HD_MOTOR_TEMPERATURE)"}
+    seen = [k for k in range(6) if d.temperature_max[k] >= d.temperature_min[k]]
+    spread = max((d.temperature_max[k] - d.temperature_min[k] for k in seen), default=0.0)
+    changed = bool(seen) and spread >= b.motor_temperature_change_min
+    if changed:
+        guard = "the motor temperature (motor_warm_fraction) and the i²t budget"
+    elif d.torque_on_s >= b.motor_temperature_flat_after_s:
+        guard = (f"the i²t budget only: the motor temperature never changed (spread {spread:.3g} with torque on for "
+                 f"{on_s:g} s): the unit does not model it")
+    else:
+        guard = (f"not known yet: the motor temperature has not changed, but torque was on for only {on_s:g} s "
+                 f"(bridge.motor_temperature_flat_after_s: {b.motor_temperature_flat_after_s:g} s)")
+    return {"motor_temperature": {"peak": round(d.temperature_peak, 6), "spread": spread, "changed": changed},
+            "torque_on_s": on_s, "thermal_guard": guard}
+
+
+def flat_temperature_note(bridge: Bridge, s: Served) -> str | None:
+    """The line (and systemd status) once a device's motor temperature is known not to
+    change, or it has none; None until then."""
+    t = thermal(bridge, s)
+    if t["thermal_guard"].startswith("the i²t budget only"):
+        return f"{s.device_id}: {t['thermal_guard'].replace('the i²t budget only: ', '')}: the i²t budget is the only thermal guard"
+    return None
+
+
 _POLICIES = {getattr(os, n): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")
              if hasattr(os, n)}
 
@@ -439,6 +475,7 @@ def report(bridge: Bridge) -> dict:
             "daemon_resets_seen": s.resets_seen, "force_reenables": d.force_reenables,
             "readings_given_up": s.readings_given_up, "encoder_reset_at_start": s.dev.encoder_reset_done,
             "motor_temperature_peak": round(d.temperature_peak, 4) if s.dev.reports_temperature else None,
+            **thermal(bridge, s),
             "pose_error_max_mm": round(lock.error_max_mm, 2) if lock else None, "pose_refused": lock.refused if lock else None,
             "faults": s.side.faults, "hd_errors": s.dev.errors[-10:]}
     return out
@@ -493,7 +530,7 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         return 1
     end = None if duration_s is None else time.monotonic() + duration_s
     last_callbacks = -1
-    said_servo = False
+    said_servo, said_flat = False, []
     while not proc.stop.is_set() and not bridge.fatal_published and not bridge.publisher_failed:
         timeout = 0.2 if end is None else max(0.0, min(0.2, end - time.monotonic()))
         bridge.wake.wait(timeout)
@@ -506,6 +543,12 @@ def _serve(bridge: Bridge, proc: Process, duration_s: float | None) -> int:
         if not said_servo and (note := servo_thread_note(bridge)) is not None:
             said_servo = True
             proc.say(note)
+        for s in bridge.served:                  # said once per device, and kept in systemd's status line
+            if not s.flat_said and (note := flat_temperature_note(bridge, s)) is not None:
+                s.flat_said = True
+                proc.say(note)
+                said_flat.append(note)
+                bridge.notify.status("servo loop running; " + "; ".join(said_flat))
     bridge.threads = threads(bridge)            # every thread still there: for the exit report
     if bridge.fatal is not None:
         proc.say(f"{bridge.fatal}: zero torque, stopping")

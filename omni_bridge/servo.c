@@ -120,6 +120,8 @@ struct servo_dev {
     double i2t_mnm2s[3];
     double held_mnm[3];             /* the torque the last tick set, held until this one [mN·m] */
     double temperature_peak;
+    double temperature_min[6], temperature_max[6];  /* per motor over the run (servo.py starts them at ±inf) */
+    double torque_on_s;             /* how long a commanded torque was on (TORQUE_ON ticks × their interval) [s] */
     uint64_t cmd_writer;            /* the command's writer lock: 1 while one writer holds it */
     struct servo_command cmd;
     struct servo_command last_cmd;  /* the tick's own copy of the last consistent command */
@@ -364,6 +366,11 @@ static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uin
     double tmax = 0.0;
     for (int i = 0; i < 6; i++) if (r.temperature[i] > tmax) tmax = r.temperature[i];
     if (tmax > d->temperature_peak) d->temperature_peak = tmax;
+    if (d->read_temperature)
+        for (int i = 0; i < 6; i++) {   /* a temperature that never changes guards nothing: the report says so */
+            if (r.temperature[i] < d->temperature_min[i]) d->temperature_min[i] = r.temperature[i];
+            if (r.temperature[i] > d->temperature_max[i]) d->temperature_max[i] = r.temperature[i];
+        }
     if (tmax >= d->warm_fraction) noted |= FAULT_MOTOR_TEMP;    /* before the library's own HD_WARM_MOTORS */
     if (s->force && __atomic_exchange_n(&d->force_reenable, 0, __ATOMIC_SEQ_CST) && !hd->is_enabled(HD_FORCE_OUTPUT)) {
         hd->enable(HD_FORCE_OUTPUT);            /* only on an explicit reset, never on its own */
@@ -388,6 +395,7 @@ static void tick_device(struct servo *s, int idx, int64_t tick, int64_t now, uin
         hd->set_doublev(HD_CURRENT_JOINT_TORQUE, hd_mnm);
     }
     hd->end_frame(h);
+    if (flags & FLAG_TORQUE_ON) d->torque_on_s += dt_s;
     r.tick = tick;
     r.buttons = (uint32_t)buttons;
     r.calibration = cal;

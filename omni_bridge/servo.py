@@ -53,6 +53,7 @@ class Dev(ctypes.Structure):
                 ("budget_mnm2s", _D * 3), ("warm_fraction", _D),
                 ("faults", _U), ("force_reenable", _U), ("force_reenables", _U), ("watchdog_ticks", _U), ("clamped_ticks", _U), ("budget_limited_ticks", _U),
                 ("force_off_ticks", _U), ("i2t_mnm2s", _D * 3), ("held_mnm", _D * 3), ("temperature_peak", _D),
+                ("temperature_min", _D * 6), ("temperature_max", _D * 6), ("torque_on_s", _D),
                 ("cmd_writer", _U), ("cmd", Command), ("last_cmd", Command), ("reading", RawReading)]
 
 
@@ -176,6 +177,8 @@ class Servo:
                 d.to_hd[3 * r + c], d.to_paper[3 * r + c] = to_hd[r][c], to_paper[r][c]
             d.continuous_mnm[r], d.peak_mnm[r], d.budget_mnm2s[r] = continuous_mnm[r], peak_mnm[r], budget_mnm2s[r]
         d.cmd.answers_seq = d.last_cmd.answers_seq = -1
+        for k in range(6):
+            d.temperature_min[k], d.temperature_max[k] = math.inf, -math.inf
         s.ndev = i + 1
         return i
 

@@ -457,6 +457,12 @@ class BridgeConfig(_Cfg):
     motor_warm_fraction: Annotated[float, Field(gt=0.0, le=1.0, description=(
         "normalised motor temperature (HD_MOTOR_TEMPERATURE, 0..1) at which the bridge sets the warm-motors "
         "fault bit, before the library's own HD_WARM_MOTORS [1]"))]
+    motor_temperature_change_min: Pos = Field(description=(
+        "a normalised motor temperature (HD_MOTOR_TEMPERATURE) whose spread over the run stays below this, on every "
+        "motor, never changed: the unit does not model it, and the i²t budget is the only thermal guard [1]"))
+    motor_temperature_flat_after_s: Pos = Field(description=(
+        "how long a commanded torque must have been on, the temperature unchanged, before the bridge says it is "
+        "flat (a line, systemd's status, the exit report) [s]"))
     pose_tolerance_mm: Pos = Field(description=(
         "the position interlock: the device's own tip position against 1000 f(θ) + frame_offset_mm of the joint "
         "map, checked at every state once calibrated; beyond this, torque is refused for the rest of the run [mm]"))

@@ -365,3 +365,35 @@ def test_no_encoder_reset_inside_a_tick(bridge_loop, answerer):
     text = h.bridge_log.read_text()
     assert "offers only an encoder reset, which the bridge never does while it serves: no torque" in text, text
     assert "omni-bridge --calibrate" in text
+
+
+def test_a_motor_temperature_that_never_changes_is_said_the_budget_is_the_only_guard(bridge_loop, answerer, tmp_path):
+    """The fake's temperatures stay at 0.2 (as a USB Touch's have been reported flat): once
+    torque has been on for bridge.motor_temperature_flat_after_s, a line, systemd's status
+    and the exit report say that the i²t budget is the only thermal guard. A temperature
+    that moves (the second device) is a guard."""
+    h = bridge_loop(**{"bridge.motor_temperature_flat_after_s": 0.3, "bridge.devices": [
+        {"device_id": "omni0", "hd_device_name": None, "joint_map": DEFAULT_MAP},
+        {"device_id": "omni1", "hd_device_name": "Omni2", "joint_map": DEFAULT_MAP}]})
+    for i in (0, 1):
+        h.fake.set_angles(Q0_HD, i, hold=True)
+    notify = NotifyListener(str(tmp_path / "notify.sock"))
+    try:
+        bridge = h.start_bridge(env={"NOTIFY_SOCKET": notify.path})
+        a = answerer(h.cfg, (0.0, 0.05, 0.0))
+        a.wait(lambda m: m.flags & wire.FLAG_TORQUE_ON, what="with TORQUE_ON")
+        h.fake.dev(1).temperature[0] = 0.25                  # omni1's motor warms (nobody drives it)
+        h.fake.wait(lambda: "the i²t budget is the only thermal guard" in notify.text(), what="the status line")
+        bridge.send_signal(signal.SIGTERM)
+        assert bridge.wait(15) == 0
+    finally:
+        notify.close()
+    status = [m for m in notify.messages if "thermal guard" in m][-1]
+    assert "omni0: the motor temperature never changed" in status and "omni1" not in status, status
+    assert "omni0: the motor temperature never changed" in h.bridge_log.read_text()
+    rep = h.bridge_report()["devices"]
+    t0, t1 = rep["omni0"], rep["omni1"]
+    assert t0["motor_temperature"]["changed"] is False and t0["torque_on_s"] >= 0.3
+    assert t0["thermal_guard"].startswith("the i²t budget only: the motor temperature never changed")
+    assert t1["motor_temperature"]["changed"] is True and t1["motor_temperature"]["spread"] == pytest.approx(0.05)
+    assert t1["thermal_guard"] == "the motor temperature (motor_warm_fraction) and the i²t budget"
