@@ -182,7 +182,7 @@ emulator:
     payload_kg: 0.0
 
 bridge:                                 # omni-bridge: a real Omni through OpenHaptics (docs/real-omni.md)
-  library: null                         # null: libHD.so (Linux) or HD.dll (Windows) on the loader's path
+  library: null                         # null: libHD.so on the loader's path (omni-bridge: Linux only)
   servo_rate_hz: 1000.0                 # the Omni's servo loop; a state every 1000 / loop.rate_hz ticks
   calibration_styles: [auto, inkwell, encoder_reset]   # preference, as the ROS drivers choose; encoder_reset only at start (--calibrate)
   check_pose_rate_hz: 5.0
@@ -196,14 +196,24 @@ bridge:                                 # omni-bridge: a real Omni through OpenH
   continuous_torque_nm: null            # null: the unit's continuous rating at the lever
   peak_time_s: 1.0                      # an assumption: no published i²t figure for the Omni
   motor_warm_fraction: 0.8              # normalised temperature: the warm-motors bit before the library's
+  motor_temperature_change_min: 1.0e-6  # a spread below this over the run: the temperature never changed
+  motor_temperature_flat_after_s: 10.0  # ... said once torque has been on this long (a USB Touch: flat at ~1e-10)
   pose_tolerance_mm: 5.0                # the position interlock (docs/real-omni.md)
   disable_device_on_exit: auto          # skipped on FireWire models, where it crashes
   servo_cpus: []                        # the HD servo thread's CPUs, set from its first tick; []: left as it is
   devices:
     - device_id: null                   # null: transport.device_id
       hd_device_name: null              # null: HD_DEFAULT_DEVICE
-      joint_map:                        # published conventions (ROS drivers); CHECK ON THE UNIT with --check-pose
-        sign: [-1, 1, 1]                # the ROS drivers negate the turret
+      joint_map:                        # from public sources (below); CHECK ON THE UNIT: --fit-joint-map, --check-pose
+        # sign: the HD position frame is the paper's, turret unsigned (s1 = +1):
+        #  - WPI-AIM ros_geomagic, device_node.cpp: publishes HD_CURRENT_POSITION unchanged, and its
+        #    pose at q = 0, (0, -110, -35) mm, is f(0) of Eq. 40 (ly 23 mm, lz 168 mm);
+        #  - Ubitrack, FWKinematicPhantom: x = -sin(q0) * reach, Eq. 40 with s1 = +1.
+        # The ROS drivers' negated turret (Geomagic_Touch_ROS_Drivers: waist = -j0) is their URDF's
+        # convention, not the HD frame's; the old default -1 came from it. The fit decides on the unit
+        # (the interlock cannot tell near θ1 = 0: docs/real-omni.md), and only a torque on the unit
+        # shows which way a joint's torque turns it.
+        sign: [1, 1, 1]
         offset_rad: [0.0, 0.0, 0.0]
         hd_elbow: absolute              # OpenHaptics reports θ3 absolute, like the paper (ROS: j2 − j1 is relative)
         frame_offset_mm: [0.0, 0.0, 0.0]  # HD_CURRENT_POSITION − 1000 f(θ): measure it with --fit-joint-map

@@ -439,7 +439,7 @@ class BridgeDeviceConfig(_Cfg):
 class BridgeConfig(_Cfg):
     """omni-bridge: the device side on a real Omni through the OpenHaptics HD library."""
 
-    library: str | None = Field(description="path of the HD library; null: found by name (libHD.so on Linux, HD.dll on Windows)")
+    library: str | None = Field(description="path of the HD library; null: libHD.so, found by name (omni-bridge runs on Linux only)")
     servo_rate_hz: Annotated[float, Field(ge=100.0, le=2000.0, description=(
         "HD scheduler rate, one servo callback per tick; a multiple of loop.rate_hz: a state every servo_rate/loop_rate ticks [Hz]"))]
     calibration_styles: list[Literal["auto", "inkwell", "encoder_reset"]] = Field(min_length=1, description=(
@@ -461,6 +461,12 @@ class BridgeConfig(_Cfg):
     motor_warm_fraction: Annotated[float, Field(gt=0.0, le=1.0, description=(
         "normalised motor temperature (HD_MOTOR_TEMPERATURE, 0..1) at which the bridge sets the warm-motors "
         "fault bit, before the library's own HD_WARM_MOTORS [1]"))]
+    motor_temperature_change_min: Pos = Field(description=(
+        "a normalised motor temperature (HD_MOTOR_TEMPERATURE) whose spread over the run stays below this, on every "
+        "motor, never changed: the unit does not model it, and the i²t budget is the only thermal guard [1]"))
+    motor_temperature_flat_after_s: Pos = Field(description=(
+        "how long a commanded torque must have been on, the temperature unchanged, before the bridge says it is "
+        "flat (a line, systemd's status, the exit report) [s]"))
     pose_tolerance_mm: Pos = Field(description=(
         "the position interlock: the device's own tip position against 1000 f(θ) + frame_offset_mm of the joint "
         "map, checked at every state once calibrated; beyond this, torque is refused for the rest of the run [mm]"))
