@@ -572,8 +572,11 @@ void hdStartScheduler(void) {
      * raises its own servo thread would (omni_bridge.loadbench asks for it; refused quietly
      * without the right) */
     const char *fifo = getenv("FAKEHD_SCHED_FIFO");
-    if (fifo && atoi(fifo) > 0) {
-        struct sched_param sp = {.sched_priority = atoi(fifo)};
+    if (fifo && *fifo) {
+        char *end;
+        long n = strtol(fifo, &end, 10);
+        if (*end || n < 1 || n > 99) refuse("FAKEHD_SCHED_FIFO", fifo, "a priority 1 to 99");
+        struct sched_param sp = {.sched_priority = (int)n};
         pthread_setschedparam(thread, SCHED_FIFO, &sp);
     }
 }

@@ -51,6 +51,8 @@ def build(out_dir: Path) -> Path | str:
     except OSError as exc:
         return f"cannot make {out_dir}: {exc.strerror or exc}"
     out = out_dir / "libHD.so"
+    if out.exists() and b"fakehd_control_size" not in out.read_bytes():
+        return f"{out} exists and is not this fake: refusing to overwrite it (the vendor's library?); choose another --out"
     res = subprocess.run([cc, "-shared", "-fPIC", "-pthread", "-O2", "-Wall", "-Werror", "-o", str(out), str(SOURCE),
                           "-lm"], capture_output=True, text=True)
     if res.returncode != 0:

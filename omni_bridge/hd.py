@@ -160,7 +160,15 @@ def load(path: str | None = None) -> ctypes.CDLL:
             raise HDLibraryError(f"{candidates[0]}: has no {name}: not an OpenHaptics HD library") from None
         fn.restype = restype
         fn.argtypes = argtypes
+    if is_fake(lib):     # never taken for a unit: a fake left in bridge.library or on the loader's path
+        print(f"omni-bridge: {getattr(lib, '_name', path)} is the project's FAKE HD library (omni_bridge/fakehd.c): "
+              "no device is served", file=sys.stderr)
     return lib
+
+
+def is_fake(lib: ctypes.CDLL) -> bool:
+    """The project's fake HD library (omni_bridge/fakehd.c), by a symbol only it exports."""
+    return hasattr(lib, "fakehd_control_size")
 
 
 def drain_errors(lib: ctypes.CDLL) -> list[HDErrorInfo]:

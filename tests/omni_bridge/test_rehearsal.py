@@ -95,6 +95,8 @@ def test_fit_joint_map_finds_the_map_the_fake_was_given(built, tmp_path):
     ("FAKEHD_TRUE_OFFSET_RAD", "0.1,0.2", "three numbers separated by commas"),
     ("FAKEHD_HAND_PERIOD_S", "1,0,1", "three periods above 0"),
     ("FAKEHD_TRUE_ELBOW", "rel", "absolute or relative"),
+    ("FAKEHD_SCHED_FIFO", "abc", "a priority 1 to 99"),     # was atoi'd: ignored in silence
+    ("FAKEHD_SCHED_FIFO", "200", "a priority 1 to 99"),
 ])
 def test_a_bad_setting_is_one_line_and_exit_2(built, name, value, expected):
     lib, _ = built
@@ -103,3 +105,23 @@ def test_a_bad_setting_is_one_line_and_exit_2(built, name, value, expected):
     assert res.stderr.strip().splitlines()[-1] == f"fakehd: {name}={value}: expected {expected}" + (
         " [s]" if name == "FAKEHD_HAND_PERIOD_S" else ""), res.stderr
     assert "Traceback" not in res.stderr and os.path.exists(lib)
+
+
+def test_the_fake_says_it_is_the_fake_and_never_overwrites_another_library(built, tmp_path):
+    """A fake left in bridge.library (or on the loader's path) is never taken for a unit, and
+    `build --out` into the vendor's directory does not replace its libHD.so."""
+    lib, _ = built
+    res = _bridge(lib, "--check-pose", "--count", "1")
+    assert res.returncode == 0, res.stderr
+    assert "is the project's FAKE HD library (omni_bridge/fakehd.c): no device is served" in res.stderr
+    vendor = tmp_path / "vendor"
+    vendor.mkdir()
+    (vendor / "libHD.so").write_bytes(b"\x7fELF not the fake")
+    res = subprocess.run([sys.executable, "-m", "omni_bridge.fakelib", "build", "--out", str(vendor)], cwd=REPO,
+                         env=env(), capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "is not this fake: refusing to overwrite it" in res.stderr, res.stderr
+    assert (vendor / "libHD.so").read_bytes() == b"\x7fELF not the fake"
+    # a fake built there before is rebuilt in place
+    res = subprocess.run([sys.executable, "-m", "omni_bridge.fakelib", "build", "--out", str(lib.parent)], cwd=REPO,
+                         env=env(), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
