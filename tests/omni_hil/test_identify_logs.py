@@ -20,6 +20,9 @@ from omni_hil.tools import excite, identify
 from tests.support.config import make_config
 from tests.support.unit_logs import log_on_plant
 
+# seconds each: sims of 10 s logged, identify and twin on them (make test, not test-fast)
+pytestmark = pytest.mark.long
+
 # a plant the daemon's config does not know (heavier forearm, more turret inertia, other friction)
 UNIT = {"emulator.plant.m3_kg": 0.056, "emulator.plant.lc3_m": 0.095, "emulator.plant.i1_kgm2": 3.0e-4,
         "emulator.friction.viscous_nm_s_per_rad": [9.0e-4, 3.0e-4, 6.0e-4],

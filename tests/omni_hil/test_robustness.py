@@ -132,6 +132,7 @@ def test_default_on_the_heaviest_corner_is_stable_but_outside_the_bound():
     assert row["failed_on"] == ["rms"] and row["rms_error_m"] < 0.5e-3 and not row["faults"]
 
 
+@pytest.mark.long     # four 1 kHz sims of seconds each
 @pytest.mark.parametrize("dev", [LIGHTEST, HEAVIEST, family.extreme(AXES, False, True), family.extreme(AXES, True, True)],
                          ids=["lightest", "heaviest", "lightest-late", "heaviest-late"])
 def test_1khz_holds_on_the_corners(dev):
