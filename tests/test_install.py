@@ -124,6 +124,7 @@ def test_the_device_sides_run(installed):
     assert "--check-pose" in cmd(installed, "omni-bridge", "--help").stdout
 
 
+@pytest.mark.slow     # the plugin beside the installed wheel, then sim and a demo: 7-8 s
 def test_the_example_law_plugin_installs_beside_the_wheel_and_runs_sim_and_demo(installed, tmp_path):
     """examples/law_plugin, from its folder, into the same fresh venv: a third party's law,
     found by its entry point, runs in sim and in the two-process demo; summary.json names it."""

@@ -72,6 +72,7 @@ def test_a_config_that_names_it_needs_it_installed(cfg):
 
 
 @pytest.mark.process
+@pytest.mark.slow     # pip installs the example plugin, then sim, replay and a demo: 10-12 s
 def test_installed_with_pip_it_runs_in_sim_replay_and_demo(tmp_path):
     """pip installs the example (offline: no build isolation, no index) into a directory of
     its own on PYTHONPATH, so the project's venv stays as it was; the commands find the law."""

@@ -115,6 +115,7 @@ class TwoHosts:
             p.wait(timeout=10)
 
 
+@pytest.mark.slow     # two network namespaces, a TLS router and the whole loop: 11-14 s
 def test_device_host_and_control_host_in_two_namespaces_through_a_secured_router(hosts, tmp_path):
     t = TwoHosts(tmp_path, hosts)
     try:
