@@ -52,7 +52,9 @@ def _start(h, *bridge_args):
     return h.start_bridge(*bridge_args)
 
 
-@pytest.mark.parametrize("rate", [100.0, 1000.0])
+# 1 kHz is slow: on two workers it once stayed ARMED past start_at_rest_timeout_s and fell
+# back to IDLE (a busy host's 1 kHz loop); make test-slow runs it alone, as CI does
+@pytest.mark.parametrize("rate", [100.0, pytest.param(1000.0, marks=pytest.mark.slow)])
 def test_the_loop_runs_on_the_bridge_and_torques_arrive_mapped_in_mnm_within_the_clamp(bridge_loop, rate):
     # a unit whose turret turns the other way, and the config that says so: the torques
     # must arrive through the map, not as sent
