@@ -254,6 +254,14 @@ class Options:
     # this, and each parameter's standard error at most this fraction of its nominal value
     max_cond: float = 100.0
     max_relative_standard_error: float = 0.10
+    # the parameters a plant of the emulator's form needs positive (gravity, coupling, the
+    # diagonal inertias) must be this many standard errors above zero: a value positive by
+    # noise alone (an arm with no gravity, the tests' fake) places no mass
+    min_positive_z: float = 3.0
+
+
+# what regressor.plant_from_base divides by or takes a root of: positive, beyond the noise
+MUST_BE_POSITIVE = ("g2", "g3", "k", "m22", "m33")
 
 
 def load(paths: list[Path], opts: Options, what: str = "fitting") -> tuple[Samples, OmniConfig]:
@@ -300,6 +308,18 @@ def undetermined(f: dict[str, Any], scale: np.ndarray, opts: Options) -> dict[st
         if rel > opts.max_relative_standard_error:
             out[n] = float(rel)
     return out
+
+
+def _not_significantly_positive(f: dict[str, Any], opts: Options) -> str:
+    """'g3 0.0001 ± 0.0002 N·m, ...' for each parameter of MUST_BE_POSITIVE not
+    opts.min_positive_z standard errors above zero; '' when none."""
+    out = []
+    for n in MUST_BE_POSITIVE:
+        i = f["names"].index(n)
+        v, e = float(f["p"][i]), float(f["se"][i])
+        if not (np.isfinite(e) and v > opts.min_positive_z * e):
+            out.append(f"{n} {v:.3g} ± {e:.2g}")
+    return ", ".join(out)
 
 
 def _no_twin_reason(f: dict[str, Any], weak: dict[str, float], opts: Options) -> str | None:
@@ -350,6 +370,11 @@ def identify(logs: list[Path], validate: list[Path], opts: Options = Options()) 
     weak = undetermined(f, p_nominal, opts)
     mapped, mapping_error = None, None
     no_twin = _no_twin_reason(f, weak, opts)
+    if no_twin is None:
+        flat = _not_significantly_positive(f, opts)
+        if flat:
+            mapping_error = no_twin = (f"{flat}: not {opts.min_positive_z:g} standard errors above zero, and no plant "
+                                       f"of the emulator's form has them so (an arm without gravity is not an Omni)")
     if no_twin is None:
         try:
             mapped = regressor.plant_from_base(f["p"], like, vs)
